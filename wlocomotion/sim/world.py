@@ -283,6 +283,10 @@ class BatchedWorld:
         self._bad_t.zero_()
         self._foot_force.zero_()
 
+    def seed(self, seed: int) -> None:
+        """Reseed the reset randomisation."""
+        self._generator.manual_seed(int(seed))
+
     # ------------------------------------------------------------------ stepping
     def step(self, joint_targets: torch.Tensor) -> None:
         """Advance every world by one control step (``substeps`` physics steps).

@@ -1,0 +1,150 @@
+"""Shared TorchRL plumbing for environments backed by a :class:`~wlocomotion.sim.BatchedWorld`.
+
+Subclasses implement :meth:`LocomotionEnv._observations`, :meth:`LocomotionEnv._reward`,
+:meth:`LocomotionEnv._fallen`, :meth:`LocomotionEnv._apply_action` and the spec of their observation
+groups; this class owns the episode counters, the ``"_reset"`` mask, seeding and the done flags, so
+every robot's env follows the same contract: reward ``(N, 1)``, ``done``/``terminated``/``truncated``
+``(N, 1)`` bool, a partial reset that touches only the masked rows, and no host synchronisation in
+``_step``.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from ..sim import BatchedWorld
+
+__all__ = ["LocomotionEnv"]
+
+
+class LocomotionEnv(EnvBase):
+    """Base class: a batched TorchRL env with ``batch_size=[num_envs]`` over one :class:`BatchedWorld`.
+
+    Args:
+        world: The simulator, one world per env.
+        max_episode_steps: Episode time-out [control steps]; the episode is *truncated* there.
+        action_dim: Size of the action vector.
+        action_clip: Actions are clipped to ``[-action_clip, action_clip]`` (also the spec's bounds).
+        observation_sizes: ``{group name: size}`` of the flat float observation groups.
+    """
+
+    def __init__(
+        self,
+        world: BatchedWorld,
+        *,
+        max_episode_steps: int,
+        action_dim: int,
+        action_clip: float,
+        observation_sizes: dict[str, int],
+    ):
+        n = world.num_worlds
+        super().__init__(device=world.device, batch_size=torch.Size([n]))
+        self.world = world
+        self.num_envs = n
+        self.max_episode_steps = int(max_episode_steps)
+        self.action_dim = int(action_dim)
+        self.action_clip = float(action_clip)
+        self.episode_step = torch.zeros(n, dtype=torch.long, device=self.device)
+        """``(N,)`` control steps since the last reset."""
+        self.last_action = torch.zeros(n, action_dim, device=self.device)
+        """``(N, action_dim)`` the last (clipped, finite) action."""
+        self._make_specs(observation_sizes)
+
+    def _make_specs(self, observation_sizes: dict[str, int]) -> None:
+        n, dev = self.num_envs, self.device
+        self.observation_spec = Composite(
+            {k: Unbounded(shape=(n, size), dtype=torch.float32, device=dev) for k, size in observation_sizes.items()},
+            shape=(n,),
+            device=dev,
+        )
+        self.action_spec = Bounded(
+            low=-self.action_clip, high=self.action_clip, shape=(n, self.action_dim), dtype=torch.float32, device=dev
+        )
+        self.reward_spec = Unbounded(shape=(n, 1), dtype=torch.float32, device=dev)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(n, 1), dtype=torch.bool, device=dev),
+            terminated=Categorical(2, shape=(n, 1), dtype=torch.bool, device=dev),
+            truncated=Categorical(2, shape=(n, 1), dtype=torch.bool, device=dev),
+            shape=(n,),
+            device=dev,
+        )
+
+    # ------------------------------------------------------------------ hooks for subclasses
+    @abc.abstractmethod
+    def _observations(self) -> dict[str, torch.Tensor]:
+        """``{group: (N, size)}`` observations of the current state."""
+
+    @abc.abstractmethod
+    def _reward(self, action: torch.Tensor) -> torch.Tensor:
+        """``(N,)`` reward of the step that just happened, given its clipped finite ``action``."""
+
+    @abc.abstractmethod
+    def _fallen(self) -> torch.Tensor:
+        """``(N,)`` bool fall termination."""
+
+    @abc.abstractmethod
+    def _apply_action(self, action: torch.Tensor) -> None:
+        """Turn a clipped ``(N, action_dim)`` action (NaN rows allowed) into one ``world.step``."""
+
+    def _on_reset(self, mask: torch.Tensor) -> None:
+        """Reset per-env state of the subclass (commands, clocks) for the rows in ``mask`` ``(N,)``."""
+
+    # ------------------------------------------------------------------ EnvBase
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        if tuple(action.shape) != (self.num_envs, self.action_dim):
+            raise ValueError(f"action must have shape ({self.num_envs}, {self.action_dim}), got {tuple(action.shape)}")
+        if action.device != self.device:
+            raise ValueError(f"action is on {action.device}, the env is on {self.device}")
+        finite = torch.isfinite(action).all(dim=1, keepdim=True)
+        clipped = torch.where(finite, action, torch.nan).clamp(-self.action_clip, self.action_clip)
+        self._apply_action(clipped)  # NaN rows stay NaN: the world flags and resets them
+        clean = torch.where(finite, clipped, 0.0)
+        reward = self._reward(clean)
+        self.last_action = clean
+        self.episode_step += 1
+        terminated = self._fallen() | self.world.nonfinite
+        truncated = self.episode_step >= self.max_episode_steps
+        reward = torch.where(self.world.nonfinite, 0.0, reward)
+        out = TensorDict(self._observations(), batch_size=self.batch_size, device=self.device)
+        out.set("reward", reward.unsqueeze(-1))
+        out.set("terminated", terminated.unsqueeze(-1))
+        out.set("truncated", truncated.unsqueeze(-1))
+        out.set("done", (terminated | truncated).unsqueeze(-1))
+        return out
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        if mask is None:
+            mask = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+        else:
+            mask = mask.reshape(self.num_envs).to(torch.bool)
+        if tensordict is not None and not bool(mask.any()):  # nothing to reset
+            return self._reset_output()
+        self._reset_world(mask)
+        self.episode_step.masked_fill_(mask, 0)
+        self.last_action.masked_fill_(mask[:, None], 0.0)
+        self._on_reset(mask)
+        return self._reset_output()
+
+    def _reset_world(self, mask: torch.Tensor) -> None:
+        self.world.reset(mask)
+
+    def _reset_output(self) -> TensorDictBase:
+        out = TensorDict(self._observations(), batch_size=self.batch_size, device=self.device)
+        false = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
+        out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
+        return out
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is not None:
+            self.world.seed(int(seed))
+            self._rng_seeded(int(seed))
+
+    def _rng_seeded(self, seed: int) -> None:
+        """Subclass hook called after :meth:`set_seed` reseeds the world's generator."""
