@@ -24,15 +24,15 @@
     <geom contype="1" conaffinity="0" condim="3" friction="1.0 0.005 0.0001" rgba="0.35 0.37 0.42 1"/>
     <position kp="20" kv="0.5"/>
     <default class="abduction">
-      <joint axis="1 0 0" range="-0.863 0.863"/>
+      <joint axis="1 0 0" range="-0.863 0.863" actuatorfrcrange="-23.7 23.7"/>
       <position forcerange="-23.7 23.7" ctrlrange="-0.863 0.863"/>
     </default>
     <default class="hip">
-      <joint axis="0 1 0" range="-0.686 4.501"/>
+      <joint axis="0 1 0" range="-0.686 4.501" actuatorfrcrange="-23.7 23.7"/>
       <position forcerange="-23.7 23.7" ctrlrange="-0.686 4.501"/>
     </default>
     <default class="knee">
-      <joint axis="0 1 0" range="-2.818 -0.888"/>
+      <joint axis="0 1 0" range="-2.818 -0.888" actuatorfrcrange="-35.55 35.55"/>
       <position forcerange="-35.55 35.55" ctrlrange="-2.818 -0.888"/>
     </default>
     <default class="foot">

@@ -1,0 +1,19 @@
+"""Shared test set-up: one Warp kernel cache for the whole suite, small shared worlds."""
+
+import os
+from pathlib import Path
+
+# One kernel cache for every test process and CI run (cold compile ~1 min, cached ~seconds).
+os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
+
+import pytest  # noqa: E402
+import warp as wp  # noqa: E402
+
+wp.config.quiet = True
+
+
+@pytest.fixture(scope="session")
+def trot12():
+    from wlocomotion.robots import load_robot
+
+    return load_robot("trot12")
