@@ -12,6 +12,15 @@ import warp as wp  # noqa: E402
 wp.config.quiet = True
 
 
+DEVICE = os.environ.get("WLOCOMOTION_TEST_DEVICE", "cpu")
+"""Device the physics tests run on (``WLOCOMOTION_TEST_DEVICE=cuda pytest`` on a GPU machine)."""
+
+
+@pytest.fixture(scope="session")
+def device():
+    return DEVICE
+
+
 @pytest.fixture(scope="session")
 def trot12():
     from wlocomotion.robots import load_robot

@@ -6,12 +6,13 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs.utils import check_env_specs
 
+from conftest import DEVICE
 from wlocomotion.envs import TrotEnv
 
 
 @pytest.fixture(scope="module")
 def env():
-    return TrotEnv(4, device="cpu", seed=0)
+    return TrotEnv(4, device=DEVICE, seed=0)
 
 
 def test_check_env_specs(env):
@@ -36,7 +37,7 @@ def test_collector_runs(env):
 
 
 def test_zero_action_stands_for_two_seconds():
-    env = TrotEnv(2, seed=1, reset_joint_noise=0.0, reset_yaw_range=0.0)
+    env = TrotEnv(2, device=DEVICE, seed=1, reset_joint_noise=0.0, reset_yaw_range=0.0)
     env.reset()
     nominal = env.robot.nominal_base_height
     zero = env.action_spec.zero()
@@ -49,18 +50,18 @@ def test_zero_action_stands_for_two_seconds():
     heights = torch.stack(heights)
     assert (heights - nominal).abs().max() < 0.02
     joint_offset = td["policy"][:, 9:21]
-    standing = torch.tensor(env.robot.standing_joint_pos) - torch.tensor(env.robot.default_joint_pos)
+    standing = torch.tensor(env.robot.standing_joint_pos, device=DEVICE) - torch.tensor(env.robot.default_joint_pos, device=DEVICE)
     assert torch.allclose(joint_offset, standing.expand(2, -1), atol=0.05)
 
 
 def test_partial_reset_and_nan_action_leave_other_rows_alone():
     """Rows 1..3 evolve identically whether row 0 gets a NaN action (and is reset) or not."""
-    a, b = TrotEnv(4, seed=5), TrotEnv(4, seed=5)
+    a, b = TrotEnv(4, device=DEVICE, seed=5), TrotEnv(4, device=DEVICE, seed=5)
     ta, tb = a.reset(), b.reset()
     assert torch.equal(ta["policy"], tb["policy"])
     g = torch.Generator().manual_seed(1)
     for i in range(10):
-        act = 0.5 * torch.randn(4, 12, generator=g)
+        act = 0.5 * torch.randn(4, 12, generator=g).to(DEVICE)
         bad = act.clone()
         if i == 5:
             bad[0] = float("nan")
@@ -75,30 +76,30 @@ def test_partial_reset_and_nan_action_leave_other_rows_alone():
             ta = a.reset(ta.set("_reset", ta["done"].clone()))
             assert torch.equal(ta["policy"][1:], before)
             assert a.episode_step[0] == 0 and (a.episode_step[1:] == 6).all()
-            tb = b.reset(tb.set("_reset", torch.tensor([[True], [False], [False], [False]])))
+            tb = b.reset(tb.set("_reset", torch.tensor([[True], [False], [False], [False]], device=DEVICE)))
 
 
 def test_seeded_envs_repeat():
     outs = []
     for _ in range(2):
-        e = TrotEnv(2, seed=11)
+        e = TrotEnv(2, device=DEVICE, seed=11)
         e.set_seed(11)
         td = e.reset()
         g = torch.Generator().manual_seed(0)
         for _ in range(5):
-            td = e.step(td.set("action", torch.randn(2, 12, generator=g)))["next"]
+            td = e.step(td.set("action", torch.randn(2, 12, generator=g).to(DEVICE)))["next"]
         outs.append(td["policy"])
     assert torch.equal(outs[0], outs[1])
 
 
 def test_timeout_truncates_and_fall_terminates():
-    e = TrotEnv(2, seed=0, episode_length_s=0.05)  # 5 control steps
+    e = TrotEnv(2, device=DEVICE, seed=0, episode_length_s=0.05)  # 5 control steps
     td = e.reset()
     for _ in range(5):
         td = e.step(td.set("action", e.action_spec.zero()))["next"]
     assert td["truncated"].all() and not td["terminated"].any() and td["done"].all()
     # an upside-down robot has fallen
-    upside = torch.tensor([[1.0, 0.0, 0.0, 0.0]]).expand(2, 4)  # 180 degrees about x
+    upside = torch.tensor([[1.0, 0.0, 0.0, 0.0]], device=DEVICE).expand(2, 4)  # 180 degrees about x
     pos = e.world.init_base_pos.clone()
     pos[:, 2] = 0.4
     e.world.reset(base_quat=upside, base_pos=pos)
@@ -116,4 +117,21 @@ def test_invalid_arguments_raise_value_error(env):
     with pytest.raises(ValueError, match="warp_speed"):
         TrotEnv(1, warp_speed=9)
     with pytest.raises(ValueError, match=r"\(4, 12\)"):
-        env.step(TensorDict({"action": torch.zeros(4, 11)}, batch_size=[4]))
+        env.step(TensorDict({"action": torch.zeros(4, 11, device=DEVICE)}, batch_size=[4], device=DEVICE))
+
+
+@pytest.mark.skipif(not DEVICE.startswith("cuda"), reason="CUDA graphs of the env step need a GPU")
+def test_cuda_graph_step_equals_eager_step():
+    """The CUDA-graph replay of the per-step torch work gives exactly the eager results."""
+    a = TrotEnv(64, device=DEVICE, seed=2)
+    b = TrotEnv(64, device=DEVICE, seed=2, use_cuda_graph=False)
+    ta, tb = a.reset(), b.reset()
+    g = torch.Generator().manual_seed(4)
+    for i in range(30):
+        act = torch.randn(64, 12, generator=g).to(DEVICE)
+        if i == 10:
+            act[3] = float("nan")
+        ta = a.step_and_maybe_reset(ta.set("action", act))[1]
+        tb = b.step_and_maybe_reset(tb.set("action", act.clone()))[1]
+        for key in ("policy", "privileged"):
+            assert torch.equal(ta[key], tb[key]), (i, key)

@@ -5,6 +5,7 @@ import math
 import pytest
 import torch
 
+from conftest import DEVICE
 from wlocomotion.sim import BatchedWorld, Terrain
 
 G = 9.81
@@ -12,12 +13,12 @@ G = 9.81
 
 @pytest.fixture(scope="module")
 def flat(trot12):
-    return BatchedWorld(trot12, 4, device="cpu", seed=3)
+    return BatchedWorld(trot12, 4, device=DEVICE, seed=3)
 
 
 @pytest.fixture(scope="module")
 def slope9(trot12):
-    return BatchedWorld(trot12, 2, device="cpu", terrain=Terrain.slope(9.0))
+    return BatchedWorld(trot12, 2, device=DEVICE, terrain=Terrain.slope(9.0))
 
 
 def hold(world):
@@ -37,7 +38,7 @@ def test_free_fall_accelerates_at_g(flat):
     for _ in range(steps):
         flat.step(targets)
     accel = (flat.base_lin_vel[:, 2] - v0) / (steps * flat.control_dt)
-    assert torch.allclose(accel, torch.full((n,), -G), rtol=0.01), accel
+    assert torch.allclose(accel, torch.full((n,), -G, device=DEVICE), rtol=0.01), accel
     assert not flat.foot_contact.any()
     assert torch.all(flat.foot_contact_force == 0)
     flat.reset()
@@ -57,12 +58,12 @@ def test_standing_holds_nominal_height_and_weight(flat, trot12):
     fz = flat.foot_contact_force[..., 2].sum(-1)
     assert torch.allclose(fz, torch.full_like(fz, trot12.total_mass * G), rtol=0.03), fz
     assert flat.foot_vel.abs().max() < 0.02
-    assert torch.allclose(flat.projected_gravity[:, 2], torch.full((4,), -1.0), atol=0.01)
+    assert torch.allclose(flat.projected_gravity[:, 2], torch.full((4,), -1.0, device=DEVICE), atol=0.01)
 
 
 def test_low_friction_slides_down_the_slope(slope9):
     """Default pose on a 9 degree slope: mu=0.05 slides >= 10x further than mu=1.0 in the same batch."""
-    slope9.set_friction(torch.tensor([0.05, 1.0]))
+    slope9.set_friction(torch.tensor([0.05, 1.0], device=DEVICE))
     slope9.reset()
     for _ in range(30):  # let the stance settle onto the incline
         slope9.step(hold(slope9))
@@ -80,18 +81,18 @@ def test_low_friction_slides_down_the_slope(slope9):
 
 def test_friction_is_per_world_and_validated(slope9):
     with pytest.raises(ValueError, match="shape"):
-        slope9.set_friction(torch.ones(3))
+        slope9.set_friction(torch.ones(3, device=DEVICE))
     with pytest.raises(ValueError, match="-1.0"):
-        slope9.set_friction(torch.tensor([-1.0, 1.0]))
+        slope9.set_friction(torch.tensor([-1.0, 1.0], device=DEVICE))
 
 
 def test_masked_reset_touches_only_masked_rows(flat):
     g = torch.Generator().manual_seed(0)
     flat.reset()
     for _ in range(20):
-        flat.step(hold(flat) + 0.3 * torch.randn(4, 12, generator=g))
+        flat.step(hold(flat) + 0.3 * torch.randn(4, 12, generator=g).to(DEVICE))
     before = {k: getattr(flat, k).clone() for k in ("joint_pos", "joint_vel", "base_pos", "base_quat", "base_lin_vel", "foot_pos")}
-    mask = torch.tensor([True, False, True, False])
+    mask = torch.tensor([True, False, True, False], device=DEVICE)
     flat.reset(mask)
     for k, v in before.items():
         now = getattr(flat, k)
@@ -105,7 +106,7 @@ def test_masked_reset_touches_only_masked_rows(flat):
 def test_seeded_runs_repeat_exactly(trot12):
     runs = []
     for _ in range(2):
-        w = BatchedWorld(trot12, 2, device="cpu", seed=7)
+        w = BatchedWorld(trot12, 2, device=DEVICE, seed=7)
         w.reset(joint_pos_noise=0.1, yaw_range=1.0)
         for _ in range(10):
             w.step(hold(w) + 0.1)
@@ -145,14 +146,14 @@ def test_bad_arguments_name_the_value(trot12, flat):
     with pytest.raises(ValueError, match="terrain"):
         BatchedWorld(trot12, 1, terrain="lava")
     with pytest.raises(ValueError, match=r"\(4, 12\)"):
-        flat.step(torch.zeros(4, 11))
+        flat.step(torch.zeros(4, 11, device=DEVICE))
     with pytest.raises(ValueError, match="degrees"):
         Terrain.slope(75.0)
 
 
 def test_rough_terrain_heightfield(trot12):
     terrain = Terrain.rough(size=4.0, resolution=0.1, amplitude=0.06, seed=1)
-    w = BatchedWorld(trot12, 2, device="cpu", terrain=terrain)
+    w = BatchedWorld(trot12, 2, device=DEVICE, terrain=terrain)
     for _ in range(100):
         w.step(hold(w))
     assert w.foot_contact.all()  # standing on the flat pad at the origin

@@ -31,6 +31,8 @@ class LocomotionEnv(EnvBase):
         action_dim: Size of the action vector.
         action_clip: Actions are clipped to ``[-action_clip, action_clip]`` (also the spec's bounds).
         observation_sizes: ``{group name: size}`` of the flat float observation groups.
+        use_cuda_graph: On CUDA, replay the per-step torch work as CUDA graphs. Subclasses must then
+            keep every tensor their hooks read or write in place (``copy_``, never rebinding).
     """
 
     def __init__(
@@ -41,6 +43,7 @@ class LocomotionEnv(EnvBase):
         action_dim: int,
         action_clip: float,
         observation_sizes: dict[str, int],
+        use_cuda_graph: bool = True,
     ):
         n = world.num_worlds
         super().__init__(device=world.device, batch_size=torch.Size([n]))
@@ -53,6 +56,11 @@ class LocomotionEnv(EnvBase):
         """``(N,)`` control steps since the last reset."""
         self.last_action = torch.zeros(n, action_dim, device=self.device)
         """``(N, action_dim)`` the last (clipped, finite) action."""
+        self._action_in = torch.zeros(n, action_dim, device=self.device)
+        self._clean_action = torch.zeros(n, action_dim, device=self.device)
+        self.use_cuda_graph = bool(use_cuda_graph) and self.device.type == "cuda"
+        """Replay the per-step torch work as CUDA graphs (CUDA only; see ``_capture_step_graphs``)."""
+        self._pre_graph = self._post_graph = None
         self._make_specs(observation_sizes)
 
     def _make_specs(self, observation_sizes: dict[str, int]) -> None:
@@ -89,34 +97,78 @@ class LocomotionEnv(EnvBase):
 
     @abc.abstractmethod
     def _apply_action(self, action: torch.Tensor) -> None:
-        """Turn a clipped ``(N, action_dim)`` action (NaN rows allowed) into one ``world.step``."""
+        """Turn a clipped ``(N, action_dim)`` action (NaN rows allowed) into ``world.write_targets(...)``."""
 
     def _on_reset(self, mask: torch.Tensor) -> None:
         """Reset per-env state of the subclass (commands, clocks) for the rows in ``mask`` ``(N,)``."""
 
     # ------------------------------------------------------------------ EnvBase
+    def _pre_physics(self) -> None:
+        """Action processing of one step, reading the static ``self._action_in`` (torch ops only)."""
+        action = self._action_in
+        finite = torch.isfinite(action).all(dim=1, keepdim=True)
+        clipped = torch.where(finite, action, torch.nan).clamp(-self.action_clip, self.action_clip)
+        self._apply_action(clipped)  # NaN rows stay NaN: the world holds them and flags/resets the world
+        self._clean_action.copy_(torch.where(finite, clipped, 0.0))
+
+    def _post_physics(self) -> dict[str, torch.Tensor]:
+        """Everything after the physics: flags, reward, counters, done, observations (torch ops only)."""
+        self.world.read_flags()
+        reward = self._reward(self._clean_action)
+        self.last_action.copy_(self._clean_action)
+        self.episode_step += 1
+        nonfinite = self.world.nonfinite
+        terminated = self._fallen() | nonfinite
+        truncated = self.episode_step >= self.max_episode_steps
+        out = dict(self._observations())
+        out["reward"] = torch.where(nonfinite, 0.0, reward).unsqueeze(-1)
+        out["terminated"] = terminated.unsqueeze(-1)
+        out["truncated"] = truncated.unsqueeze(-1)
+        out["done"] = (terminated | truncated).unsqueeze(-1)
+        return out
+
+    def _capture_step_graphs(self) -> None:
+        """Record the torch work before and after the physics as two CUDA graphs (CUDA only).
+
+        Each env step is then three graph launches (pre, Warp physics, post) instead of a few hundred
+        small kernel launches; the state it reads lives in static buffers updated in place.
+        """
+        side = torch.cuda.Stream(self.device)
+        side.wait_stream(torch.cuda.current_stream(self.device))
+        saved = [t.clone() for t in (self.last_action, self.episode_step)]
+        with torch.cuda.stream(side):  # warm-up, as torch.cuda.graph requires
+            for _ in range(2):
+                self._pre_physics()
+                self._post_physics()
+        torch.cuda.current_stream(self.device).wait_stream(side)
+        self._pre_graph, self._post_graph = torch.cuda.CUDAGraph(), torch.cuda.CUDAGraph()
+        with torch.cuda.graph(self._pre_graph):
+            self._pre_physics()
+        with torch.cuda.graph(self._post_graph):
+            self._post_out = self._post_physics()
+        self.last_action.copy_(saved[0])
+        self.episode_step.copy_(saved[1])
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
         if tuple(action.shape) != (self.num_envs, self.action_dim):
             raise ValueError(f"action must have shape ({self.num_envs}, {self.action_dim}), got {tuple(action.shape)}")
         if action.device != self.device:
             raise ValueError(f"action is on {action.device}, the env is on {self.device}")
-        finite = torch.isfinite(action).all(dim=1, keepdim=True)
-        clipped = torch.where(finite, action, torch.nan).clamp(-self.action_clip, self.action_clip)
-        self._apply_action(clipped)  # NaN rows stay NaN: the world flags and resets them
-        clean = torch.where(finite, clipped, 0.0)
-        reward = self._reward(clean)
-        self.last_action = clean
-        self.episode_step += 1
-        terminated = self._fallen() | self.world.nonfinite
-        truncated = self.episode_step >= self.max_episode_steps
-        reward = torch.where(self.world.nonfinite, 0.0, reward)
-        out = TensorDict(self._observations(), batch_size=self.batch_size, device=self.device)
-        out.set("reward", reward.unsqueeze(-1))
-        out.set("terminated", terminated.unsqueeze(-1))
-        out.set("truncated", truncated.unsqueeze(-1))
-        out.set("done", (terminated | truncated).unsqueeze(-1))
-        return out
+        self._action_in.copy_(action)
+        if self.use_cuda_graph:
+            if self._pre_graph is None:
+                self._capture_step_graphs()
+            self._pre_graph.replay()
+            self.world.simulate()
+            self._post_graph.replay()
+            out = self._post_out
+        else:
+            self._pre_physics()
+            self.world.simulate()
+            out = self._post_physics()
+        # clone: the graphs' outputs are static buffers that the next step overwrites
+        return TensorDict(out, batch_size=self.batch_size, device=self.device).clone()
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)

@@ -87,13 +87,23 @@ class TrotEnv(LocomotionEnv):
         device: ``"cpu"`` or ``"cuda[:N]"``.
         seed: Seed of the reset randomisation and the command sampler.
         config: A :class:`TrotEnvConfig`; keyword ``overrides`` replace its fields.
+        use_cuda_graph: On CUDA, replay the per-step observation/reward work as CUDA graphs.
         **overrides: Field values of :class:`TrotEnvConfig`, e.g. ``terrain="slope"``.
 
     Raises:
         ValueError: On ``num_envs <= 0``, an unknown device, terrain or config field.
     """
 
-    def __init__(self, num_envs: int, *, device: str = "cpu", seed: int = 0, config: TrotEnvConfig | None = None, **overrides):
+    def __init__(
+        self,
+        num_envs: int,
+        *,
+        device: str = "cpu",
+        seed: int = 0,
+        config: TrotEnvConfig | None = None,
+        use_cuda_graph: bool = True,
+        **overrides,
+    ):
         cfg = config or TrotEnvConfig()
         for k, v in overrides.items():
             if not hasattr(cfg, k):
@@ -112,6 +122,7 @@ class TrotEnv(LocomotionEnv):
             action_dim=robot.num_joints,
             action_clip=cfg.action_clip,
             observation_sizes={"policy": 45, "privileged": 22},
+            use_cuda_graph=use_cuda_graph,
         )
         self.robot = robot
         dev = self.device
@@ -125,7 +136,7 @@ class TrotEnv(LocomotionEnv):
 
     # ------------------------------------------------------------------ hooks
     def _apply_action(self, action: torch.Tensor) -> None:
-        self.world.step(self.world.default_joint_pos + self.cfg.action_scale * action)
+        self.world.write_targets(self.world.default_joint_pos + self.cfg.action_scale * action)
 
     def _reset_world(self, mask: torch.Tensor) -> None:
         self.world.reset(mask, joint_pos_noise=self.cfg.reset_joint_noise, yaw_range=self.cfg.reset_yaw_range)
@@ -133,7 +144,7 @@ class TrotEnv(LocomotionEnv):
     def _on_reset(self, mask: torch.Tensor) -> None:
         u = torch.rand(self.num_envs, 3, generator=self._cmd_generator, device=self.device)
         sample = self._cmd_low + u * (self._cmd_high - self._cmd_low)
-        self.commands = torch.where(mask[:, None], sample, self.commands)
+        self.commands.copy_(torch.where(mask[:, None], sample, self.commands))
 
     def _rng_seeded(self, seed: int) -> None:
         self._cmd_generator.manual_seed(seed + 1)

@@ -116,14 +116,17 @@ class Terrain:
         half = -alpha / 2  # a positive rotation about that axis would tilt the uphill side down
         return torch.cat([axis * torch.sin(half)[:, None], torch.cos(half)[:, None]], dim=-1)
 
-    def height_at(self, xy: torch.Tensor, alpha: torch.Tensor, psi: torch.Tensor) -> torch.Tensor:
-        """Ground height [m] under points ``xy`` ``(N, 2)`` given per-world slope ``alpha``, ``psi`` ``(N,)``."""
+    def height_at(self, xy: torch.Tensor, alpha: torch.Tensor, psi: torch.Tensor, heights: torch.Tensor | None = None) -> torch.Tensor:
+        """Ground height [m] under points ``xy`` ``(N, 2)`` given per-world slope ``alpha``, ``psi`` ``(N,)``.
+
+        ``heights`` is :attr:`heights` as a tensor on ``xy``'s device (pass it to avoid a copy per call).
+        """
         if self.kind == "rough":
-            return self._hfield_height(xy)
+            h = torch.as_tensor(self.heights, device=xy.device) if heights is None else heights
+            return self._hfield_height(xy, h)
         return torch.tan(alpha) * (xy[:, 0] * torch.cos(psi) + xy[:, 1] * torch.sin(psi))
 
-    def _hfield_height(self, xy: torch.Tensor) -> torch.Tensor:
-        h = torch.as_tensor(self.heights, device=xy.device)
+    def _hfield_height(self, xy: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         n = h.shape[0]
         u = ((xy + self.size / 2) / self.size * (n - 1)).clamp(0, n - 1 - 1e-4)
         c0, r0 = u[:, 0].floor().long(), u[:, 1].floor().long()

@@ -126,6 +126,8 @@ class BatchedWorld:
         self.control_dt = self.sim_dt * substeps
         wp.init()
         self._wp_device = wp.device_from_torch(self.device)
+        # Warp must run on torch's stream, or torch ops on the zero-copy views would race the solver.
+        self._wp_stream = wp.stream_from_torch(torch.cuda.current_stream(self.device)) if self.device.type == "cuda" else None
         self._generator = torch.Generator(device=self.device).manual_seed(seed)
         self._build(solver_iterations, ls_iterations)
         self._capture()
@@ -201,7 +203,7 @@ class BatchedWorld:
         self._joint_lower = torch.tensor(r.joint_lower, device=dev)
         self._joint_upper = torch.tensor(r.joint_upper, device=dev)
 
-        with wp.ScopedDevice(self._wp_device):
+        with self._scope():
             self.solver = newton.solvers.SolverMuJoCo(
                 model, solver="newton", integrator="implicitfast", cone="pyramidal",
                 iterations=solver_iterations, ls_iterations=ls_iterations,
@@ -227,7 +229,10 @@ class BatchedWorld:
             self._bad = wp.zeros(n + 1, dtype=bool)  # last entry: Newton's global world, never set
             self._reset_mask = wp.zeros(n + 1, dtype=bool)
         self.friction = torch.ones(n, device=dev)
-        self.set_friction(self.friction)
+        """``(N,)`` current foot/ground friction coefficient of each world."""
+        self.set_friction(self.friction.clone())
+        self._gravity_dir = torch.tensor([0.0, 0.0, -1.0], device=dev).expand(n, 3)
+        self._hfield = None if self.terrain.kind != "rough" else torch.as_tensor(self.terrain.heights, device=dev)
 
         # zero-copy torch views (the captured graph always leaves its results in state_0)
         self._joint_q = wp.to_torch(self.state_0.joint_q).view(n, self._coords)
@@ -266,8 +271,11 @@ class BatchedWorld:
         self.solver.reset(self.state_0, world_mask=self._reset_mask, flags=newton.StateFlags.NONE)
         newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._reset_mask[:n])
 
+    def _scope(self):
+        return wp.ScopedStream(self._wp_stream) if self._wp_stream is not None else wp.ScopedDevice(self._wp_device)
+
     def _capture(self) -> None:
-        with wp.ScopedDevice(self._wp_device):
+        with self._scope():
             saved = self.model.state()
             saved.assign(self.state_0)
             self._simulate()  # warm-up: compiles kernels and allocates lazy solver buffers
@@ -300,17 +308,36 @@ class BatchedWorld:
         Raises:
             ValueError: On a wrong shape, dtype or device.
         """
+        self.check_targets(joint_targets)
+        self.write_targets(joint_targets)
+        self.simulate()
+        self.read_flags()
+
+    def check_targets(self, joint_targets: torch.Tensor) -> None:
+        """Raise ``ValueError`` unless ``joint_targets`` is a ``(N, num_joints)`` tensor on this device."""
         shape = (self.num_worlds, self.robot.num_joints)
         if not isinstance(joint_targets, torch.Tensor) or tuple(joint_targets.shape) != shape:
             got = tuple(joint_targets.shape) if isinstance(joint_targets, torch.Tensor) else type(joint_targets).__name__
             raise ValueError(f"joint_targets must be a tensor of shape {shape}, got {got}")
         if joint_targets.device != self.device:
             raise ValueError(f"joint_targets is on {joint_targets.device}, the world is on {self.device}")
+
+    # The three parts of step(), for callers that capture their own torch ops around the physics
+    # (TorchRL envs replay write_targets + their action processing, and read_flags + their
+    # observation/reward code, as CUDA graphs).
+    def write_targets(self, joint_targets: torch.Tensor) -> None:
+        """Sanitise, clamp and store the targets of the next :meth:`simulate` (torch ops only, no sync)."""
         finite = torch.isfinite(joint_targets).all(dim=1)
         safe = torch.where(finite[:, None], joint_targets.to(torch.float32), self.default_joint_pos)
         self._target_q[:, self._q_idx] = torch.clamp(safe, self._joint_lower, self._joint_upper)
         self._bad_t.copy_(~finite)
-        wp.capture_launch(self._step_graph)
+
+    def simulate(self) -> None:
+        """Replay the captured control step (physics substeps, contact sensor, non-finite guard)."""
+        wp.capture_launch(self._step_graph, stream=self._wp_stream)
+
+    def read_flags(self) -> None:
+        """Publish the non-finite flags of the last :meth:`simulate` into :attr:`nonfinite`."""
         self.nonfinite.copy_(self._bad_t)
 
     def reset(
@@ -370,7 +397,7 @@ class BatchedWorld:
         self._joint_qd.copy_(torch.where(m, qd, self._joint_qd))
         self._foot_force.masked_fill_(mask[:, None, None], 0.0)
         self._reset_mask_t.copy_(mask)
-        wp.capture_launch(self._reset_graph)
+        wp.capture_launch(self._reset_graph, stream=self._wp_stream)
 
     def set_friction(self, mu: torch.Tensor) -> None:
         """Set each world's foot and ground friction coefficient (sliding, MuJoCo ``friction[0]``).
@@ -391,12 +418,13 @@ class BatchedWorld:
         table = wp.to_torch(self.model.shape_material_mu)
         table[self._foot_shapes] = mu[:, None]
         table[self._ground_shapes] = mu
-        self.friction = mu.clone()
-        self.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES)
+        self.friction.copy_(mu)
+        with self._scope():
+            self.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES)
 
     def terrain_height(self, xy: torch.Tensor) -> torch.Tensor:
         """Ground height [m] of each world under the points ``xy`` ``(N, 2)`` (world frame)."""
-        return self.terrain.height_at(xy, self.slope_angle, self.slope_heading)
+        return self.terrain.height_at(xy, self.slope_angle, self.slope_heading, heights=self._hfield)
 
     # ------------------------------------------------------------------ state views
     @property
@@ -434,8 +462,7 @@ class BatchedWorld:
     @property
     def projected_gravity(self) -> torch.Tensor:
         """``(N, 3)`` unit gravity direction in the base frame."""
-        g = torch.tensor([0.0, 0.0, -1.0], device=self.device).expand(self.num_worlds, 3)
-        return quat_rotate_inv(self.base_quat, g)
+        return quat_rotate_inv(self.base_quat, self._gravity_dir)
 
     @property
     def foot_pos(self) -> torch.Tensor:
