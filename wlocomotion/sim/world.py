@@ -282,6 +282,14 @@ class BatchedWorld:
             self._reset_kernels()
             self.state_0.assign(saved)
             self.state_1.assign(saved)
+        # CUDA cannot capture on torch's legacy default stream: record on a private stream, replay
+        # on torch's stream (a graph may be launched on any stream of its device).
+        if self._wp_stream is not None:
+            wp.synchronize_device(self._wp_device)
+            scope = wp.ScopedStream(wp.Stream(self._wp_device))
+        else:
+            scope = wp.ScopedDevice(self._wp_device)
+        with scope:
             with wp.ScopedCapture() as cap:
                 self._simulate()
             self._step_graph = cap.graph
