@@ -5,7 +5,9 @@ world = ``substeps`` physics steps) of:
 
 * ``raw``        the same Newton model and SolverMuJoCo, the substeps captured in one Warp graph;
 * ``world``      ``BatchedWorld.step`` (targets copy, graph with contact sensor and NaN guard);
-* ``env``        ``TrotEnv.step`` (+ observations, reward, done flags, TensorDict);
+* ``env_inner``  ``TrotEnv._step``: the env's own work (action processing, observations, reward, done
+                 flags, output TensorDict) without TorchRL's ``EnvBase.step`` wrapper;
+* ``env``        ``TrotEnv.step``, what users call (the wrapper adds key checks and the "next" nesting);
 * ``collector``  a torchrl ``Collector`` with a zero-action policy over ``TrotEnv`` (incl. partial resets).
 
 All robots stand on flat ground with zero action (the reference setting of shared/DESIGN.md).
@@ -44,15 +46,22 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
+REPEATS = 3
+"""Each rate is the best of this many timed runs (the machine's noise only ever slows a run down)."""
+
+
 def _rate(fn, n_worlds: int, steps: int, device: torch.device, warmup: int) -> float:
     for _ in range(warmup):
         fn()
-    _sync(device)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        fn()
-    _sync(device)
-    return n_worlds * steps / (time.perf_counter() - t0)
+    best = 0.0
+    for _ in range(REPEATS):
+        _sync(device)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            fn()
+        _sync(device)
+        best = max(best, n_worlds * steps / (time.perf_counter() - t0))
+    return best
 
 
 def _raw_graph(world):
@@ -92,17 +101,14 @@ def bench(num_worlds: int, device: str, steps: int) -> dict:
         holder["td"] = env.step(holder["td"])["next"].set("action", zero)
 
     out["env"] = _rate(env_step, num_worlds, steps, dev, warm)
+    # the same work without TorchRL's EnvBase.step wrapper, to attribute the env's overhead
+    out["env_inner"] = _rate(lambda: env._step(holder["td"]), num_worlds, steps, dev, warm)
     policy = TensorDictModule(lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device), ["policy"], ["action"])
     frames = num_worlds * max(steps // 4, 1)
     collector = Collector(env, policy, frames_per_batch=frames, total_frames=-1, env_device=dev, policy_device=dev)
     it = iter(collector)
     next(it)  # warm-up batch
-    _sync(dev)
-    t0 = time.perf_counter()
-    for _ in range(4):
-        next(it)
-    _sync(dev)
-    out["collector"] = 4 * frames / (time.perf_counter() - t0)
+    out["collector"] = _rate(lambda: next(it), frames, 1, dev, 0)
     collector.shutdown()
     return out
 
@@ -113,12 +119,12 @@ def table(rows: list[dict], device: str) -> str:
         f"device: {device} ({name}), torch {torch.__version__}, warp {wp.__version__}; "
         f"world-steps/s (one world-step = one 100 Hz control step = 2 physics steps of 5 ms)",
         "",
-        "| worlds | raw Newton | BatchedWorld.step | TrotEnv.step | Collector | world/raw | env/raw | collector/raw |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| worlds | raw Newton | BatchedWorld.step | TrotEnv._step | TrotEnv.step | Collector | world/raw | env/raw | collector/raw |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['worlds']} | {r['raw']:,.0f} | {r['world']:,.0f} | {r['env']:,.0f} | {r['collector']:,.0f} "
+            f"| {r['worlds']} | {r['raw']:,.0f} | {r['world']:,.0f} | {r['env_inner']:,.0f} | {r['env']:,.0f} | {r['collector']:,.0f} "
             f"| {r['world'] / r['raw']:.3f} | {r['env'] / r['raw']:.3f} | {r['collector'] / r['raw']:.3f} |"
         )
     return "\n".join(lines)

@@ -10,6 +10,12 @@ from conftest import DEVICE
 from wlocomotion.envs import TrotEnv
 
 
+def same(a, b):
+    """Bit-identical on CPU. MuJoCo-Warp's CUDA kernels accumulate contact terms with atomics, so two
+    GPU runs agree only to float rounding (its deterministic mode does not compile with Warp 1.19)."""
+    return torch.equal(a, b) if a.device.type == "cpu" else torch.allclose(a, b, atol=1e-3, rtol=1e-3)
+
+
 @pytest.fixture(scope="module")
 def env():
     return TrotEnv(4, device=DEVICE, seed=0)
@@ -68,13 +74,13 @@ def test_partial_reset_and_nan_action_leave_other_rows_alone():
         ta = a.step(ta.set("action", bad))["next"]
         tb = b.step(tb.set("action", act))["next"]
         assert torch.isfinite(ta["policy"]).all() and torch.isfinite(ta["privileged"]).all()
-        assert torch.equal(ta["policy"][1:], tb["policy"][1:])
+        assert same(ta["policy"][1:], tb["policy"][1:])
         if i == 5:
             assert ta["terminated"][0].item() and ta["reward"][0].item() == 0.0
             # the collector would now reset row 0 only
             before = ta["policy"][1:].clone()
             ta = a.reset(ta.set("_reset", ta["done"].clone()))
-            assert torch.equal(ta["policy"][1:], before)
+            assert torch.equal(ta["policy"][1:], before)  # the reset itself touches nothing else
             assert a.episode_step[0] == 0 and (a.episode_step[1:] == 6).all()
             tb = b.reset(tb.set("_reset", torch.tensor([[True], [False], [False], [False]], device=DEVICE)))
 
@@ -89,7 +95,7 @@ def test_seeded_envs_repeat():
         for _ in range(5):
             td = e.step(td.set("action", torch.randn(2, 12, generator=g).to(DEVICE)))["next"]
         outs.append(td["policy"])
-    assert torch.equal(outs[0], outs[1])
+    assert same(outs[0], outs[1])
 
 
 def test_timeout_truncates_and_fall_terminates():
@@ -134,4 +140,4 @@ def test_cuda_graph_step_equals_eager_step():
         ta = a.step_and_maybe_reset(ta.set("action", act))[1]
         tb = b.step_and_maybe_reset(tb.set("action", act.clone()))[1]
         for key in ("policy", "privileged"):
-            assert torch.equal(ta[key], tb[key]), (i, key)
+            assert same(ta[key], tb[key]), (i, key)

@@ -111,7 +111,10 @@ def test_seeded_runs_repeat_exactly(trot12):
         for _ in range(10):
             w.step(hold(w) + 0.1)
         runs.append((w.joint_pos.clone(), w.base_pos.clone()))
-    assert torch.equal(runs[0][0], runs[1][0]) and torch.equal(runs[0][1], runs[1][1])
+    if DEVICE == "cpu":
+        assert torch.equal(runs[0][0], runs[1][0]) and torch.equal(runs[0][1], runs[1][1])
+    else:  # CUDA contact accumulation uses atomics: equal to rounding only
+        assert torch.allclose(runs[0][0], runs[1][0], atol=1e-4) and torch.allclose(runs[0][1], runs[1][1], atol=1e-4)
 
 
 def test_nan_target_is_contained(flat):

@@ -1,0 +1,14 @@
+site_name: wlocomotion
+site_description: Quadruped locomotion learning on batched Newton + MuJoCo-Warp worlds, as TorchRL environments
+theme:
+  name: material
+nav:
+  - Home: index.md
+  - Tutorials:
+      - 1 · First environment: tutorials/01_first_env.md
+  - Robots: robots.md
+  - Performance: performance.md
+markdown_extensions:
+  - tables
+  - admonition
+  - pymdownx.superfences
