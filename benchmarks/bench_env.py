@@ -46,22 +46,8 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-REPEATS = 3
-"""Each rate is the best of this many timed runs (the machine's noise only ever slows a run down)."""
-
-
-def _rate(fn, n_worlds: int, steps: int, device: torch.device, warmup: int) -> float:
-    for _ in range(warmup):
-        fn()
-    best = 0.0
-    for _ in range(REPEATS):
-        _sync(device)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            fn()
-        _sync(device)
-        best = max(best, n_worlds * steps / (time.perf_counter() - t0))
-    return best
+REPEATS = 5
+"""Each rate is the best of this many interleaved timed runs (noise only ever slows a run down)."""
 
 
 def _raw_graph(world):
@@ -84,31 +70,43 @@ def _raw_graph(world):
     return cap.graph
 
 
-def bench(num_worlds: int, device: str, steps: int) -> dict:
+def bench(num_worlds: int, device: str, steps: int, repeats: int = REPEATS) -> dict:
     env = TrotEnv(num_worlds, device=device, seed=0, episode_length_s=1e6)
     world, dev = env.world, env.device
     targets = world.default_joint_pos.expand(num_worlds, -1).contiguous()
-    td = env.reset()
     zero = torch.zeros(num_worlds, 12, device=dev)
-    warm = max(5, steps // 10)
-    out = {"worlds": num_worlds}
+    holder = {"td": env.reset().set("action", zero)}
     graph = _raw_graph(world)
-    out["raw"] = _rate(lambda: wp.capture_launch(graph), num_worlds, steps, dev, warm)
-    out["world"] = _rate(lambda: world.step(targets), num_worlds, steps, dev, warm)
-    holder = {"td": td.set("action", zero)}
 
     def env_step():
         holder["td"] = env.step(holder["td"])["next"].set("action", zero)
 
-    out["env"] = _rate(env_step, num_worlds, steps, dev, warm)
-    # the same work without TorchRL's EnvBase.step wrapper, to attribute the env's overhead
-    out["env_inner"] = _rate(lambda: env._step(holder["td"]), num_worlds, steps, dev, warm)
     policy = TensorDictModule(lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device), ["policy"], ["action"])
     frames = num_worlds * max(steps // 4, 1)
-    collector = Collector(env, policy, frames_per_batch=frames, total_frames=-1, env_device=dev, policy_device=dev)
-    it = iter(collector)
-    next(it)  # warm-up batch
-    out["collector"] = _rate(lambda: next(it), frames, 1, dev, 0)
+    collector = Collector(
+        env, policy, frames_per_batch=frames, total_frames=-1, env_device=dev, policy_device=dev, trust_policy=True
+    )
+    batches = iter(collector)
+    layers = {
+        "raw": (lambda: wp.capture_launch(graph), steps, num_worlds),
+        "world": (lambda: world.step(targets), steps, num_worlds),
+        # the env's work without TorchRL's EnvBase.step wrapper, to attribute the env's overhead
+        "env_inner": (lambda: env._step(holder["td"]), steps, num_worlds),
+        "env": (env_step, steps, num_worlds),
+        "collector": (lambda: next(batches), 1, frames),
+    }
+    out = {"worlds": num_worlds, **{k: 0.0 for k in layers}}
+    for k, (fn, n, per) in layers.items():  # warm-up
+        for _ in range(max(1, n // 10)):
+            fn()
+    for _ in range(repeats):  # interleaved, so slow drifts of the machine hit every layer alike
+        for k, (fn, n, per) in layers.items():
+            _sync(dev)
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            _sync(dev)
+            out[k] = max(out[k], per * n / (time.perf_counter() - t0))
     collector.shutdown()
     return out
 
@@ -135,11 +133,12 @@ def main(argv=None) -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--num-worlds", type=int, nargs="+", default=[64, 256, 1024])
     p.add_argument("--steps", type=int, default=200, help="timed control steps per layer")
+    p.add_argument("--repeats", type=int, default=REPEATS, help="interleaved timed runs per layer (best is kept)")
     p.add_argument("--out", type=Path, default=None, help="also write the markdown table here")
     args = p.parse_args(argv)
     rows = []
     for n in args.num_worlds:
-        rows.append(bench(n, args.device, args.steps))
+        rows.append(bench(n, args.device, args.steps, args.repeats))
         print(f"{n} worlds: " + ", ".join(f"{k}={v:,.0f}" for k, v in rows[-1].items() if k != "worlds"), file=sys.stderr)
     text = table(rows, args.device)
     print(text)
