@@ -34,7 +34,6 @@ import warp as wp  # noqa: E402
 
 wp.config.quiet = True
 
-from tensordict import TensorDict  # noqa: E402
 from tensordict.nn import TensorDictModule  # noqa: E402
 from torchrl.collectors import Collector  # noqa: E402
 

@@ -1,6 +1,5 @@
 import numpy as np
 import pytest
-import torch
 
 from wlocomotion.robots import available_robots, load_robot, standing_equilibrium
 

@@ -1,7 +1,5 @@
 """Physics and plumbing of BatchedWorld, asserted with numbers (CPU backend, a few worlds)."""
 
-import math
-
 import pytest
 import torch
 
@@ -33,7 +31,7 @@ def test_free_fall_accelerates_at_g(flat):
     flat.reset(base_pos=pos)
     targets = flat.init_joint_pos.clone()
     flat.step(targets)
-    t0, v0 = 1, flat.base_lin_vel[:, 2].clone()
+    v0 = flat.base_lin_vel[:, 2].clone()
     steps = 30
     for _ in range(steps):
         flat.step(targets)

@@ -19,9 +19,6 @@ import torch
 
 __all__ = ["Terrain"]
 
-_KINDS = ("flat", "slope", "rough")
-
-
 @dataclass(frozen=True)
 class Terrain:
     """A terrain description; build one with :meth:`flat`, :meth:`slope` or :meth:`rough`.
@@ -148,8 +145,3 @@ def _as_tuple_or_float(value, name):
     except (TypeError, ValueError):
         raise ValueError(f"terrain {name} must be a number or a sequence of numbers, got {value!r}") from None
 
-
-def check_kind(kind: str) -> None:
-    """Raise ``ValueError`` for an unknown terrain kind name."""
-    if kind not in _KINDS:
-        raise ValueError(f"unknown terrain {kind!r}; expected one of {_KINDS}")

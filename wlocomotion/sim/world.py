@@ -28,14 +28,11 @@ import newton
 from newton.sensors import SensorContact
 
 from ..robots import RobotSpec
-from .kinematics import quat_mul, quat_rotate, quat_rotate_inv
+from .kinematics import quat_mul, quat_rotate
+from .sensors import CONTACT_FORCE_THRESHOLD, StateViews
 from .terrain import Terrain
 
-__all__ = ["BatchedWorld"]
-
-CONTACT_FORCE_THRESHOLD = 1.0
-"""A foot is in contact when its contact force magnitude exceeds this [N]."""
-
+__all__ = ["BatchedWorld", "CONTACT_FORCE_THRESHOLD"]
 
 @wp.kernel
 def _guard_kernel(
@@ -77,7 +74,7 @@ def _check_device(device) -> torch.device:
     return dev
 
 
-class BatchedWorld:
+class BatchedWorld(StateViews):
     """N replicated worlds of one robot on one terrain.
 
     Args:
@@ -433,68 +430,6 @@ class BatchedWorld:
     def terrain_height(self, xy: torch.Tensor) -> torch.Tensor:
         """Ground height [m] of each world under the points ``xy`` ``(N, 2)`` (world frame)."""
         return self.terrain.height_at(xy, self.slope_angle, self.slope_heading, heights=self._hfield)
-
-    # ------------------------------------------------------------------ state views
-    @property
-    def joint_pos(self) -> torch.Tensor:
-        """``(N, num_joints)`` joint angles [rad]."""
-        return self._joint_q[:, self._q_idx]
-
-    @property
-    def joint_vel(self) -> torch.Tensor:
-        """``(N, num_joints)`` joint velocities [rad/s]."""
-        return self._joint_qd[:, self._qd_idx]
-
-    @property
-    def base_pos(self) -> torch.Tensor:
-        """``(N, 3)`` base-link origin position [m], world frame."""
-        return self._body_q[:, self._base_body, 0:3]
-
-    @property
-    def base_quat(self) -> torch.Tensor:
-        """``(N, 4)`` base orientation (x, y, z, w), body to world."""
-        return self._body_q[:, self._base_body, 3:7]
-
-    @property
-    def base_lin_vel(self) -> torch.Tensor:
-        """``(N, 3)`` base-origin linear velocity [m/s], world frame."""
-        qd = self._body_qd[:, self._base_body]
-        lever = quat_rotate(self.base_quat, self._base_com)
-        return qd[:, 0:3] - torch.linalg.cross(qd[:, 3:6], lever)
-
-    @property
-    def base_ang_vel(self) -> torch.Tensor:
-        """``(N, 3)`` base angular velocity [rad/s], base frame."""
-        return quat_rotate_inv(self.base_quat, self._body_qd[:, self._base_body, 3:6])
-
-    @property
-    def projected_gravity(self) -> torch.Tensor:
-        """``(N, 3)`` unit gravity direction in the base frame."""
-        return quat_rotate_inv(self.base_quat, self._gravity_dir)
-
-    @property
-    def foot_pos(self) -> torch.Tensor:
-        """``(N, num_feet, 3)`` foot-sphere centres [m], world frame."""
-        bq = self._body_q[:, self._foot_body]
-        return bq[..., 0:3] + quat_rotate(bq[..., 3:7], self._foot_offset)
-
-    @property
-    def foot_vel(self) -> torch.Tensor:
-        """``(N, num_feet, 3)`` foot-sphere centre velocities [m/s], world frame."""
-        bq, bqd = self._body_q[:, self._foot_body], self._body_qd[:, self._foot_body]
-        lever = quat_rotate(bq[..., 3:7], self._foot_offset - self._foot_com)
-        return bqd[..., 0:3] + torch.linalg.cross(bqd[..., 3:6], lever)
-
-    @property
-    def foot_contact_force(self) -> torch.Tensor:
-        """``(N, num_feet, 3)`` ground contact force on each foot [N], world frame (last substep)."""
-        return self._foot_force
-
-    @property
-    def foot_contact(self) -> torch.Tensor:
-        """``(N, num_feet)`` bool: the foot's contact force magnitude exceeds :data:`CONTACT_FORCE_THRESHOLD`."""
-        return torch.linalg.vector_norm(self._foot_force, dim=-1) > CONTACT_FORCE_THRESHOLD
-
 
 def _quat_conj(q: torch.Tensor) -> torch.Tensor:
     return torch.cat([-q[..., 0:3], q[..., 3:4]], dim=-1)

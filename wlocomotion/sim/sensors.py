@@ -1,0 +1,92 @@
+"""What a :class:`~wlocomotion.sim.BatchedWorld` reports: its state as torch tensors, SI units.
+
+Every property is computed from zero-copy views of the Newton state (``body_q``/``body_qd`` with
+Newton's body-twist convention: linear velocity of the body's centre of mass in the world frame,
+then angular velocity in the world frame) with a few batched torch ops, no host synchronisation.
+
+Frames: world z up; quaternions (x, y, z, w) body-to-world; ``base_lin_vel`` is the world-frame
+velocity of the base-link origin, ``base_ang_vel`` the base angular velocity in the base frame (what
+a body-fixed gyro reads), ``projected_gravity`` the unit gravity direction in the base frame.
+Feet are the centres of the foot spheres.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .kinematics import quat_rotate, quat_rotate_inv
+
+__all__ = ["CONTACT_FORCE_THRESHOLD", "StateViews"]
+
+CONTACT_FORCE_THRESHOLD = 1.0
+"""A foot is in contact when its contact force magnitude exceeds this [N]."""
+
+
+class StateViews:
+    """Mixin of :class:`~wlocomotion.sim.BatchedWorld`: the documented ``(N, ...)`` state tensors.
+
+    Expects ``_joint_q``, ``_joint_qd``, ``_body_q``, ``_body_qd`` views, the index tensors
+    ``_q_idx``, ``_qd_idx``, ``_foot_body``, the base body index ``_base_body``, the local COM
+    offsets ``_base_com``/``_foot_com``, the foot offset ``_foot_offset``, ``_gravity_dir`` and the
+    sensor buffer ``_foot_force``.
+    """
+
+    @property
+    def joint_pos(self) -> torch.Tensor:
+        """``(N, num_joints)`` joint angles [rad]."""
+        return self._joint_q[:, self._q_idx]
+
+    @property
+    def joint_vel(self) -> torch.Tensor:
+        """``(N, num_joints)`` joint velocities [rad/s]."""
+        return self._joint_qd[:, self._qd_idx]
+
+    @property
+    def base_pos(self) -> torch.Tensor:
+        """``(N, 3)`` base-link origin position [m], world frame."""
+        return self._body_q[:, self._base_body, 0:3]
+
+    @property
+    def base_quat(self) -> torch.Tensor:
+        """``(N, 4)`` base orientation (x, y, z, w), body to world."""
+        return self._body_q[:, self._base_body, 3:7]
+
+    @property
+    def base_lin_vel(self) -> torch.Tensor:
+        """``(N, 3)`` base-origin linear velocity [m/s], world frame."""
+        qd = self._body_qd[:, self._base_body]
+        lever = quat_rotate(self.base_quat, self._base_com)
+        return qd[:, 0:3] - torch.linalg.cross(qd[:, 3:6], lever)
+
+    @property
+    def base_ang_vel(self) -> torch.Tensor:
+        """``(N, 3)`` base angular velocity [rad/s], base frame."""
+        return quat_rotate_inv(self.base_quat, self._body_qd[:, self._base_body, 3:6])
+
+    @property
+    def projected_gravity(self) -> torch.Tensor:
+        """``(N, 3)`` unit gravity direction in the base frame."""
+        return quat_rotate_inv(self.base_quat, self._gravity_dir)
+
+    @property
+    def foot_pos(self) -> torch.Tensor:
+        """``(N, num_feet, 3)`` foot-sphere centres [m], world frame."""
+        bq = self._body_q[:, self._foot_body]
+        return bq[..., 0:3] + quat_rotate(bq[..., 3:7], self._foot_offset)
+
+    @property
+    def foot_vel(self) -> torch.Tensor:
+        """``(N, num_feet, 3)`` foot-sphere centre velocities [m/s], world frame."""
+        bq, bqd = self._body_q[:, self._foot_body], self._body_qd[:, self._foot_body]
+        lever = quat_rotate(bq[..., 3:7], self._foot_offset - self._foot_com)
+        return bqd[..., 0:3] + torch.linalg.cross(bqd[..., 3:6], lever)
+
+    @property
+    def foot_contact_force(self) -> torch.Tensor:
+        """``(N, num_feet, 3)`` ground contact force on each foot [N], world frame (last substep)."""
+        return self._foot_force
+
+    @property
+    def foot_contact(self) -> torch.Tensor:
+        """``(N, num_feet)`` bool: the foot's contact force magnitude exceeds :data:`CONTACT_FORCE_THRESHOLD`."""
+        return torch.linalg.vector_norm(self._foot_force, dim=-1) > CONTACT_FORCE_THRESHOLD
