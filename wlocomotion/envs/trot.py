@@ -195,6 +195,19 @@ class TrotEnv(LocomotionEnv):
             - 0.01 * ((action - self.last_action) ** 2).sum(-1)
         )
 
+    def batch_metrics(self, batch) -> dict[str, float]:
+        """Training metrics of a collected ``(N, T)`` batch: mean planar velocity-tracking error [m/s]
+        (base-frame velocity vs the heading-frame command; equal up to the small roll/pitch) and
+        mean yaw-rate error [rad/s]."""
+        nxt = batch["next"]
+        cmd = nxt["policy"][..., 6:9]
+        v = nxt["privileged"][..., 13:15]
+        wz = nxt["policy"][..., 2]
+        return {
+            "lin_vel_error": float(torch.linalg.vector_norm(v - cmd[..., 0:2], dim=-1).mean()),
+            "yaw_rate_error": float((wz - cmd[..., 2]).abs().mean()),
+        }
+
     def _fallen(self) -> torch.Tensor:
         tilted = -self.world.projected_gravity[:, 2] < self._cos_tilt
         return (self._base_height() < self.cfg.fall_height) | tilted

@@ -1,0 +1,77 @@
+"""Train a privileged PPO teacher on TrotEnv (Table 3 hyper-parameters).
+
+Usage::
+
+    python recipes/ppo_teacher.py                                  # CPU default: 64 envs, ~5 min on 2 cores
+    python recipes/ppo_teacher.py --device cuda                    # paper scale: 4096 envs x 24 steps
+    python recipes/ppo_teacher.py --iterations 50 --run-dir runs/t --resume   # continue a run
+
+Every PPO field is a flag too (``--entropy-coeff 0.005``, ``--actor-hidden 256 128``).
+Writes to ``--run-dir``: ``config.json``, ``ppo/scalars/*.csv`` (torchrl CSVLogger),
+``learning_curves.png``, ``checkpoint.pt`` and the exported ``policy.pt`` + ``deploy.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def main(argv=None) -> Path:
+    from wlocomotion.training import PPOConfig
+    from wlocomotion.training.config import add_dataclass_args, dataclass_from_args
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--num-envs", type=int, default=None, help="default: 4096 on CUDA, 64 on CPU")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--run-dir", type=Path, default=Path("runs/ppo_teacher"))
+    p.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
+    p.add_argument("--vx-range", type=float, nargs=2, default=(-1.0, 2.0), help="forward command range [m/s]")
+    p.add_argument("--vy-range", type=float, nargs=2, default=(-0.5, 0.5))
+    p.add_argument("--wz-range", type=float, nargs=2, default=(-1.0, 1.0))
+    add_dataclass_args(p, PPOConfig)
+    args = p.parse_args(argv)
+    cuda = args.device.startswith("cuda")
+    base = {} if cuda else {"iterations": 200, "actor_hidden": (256, 128, 64), "critic_hidden": (256, 128, 64)}
+    if cuda:
+        base["iterations"] = 1500
+    cfg = dataclass_from_args(PPOConfig, args, **base)
+    num_envs = args.num_envs or (4096 if cuda else 64)
+
+    import warp as wp
+
+    wp.config.quiet = True
+    from wlocomotion.envs import TrotEnv
+    from wlocomotion.export import export_policy
+    from wlocomotion.training import PPOTrainer
+    from wlocomotion.training.logging import plot_history
+
+    env = TrotEnv(num_envs, device=args.device, seed=cfg.seed,
+                  command_ranges={"vx": tuple(args.vx_range), "vy": tuple(args.vy_range), "wz": tuple(args.wz_range)})
+    trainer = PPOTrainer(env, cfg, args.run_dir)
+    ckpt = args.run_dir / "checkpoint.pt"
+    if args.resume:
+        if not ckpt.is_file():
+            raise SystemExit(f"--resume: no checkpoint at {ckpt}")
+        trainer.load(ckpt)
+        print(f"resumed from {ckpt} at iteration {trainer.iteration}")
+    history = trainer.train()
+    plot_history(history, args.run_dir / "learning_curves.png")
+    head = trainer.actor.module[0].module
+    observation = {k: env.observation_spec[k].shape[-1] for k in cfg.actor_keys}
+    export_policy(head, args.run_dir, robot=env.robot, observation=observation, action_scale=env.cfg.action_scale,
+                  action_clip=env.action_clip, control_rate_hz=1.0 / env.world.control_dt, source_checkpoint=ckpt)
+    last = history[-1] if history else {}
+    print(f"done: {trainer.iteration} iterations, {trainer.env_steps:,} env steps, "
+          f"reward {last.get('reward', float('nan')):.3f}, tracking error {last.get('lin_vel_error', float('nan')):.3f} m/s")
+    print(f"wrote {args.run_dir}/policy.pt, deploy.json, learning_curves.png, checkpoint.pt")
+    return args.run_dir
+
+
+if __name__ == "__main__":
+    main()

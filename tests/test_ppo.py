@@ -1,0 +1,63 @@
+"""PPO teacher: a tiny CPU run learns, resume continues, the exported policy equals the eager actor."""
+
+import json
+
+import pytest
+import torch
+
+from wlocomotion.envs import TrotEnv
+from wlocomotion.export import export_policy, load_deployment
+from wlocomotion.training import PPOConfig, PPOTrainer
+
+SMALL = dict(actor_hidden=(64, 64), critic_hidden=(64, 64), save_interval=1000)
+
+
+@pytest.fixture(scope="module")
+def forward_env():
+    return TrotEnv(32, seed=0, command_ranges={"vx": (0.0, 1.0), "vy": (0.0, 0.0), "wz": (0.0, 0.0)})
+
+
+def test_tiny_ppo_run_raises_the_return(forward_env, tmp_path):
+    trainer = PPOTrainer(forward_env, PPOConfig(iterations=30, **SMALL), tmp_path)
+    history = trainer.train()
+    reward = torch.tensor([h["reward"] for h in history])
+    first, last = reward[:5].mean(), reward[-5:].mean()
+    assert last > 1.2 * first, (first, last)
+    assert (tmp_path / "ppo" / "scalars" / "reward.csv").is_file()
+    assert json.loads((tmp_path / "config.json").read_text())["clip_epsilon"] == 0.2
+
+
+def test_resume_continues_from_the_checkpoint(forward_env, tmp_path):
+    a = PPOTrainer(forward_env, PPOConfig(iterations=2, **SMALL), tmp_path)
+    a.train()
+    saved = {k: v.clone() for k, v in a.actor.state_dict().items()}
+    b = PPOTrainer(forward_env, PPOConfig(iterations=4, **SMALL), tmp_path)
+    b.load(tmp_path / "checkpoint.pt")
+    assert b.iteration == 2 and b.env_steps == a.env_steps and b.lr == a.lr
+    for k, v in b.actor.state_dict().items():
+        assert torch.equal(v, saved[k]), k
+    history = b.train()
+    assert [h["iteration"] for h in history] == [1, 2, 3, 4]
+
+
+def test_exported_policy_equals_eager_actor(forward_env, tmp_path):
+    trainer = PPOTrainer(forward_env, PPOConfig(iterations=1, **SMALL), tmp_path)
+    trainer.train()
+    head = trainer.actor.module[0].module
+    obs = {"policy": 45, "privileged": 22}
+    export_policy(head, tmp_path / "export", robot=forward_env.robot, observation=obs, action_scale=0.25,
+                  action_clip=4.0, control_rate_hz=100.0, source_checkpoint=tmp_path / "checkpoint.pt")
+    policy, meta = load_deployment(tmp_path / "export")
+    assert meta["joint_names"] == list(forward_env.robot.joint_names) and meta["kp"] == 20.0
+    assert [o["key"] for o in meta["observation"]] == ["policy", "privileged"]
+    td = forward_env.reset()
+    for _ in range(100):
+        x = torch.cat([td["policy"], td["privileged"]], dim=-1)
+        with torch.no_grad():
+            eager, _ = head(td["policy"], td["privileged"])
+        assert torch.allclose(policy(x), eager, atol=1e-5)
+        td = forward_env.step(td.set("action", eager))["next"]
+    # a corrupted bundle is refused
+    (tmp_path / "export" / "policy.pt").write_bytes(b"not a policy")
+    with pytest.raises(ValueError, match="sha256"):
+        load_deployment(tmp_path / "export")

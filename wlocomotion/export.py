@@ -1,0 +1,107 @@
+"""Export a trained policy as TorchScript plus the ``deploy.json`` contract that travels with it.
+
+``policy.pt`` maps one ``(B, obs_dim)`` tensor — the observation groups concatenated in
+``deploy.json``'s order — to the deterministic ``(B, action_dim)`` action (the Gaussian mean). ``deploy.json`` carries what a runtime needs to use it without the simulator:
+robot, joint order, default pose, PD gains, action scale and clip, the observation layout with each
+key's size, control rate, and the SHA-256 of the policy file. :func:`load_deployment` checks the pair
+and refuses a mismatched or corrupted bundle.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import torch
+from torch import nn
+
+__all__ = ["export_policy", "load_deployment", "DEPLOY_FORMAT"]
+
+DEPLOY_FORMAT = 1
+"""Version of the ``deploy.json`` schema."""
+
+
+class _DeterministicPolicy(nn.Module):
+    """``GaussianHead`` without the noise: observations → action mean."""
+
+    def __init__(self, head: nn.Module):
+        super().__init__()
+        self.norm, self.mlp = head.norm, head.mlp
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.mlp(self.norm(obs))
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def export_policy(head: nn.Module, out_dir: Path, *, robot, observation: dict[str, int], action_scale: float,
+                  action_clip: float, control_rate_hz: float, source_checkpoint: Path | None = None) -> Path:
+    """Write ``out_dir/policy.pt`` (TorchScript) and ``out_dir/deploy.json``.
+
+    Args:
+        head: The actor's ``GaussianHead`` (normaliser + MLP).
+        out_dir: Target folder (created).
+        robot: The :class:`~wlocomotion.robots.RobotSpec`.
+        observation: ``{key: size}`` of the groups the policy reads, in input order.
+        action_scale: Joint-target offset per unit action [rad].
+        action_clip: Actions are clipped to ±this before scaling.
+        control_rate_hz: Policy rate [Hz].
+        source_checkpoint: Checkpoint the policy came from (its hash is recorded).
+
+    Returns:
+        The folder.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    module = _DeterministicPolicy(head).to("cpu").eval()
+    size = sum(int(v) for v in observation.values())
+    # A feed-forward network has no data-dependent control flow, so tracing is exact.
+    traced = torch.jit.trace(module, torch.zeros(1, size), check_trace=True)
+    traced.save(str(out_dir / "policy.pt"))
+    layout, start = [], 0
+    for key, size in observation.items():
+        layout.append({"key": key, "start": start, "size": int(size)})
+        start += int(size)
+    meta = {
+        "format": DEPLOY_FORMAT,
+        "robot": robot.name,
+        "joint_names": list(robot.joint_names),
+        "default_joint_pos": list(robot.default_joint_pos),
+        "kp": robot.kp,
+        "kd": robot.kd,
+        "action_scale": action_scale,
+        "action_clip": action_clip,
+        "action_dim": robot.num_joints,
+        "observation": layout,
+        "control_rate_hz": control_rate_hz,
+        "policy_sha256": _sha256(out_dir / "policy.pt"),
+        "source_checkpoint_sha256": _sha256(Path(source_checkpoint)) if source_checkpoint else None,
+        "versions": {"torch": torch.__version__},
+    }
+    (out_dir / "deploy.json").write_text(json.dumps(meta, indent=2))
+    return out_dir
+
+
+def load_deployment(path: Path):
+    """Load ``(policy, meta)`` from an export folder, refusing a mismatched or corrupted bundle.
+
+    Raises:
+        ValueError: Missing files, an unknown format, a policy whose hash differs from deploy.json,
+            or a layout that disagrees with the joint list.
+    """
+    path = Path(path)
+    policy_file, meta_file = path / "policy.pt", path / "deploy.json"
+    for f in (policy_file, meta_file):
+        if not f.is_file():
+            raise ValueError(f"deployment {path}: missing {f.name}")
+    meta = json.loads(meta_file.read_text())
+    if meta.get("format") != DEPLOY_FORMAT:
+        raise ValueError(f"deployment {path}: deploy.json format {meta.get('format')!r}, expected {DEPLOY_FORMAT}")
+    if _sha256(policy_file) != meta["policy_sha256"]:
+        raise ValueError(f"deployment {path}: policy.pt does not match the sha256 in deploy.json (corrupted or swapped)")
+    if len(meta["joint_names"]) != meta["action_dim"] or len(meta["default_joint_pos"]) != meta["action_dim"]:
+        raise ValueError(f"deployment {path}: joint list and action_dim disagree")
+    return torch.jit.load(str(policy_file), map_location="cpu"), meta

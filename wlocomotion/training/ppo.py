@@ -1,0 +1,212 @@
+"""PPO for batched locomotion envs, on TorchRL's ``Collector``, ``GAE`` and ``ClipPPOLoss``.
+
+Defaults are the paper's Table 3 (000_a0322c4443d2a7dd.txt): a batch of num_envs × 24 steps,
+mini-batches of num_envs × 6 (4 per epoch), 5 epochs, clip 0.2, entropy 0.01, γ 0.99, λ 0.95 and a
+KL-adaptive learning rate targeting KL 0.01 (rsl_rl's rule: divide the rate by 1.5 when the
+mini-batch KL exceeds 2× the target, multiply by 1.5 below half of it, within [1e-5, 1e-2]).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from torchrl.collectors import Collector
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+from torchrl.record.loggers import CSVLogger
+
+from ..modules import make_actor_critic, update_normalizers
+
+__all__ = ["PPOConfig", "PPOTrainer"]
+
+
+@dataclass
+class PPOConfig:
+    """PPO hyper-parameters (Table 3 defaults) and run options."""
+
+    iterations: int = 100
+    """PPO iterations (collect one batch, then update)."""
+    steps_per_env: int = 24
+    """Env steps per iteration per env: batch = num_envs × steps_per_env (Table 3: 4096 × 24)."""
+    num_minibatches: int = 4
+    """Mini-batches per epoch (Table 3: mini-batch 4096 × 6 = batch / 4)."""
+    epochs: int = 5
+    """Passes over each batch (Table 3: 5)."""
+    clip_epsilon: float = 0.2
+    """PPO ratio clip (Table 3)."""
+    entropy_coeff: float = 0.01
+    """Entropy bonus weight (Table 3)."""
+    gamma: float = 0.99
+    """Discount factor (Table 3)."""
+    lmbda: float = 0.95
+    """GAE λ (Table 3)."""
+    desired_kl: float = 0.01
+    """Target KL of the adaptive learning rate (Table 3)."""
+    learning_rate: float = 1e-3
+    """Initial learning rate."""
+    max_grad_norm: float = 1.0
+    """Gradient-norm clip."""
+    critic_coeff: float = 1.0
+    """Value-loss weight."""
+    init_std: float = 1.0
+    """Initial action standard deviation."""
+    actor_hidden: tuple[int, ...] = (512, 256, 128)
+    """Actor MLP hidden sizes."""
+    critic_hidden: tuple[int, ...] = (512, 256, 128)
+    """Critic MLP hidden sizes."""
+    actor_keys: tuple[str, ...] = ("policy", "privileged")
+    """Observation groups of the actor (the teacher sees privileged information)."""
+    critic_keys: tuple[str, ...] = ("policy", "privileged")
+    """Observation groups of the critic."""
+    save_interval: int = 50
+    """Write a checkpoint every this many iterations (and at the end)."""
+    seed: int = 0
+    """Seed of torch and of the env."""
+    extra: dict = field(default_factory=dict)
+    """Free-form notes stored with the config."""
+
+
+class PPOTrainer:
+    """Train a Gaussian MLP policy on a batched TorchRL env with PPO.
+
+    Args:
+        env: A batched env (``batch_size=[num_envs]``) with flat observation groups named in
+            ``config.actor_keys``/``critic_keys``.
+        config: Hyper-parameters.
+        run_dir: Where the config, metrics CSV, plots and checkpoints go.
+    """
+
+    def __init__(self, env, config: PPOConfig, run_dir: Path):
+        self.env, self.cfg, self.run_dir = env, config, Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(config.seed)
+        sizes = {k: env.observation_spec[k].shape[-1] for k in env.observation_spec.keys()}
+        self.actor, self.critic = make_actor_critic(
+            sizes, env.action_spec.shape[-1], actor_keys=config.actor_keys, critic_keys=config.critic_keys,
+            actor_hidden=config.actor_hidden, critic_hidden=config.critic_hidden, init_std=config.init_std,
+            action_spec=env.action_spec,
+        )
+        self.actor.to(env.device)
+        self.critic.to(env.device)
+        self.loss = ClipPPOLoss(
+            self.actor, self.critic, clip_epsilon=config.clip_epsilon, entropy_coeff=config.entropy_coeff,
+            critic_coeff=config.critic_coeff, loss_critic_type="l2", normalize_advantage=True,
+        )
+        self.gae = GAE(gamma=config.gamma, lmbda=config.lmbda, value_network=self.critic, average_gae=False)
+        self.optim = torch.optim.Adam(self.loss.parameters(), lr=config.learning_rate)
+        self.lr = config.learning_rate
+        self.iteration = 0
+        self.env_steps = 0
+        self.logger = CSVLogger(exp_name="ppo", log_dir=str(self.run_dir))
+        self.history: list[dict] = []
+        (self.run_dir / "config.json").write_text(json.dumps(asdict(config), indent=2, default=str))
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(), "optim": self.optim.state_dict(),
+            "lr": self.lr, "iteration": self.iteration, "env_steps": self.env_steps, "history": self.history,
+            "config": asdict(self.cfg),
+        }
+
+    def save(self, path: Path | None = None) -> Path:
+        """Write a checkpoint (default ``run_dir/checkpoint.pt``) and return its path."""
+        path = Path(path or self.run_dir / "checkpoint.pt")
+        torch.save(self.state_dict(), path)
+        return path
+
+    def load(self, path: Path) -> None:
+        """Resume from a checkpoint written by :meth:`save`."""
+        ckpt = torch.load(path, map_location=self.env.device, weights_only=False)
+        self.actor.load_state_dict(ckpt["actor"])
+        self.critic.load_state_dict(ckpt["critic"])
+        self.optim.load_state_dict(ckpt["optim"])
+        self.lr, self.iteration, self.env_steps = ckpt["lr"], ckpt["iteration"], ckpt["env_steps"]
+        self.history = ckpt["history"]
+
+    # ------------------------------------------------------------------ training
+    def _update(self, batch) -> dict:
+        cfg = self.cfg
+        with torch.no_grad():
+            self.gae(batch)
+        flat = batch.reshape(-1)
+        n = flat.shape[0]
+        mb = n // cfg.num_minibatches
+        sums: dict[str, float] = {}
+        count = 0
+        for _ in range(cfg.epochs):
+            perm = torch.randperm(n, device=flat.device)
+            for i in range(cfg.num_minibatches):
+                out = self.loss(flat[perm[i * mb : (i + 1) * mb]])
+                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                self.optim.zero_grad(set_to_none=True)
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
+                self.optim.step()
+                kl = float(out["kl_approx"].abs())
+                if kl > 2.0 * cfg.desired_kl:
+                    self.lr = max(1e-5, self.lr / 1.5)
+                elif kl < 0.5 * cfg.desired_kl:
+                    self.lr = min(1e-2, self.lr * 1.5)
+                for g in self.optim.param_groups:
+                    g["lr"] = self.lr
+                for k in ("loss_objective", "loss_critic", "loss_entropy", "kl_approx", "clip_fraction", "entropy"):
+                    if k in out.keys():
+                        sums[k] = sums.get(k, 0.0) + float(out[k].detach())
+                count += 1
+        # Fold this batch into the observation statistics only now, so that the update above saw the
+        # same normalisation as the policy that collected the batch (ratio 1 at the first step).
+        update_normalizers(self.actor, self.critic, batch)
+        return {k: v / count for k, v in sums.items()}
+
+    def train(self, iterations: int | None = None) -> list[dict]:
+        """Run PPO up to ``iterations`` (default ``config.iterations``) total; returns the metric history.
+
+        Ctrl-C stops cleanly after writing a checkpoint.
+        """
+        cfg, env = self.cfg, self.env
+        target = iterations or cfg.iterations
+        frames = env.num_envs * cfg.steps_per_env
+        collector = Collector(env, self.actor, frames_per_batch=frames, total_frames=-1, trust_policy=True)
+        bar = tqdm(total=target, initial=self.iteration, desc="PPO", unit="it")
+        t_start = t_prev = time.perf_counter()
+        wall0 = self.history[-1]["wall_s"] if self.history else 0.0
+        try:
+            for batch in collector:
+                if self.iteration >= target:
+                    break
+                metrics = self._update(batch)
+                self.iteration += 1
+                self.env_steps += frames
+                metrics.update(env.batch_metrics(batch) if hasattr(env, "batch_metrics") else {})
+                metrics["reward"] = float(batch["next", "reward"].mean())
+                metrics["done_fraction"] = float(batch["next", "done"].float().mean())
+                metrics["learning_rate"] = self.lr
+                metrics["action_std"] = float(self.actor.module[0].module.log_std.detach().exp().mean())
+                metrics["env_steps"] = self.env_steps
+                now = time.perf_counter()
+                metrics["wall_s"] = wall0 + now - t_start
+                metrics["steps_per_s"] = frames / max(now - t_prev, 1e-9)  # collection + update
+                t_prev = now
+                self.history.append({"iteration": self.iteration, **metrics})
+                for k, v in metrics.items():
+                    self.logger.log_scalar(k, v, step=self.iteration)
+                bar.update(1)
+                bar.set_postfix(reward=f"{metrics['reward']:.3f}", err=f"{metrics.get('lin_vel_error', math.nan):.2f}",
+                                sps=f"{metrics['steps_per_s']:,.0f}")
+                if self.iteration % cfg.save_interval == 0:
+                    self.save()
+        except KeyboardInterrupt:
+            print(f"interrupted at iteration {self.iteration}; checkpoint saved to {self.save()}")
+        finally:
+            bar.close()
+            collector.shutdown()
+        self.save()
+        return self.history
