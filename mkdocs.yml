@@ -6,6 +6,7 @@ nav:
   - Home: index.md
   - Tutorials:
       - 1 · First environment: tutorials/01_first_env.md
+      - 2 · Train a PPO teacher: tutorials/02_train_teacher.md
   - Robots: robots.md
   - Performance: performance.md
 markdown_extensions:

@@ -1,4 +1,4 @@
-"""Train a privileged PPO teacher on TrotEnv (Table 3 hyper-parameters).
+"""Train a privileged PPO teacher on GaitTrotEnv, the paper's execution layer (Table 3 hyper-parameters).
 
 Usage::
 
@@ -34,6 +34,7 @@ def main(argv=None) -> Path:
     p.add_argument("--vx-range", type=float, nargs=2, default=(-1.0, 2.0), help="forward command range [m/s]")
     p.add_argument("--vy-range", type=float, nargs=2, default=(-0.5, 0.5))
     p.add_argument("--wz-range", type=float, nargs=2, default=(-1.0, 1.0))
+    p.add_argument("--obs-noise", type=float, default=1.0, help="scale of the policy observation noise")
     add_dataclass_args(p, PPOConfig)
     args = p.parse_args(argv)
     cuda = args.device.startswith("cuda")
@@ -46,13 +47,16 @@ def main(argv=None) -> Path:
     import warp as wp
 
     wp.config.quiet = True
-    from wlocomotion.envs import TrotEnv
+    from wlocomotion.envs import GaitTrotEnv, GaitTrotEnvConfig
+    from wlocomotion.envs.gait_trot import default_commands
     from wlocomotion.export import export_policy
     from wlocomotion.training import PPOTrainer
     from wlocomotion.training.logging import plot_history
 
-    env = TrotEnv(num_envs, device=args.device, seed=cfg.seed,
-                  command_ranges={"vx": tuple(args.vx_range), "vy": tuple(args.vy_range), "wz": tuple(args.wz_range)})
+    commands = default_commands()
+    commands.ranges.update(vx=tuple(args.vx_range), vy=tuple(args.vy_range), wz=tuple(args.wz_range))
+    env = GaitTrotEnv(num_envs, device=args.device, seed=cfg.seed,
+                      config=GaitTrotEnvConfig(commands=commands, obs_noise=args.obs_noise))
     trainer = PPOTrainer(env, cfg, args.run_dir)
     ckpt = args.run_dir / "checkpoint.pt"
     if args.resume:

@@ -1,6 +1,7 @@
 """TorchRL environments over :class:`~wlocomotion.sim.BatchedWorld`."""
 
+from .gait_trot import GaitTrotEnv, GaitTrotEnvConfig
 from .locomotion import LocomotionEnv
 from .trot import TrotEnv, TrotEnvConfig
 
-__all__ = ["LocomotionEnv", "TrotEnv", "TrotEnvConfig"]
+__all__ = ["GaitTrotEnv", "GaitTrotEnvConfig", "LocomotionEnv", "TrotEnv", "TrotEnvConfig"]

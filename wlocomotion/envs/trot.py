@@ -80,6 +80,15 @@ class TrotEnvConfig:
 
 
 class TrotEnv(LocomotionEnv):
+    observation_sizes = {"policy": 45, "privileged": 22}
+    """Flat observation groups and their sizes (subclasses with other layouts override this)."""
+    config_class = TrotEnvConfig
+    """Config dataclass used when no ``config`` is given."""
+    command_slice = slice(6, 9)
+    """Where (v_x, v_y, ω_z) of the command sit in ``"policy"``."""
+    gyro_slice = slice(0, 3)
+    """Where the base angular velocity sits in ``"policy"``."""
+
     """Batched velocity-tracking env of the 12-DoF trot robot.
 
     Args:
@@ -104,7 +113,7 @@ class TrotEnv(LocomotionEnv):
         use_cuda_graph: bool = True,
         **overrides,
     ):
-        cfg = config or TrotEnvConfig()
+        cfg = config or self.config_class()
         for k, v in overrides.items():
             if not hasattr(cfg, k):
                 raise ValueError(f"unknown TrotEnv option {k!r}")
@@ -121,18 +130,23 @@ class TrotEnv(LocomotionEnv):
             max_episode_steps=max(1, round(cfg.episode_length_s / world.control_dt)),
             action_dim=robot.num_joints,
             action_clip=cfg.action_clip,
-            observation_sizes={"policy": 45, "privileged": 22},
+            observation_sizes=self.observation_sizes,
             use_cuda_graph=use_cuda_graph,
         )
         self.robot = robot
         dev = self.device
-        self._cmd_low = torch.tensor([cfg.command_ranges[k][0] for k in ("vx", "vy", "wz")], device=dev)
-        self._cmd_high = torch.tensor([cfg.command_ranges[k][1] for k in ("vx", "vy", "wz")], device=dev)
-        self.commands = torch.zeros(num_envs, 3, device=dev)
-        """``(N, 3)`` velocity command (v_x, v_y [m/s], ω_z [rad/s]) in the heading frame."""
         self._cos_tilt = math.cos(math.radians(cfg.fall_tilt_deg))
         self._cmd_generator = torch.Generator(device=dev).manual_seed(seed + 1)
         world.set_friction(torch.full((num_envs,), float(cfg.friction), device=dev))
+        self._init_task()
+
+    def _init_task(self) -> None:
+        """Allocate the task state (commands, ...) — every tensor the step reads is updated in place."""
+        dev, cfg = self.device, self.cfg
+        self._cmd_low = torch.tensor([cfg.command_ranges[k][0] for k in ("vx", "vy", "wz")], device=dev)
+        self._cmd_high = torch.tensor([cfg.command_ranges[k][1] for k in ("vx", "vy", "wz")], device=dev)
+        self.commands = torch.zeros(self.num_envs, 3, device=dev)
+        """``(N, 3)`` velocity command (v_x, v_y [m/s], ω_z [rad/s]) in the heading frame."""
 
     # ------------------------------------------------------------------ hooks
     def _apply_action(self, action: torch.Tensor) -> None:
@@ -167,9 +181,12 @@ class TrotEnv(LocomotionEnv):
             [w.base_ang_vel, w.projected_gravity, self.commands, w.joint_pos - w.default_joint_pos, w.joint_vel, self.last_action],
             dim=-1,
         )
-        contact = w.foot_contact
-        slip = torch.linalg.vector_norm(w.foot_vel[..., 0:2], dim=-1) * contact
-        privileged = torch.cat(
+        return {"policy": policy, "privileged": self._privileged()}
+
+    def _privileged(self) -> torch.Tensor:
+        w = self.world
+        slip = torch.linalg.vector_norm(w.foot_vel[..., 0:2], dim=-1) * w.foot_contact
+        return torch.cat(
             [
                 w.friction[:, None],
                 w.foot_contact_force.reshape(self.num_envs, -1),
@@ -180,7 +197,6 @@ class TrotEnv(LocomotionEnv):
             ],
             dim=-1,
         )
-        return {"policy": policy, "privileged": privileged}
 
     def _reward(self, action: torch.Tensor) -> torch.Tensor:
         v = self._heading_velocity()
@@ -200,9 +216,9 @@ class TrotEnv(LocomotionEnv):
         (base-frame velocity vs the heading-frame command; equal up to the small roll/pitch) and
         mean yaw-rate error [rad/s]."""
         nxt = batch["next"]
-        cmd = nxt["policy"][..., 6:9]
+        cmd = nxt["policy"][..., self.command_slice]
         v = nxt["privileged"][..., 13:15]
-        wz = nxt["policy"][..., 2]
+        wz = nxt["policy"][..., self.gyro_slice][..., 2]
         return {
             "lin_vel_error": float(torch.linalg.vector_norm(v - cmd[..., 0:2], dim=-1).mean()),
             "yaw_rate_error": float((wz - cmd[..., 2]).abs().mean()),

@@ -3,7 +3,8 @@
 Defaults are the paper's Table 3 (000_a0322c4443d2a7dd.txt): a batch of num_envs × 24 steps,
 mini-batches of num_envs × 6 (4 per epoch), 5 epochs, clip 0.2, entropy 0.01, γ 0.99, λ 0.95 and a
 KL-adaptive learning rate targeting KL 0.01 (rsl_rl's rule: divide the rate by 1.5 when the
-mini-batch KL exceeds 2× the target, multiply by 1.5 below half of it, within [1e-5, 1e-2]).
+mini-batch KL between the collecting and the current Gaussian policy exceeds 2× the target,
+multiply by 1.5 below half of it, within [1e-5, 1e-2]).
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ class PPOTrainer:
             self.actor, self.critic, clip_epsilon=config.clip_epsilon, entropy_coeff=config.entropy_coeff,
             critic_coeff=config.critic_coeff, loss_critic_type="l2", normalize_advantage=True,
         )
+        self._actor_in_keys = list(self.actor.module[0].in_keys)
         self.gae = GAE(gamma=config.gamma, lmbda=config.lmbda, value_network=self.critic, average_gae=False)
         self.optim = torch.optim.Adam(self.loss.parameters(), lr=config.learning_rate)
         self.lr = config.learning_rate
@@ -144,20 +146,28 @@ class PPOTrainer:
         for _ in range(cfg.epochs):
             perm = torch.randperm(n, device=flat.device)
             for i in range(cfg.num_minibatches):
-                out = self.loss(flat[perm[i * mb : (i + 1) * mb]])
+                sample = flat[perm[i * mb : (i + 1) * mb]]
+                out = self.loss(sample)
+                # rsl_rl's rule on the analytic KL between the collecting policy (loc/scale stored
+                # in the batch) and the current one; the loss's sample-based kl_approx is too noisy.
+                with torch.no_grad():
+                    dist = self.actor.get_dist(sample.select(*self._actor_in_keys).clone())
+                    old = torch.distributions.Normal(sample["loc"], sample["scale"])
+                    new = torch.distributions.Normal(dist.base_dist.loc, dist.base_dist.scale)
+                    kl = float(torch.distributions.kl_divergence(old, new).sum(-1).mean())
+                out.set("kl", torch.tensor(kl))
                 total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
                 self.optim.zero_grad(set_to_none=True)
                 total.backward()
                 torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
                 self.optim.step()
-                kl = float(out["kl_approx"].abs())
                 if kl > 2.0 * cfg.desired_kl:
                     self.lr = max(1e-5, self.lr / 1.5)
                 elif kl < 0.5 * cfg.desired_kl:
                     self.lr = min(1e-2, self.lr * 1.5)
                 for g in self.optim.param_groups:
                     g["lr"] = self.lr
-                for k in ("loss_objective", "loss_critic", "loss_entropy", "kl_approx", "clip_fraction", "entropy"):
+                for k in ("loss_objective", "loss_critic", "loss_entropy", "kl", "kl_approx", "clip_fraction", "entropy"):
                     if k in out.keys():
                         sums[k] = sums.get(k, 0.0) + float(out[k].detach())
                 count += 1

@@ -1,0 +1,84 @@
+"""GaitTrotEnv: the paper's 37-dim state, gait clock, r_task*exp(r_aux) reward and touchdown penalty."""
+
+import math
+
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from conftest import DEVICE
+from wlocomotion.envs import GaitTrotEnv
+from wlocomotion.rewards import compose
+
+
+@pytest.fixture(scope="module")
+def env():
+    return GaitTrotEnv(4, device=DEVICE, seed=0)
+
+
+def test_specs_and_state_layout(env):
+    check_env_specs(env)
+    td = env.reset()
+    p = td["policy"]
+    assert p.shape == (4, 57)
+    w = env.world
+    assert torch.allclose(p[:, 0:12], w.joint_pos - w.default_joint_pos)
+    assert torch.allclose(p[:, 24:27], w.base_ang_vel) and torch.allclose(p[:, 27:30], w.projected_gravity)
+    assert torch.allclose(p[:, 30:33], env.commands[:, 0:3])
+    assert torch.allclose(p[:, 33:36], env.commands[:, 3:6])  # f, h_com, h_foot
+    assert torch.all(p[:, 36] == 0)  # gait phase right after reset
+    # clock: sin/cos of the trot leg phases (LF, RF, LH, RH) = (0, .5, .5, 0) at t = 0
+    assert torch.allclose(p[0, 37:41], torch.zeros(4, device=DEVICE), atol=1e-6)
+    assert torch.allclose(p[0, 41:45], torch.tensor([1.0, -1.0, -1.0, 1.0], device=DEVICE), atol=1e-6)
+
+
+def test_clock_advances_at_the_commanded_frequency(env):
+    td = env.reset()
+    f = env.commands[:, 3].clone()
+    for _ in range(7):
+        td = env.step(td.set("action", env.action_spec.zero()))["next"]
+    assert torch.allclose(td["policy"][:, 36], torch.remainder(7 * f / 100.0, 1.0), atol=1e-5)
+
+
+def test_reward_is_task_times_exp_aux_of_its_terms(env):
+    td = env.reset()
+    g = torch.Generator().manual_seed(0)
+    for _ in range(5):
+        action = (0.3 * torch.randn(4, 12, generator=g)).to(DEVICE)
+        prev_action = env.last_action.clone()
+        td = env.step(td.set("action", action))["next"]
+    # recompute from the current state with the same action
+    env.last_action.copy_(prev_action)
+    task, aux = env.reward_terms(action)
+    total, terms = compose(task, aux, env.cfg.reward_weights)
+    assert torch.allclose(td["reward"][:, 0], total, atol=1e-5)
+    assert torch.allclose(total, terms["r_task"] * torch.exp(terms["r_aux"]))
+    metrics = env.batch_metrics(td.unsqueeze(1).set("next", td.unsqueeze(1)))
+    assert "reward/foot_placement" in metrics and metrics["reward/foot_placement"] <= 0
+
+
+def test_foot_placement_penalty_only_at_touchdown(env):
+    """Lift every foot by dropping the robot; the penalty is charged on the touchdown step only."""
+    env.reset()
+    pos = env.world.init_base_pos.clone()
+    pos[:, 2] += 0.05
+    env.world.reset(base_pos=pos)
+    env._prev_contact.zero_()
+    zero = env.action_spec.zero()
+    charged = []
+    for _ in range(20):
+        before = env.world.foot_contact.clone()
+        task, aux = env.reward_terms(zero)
+        charged.append((aux["foot_placement"] > 0, env.world.foot_contact & ~env._prev_contact))
+        env._prev_contact.copy_(env.world.foot_contact)
+        env.world.step(env.world.default_joint_pos.expand(4, -1))
+    hits = torch.stack([c[0] for c in charged])  # (steps, envs)
+    touches = torch.stack([c[1].any(-1) for c in charged])
+    assert hits.any(), "the robot never touched down"
+    assert torch.equal(hits, touches)  # charged exactly on touchdown steps
+    assert hits.sum(0).max() <= 4  # at most one charge per foot and fall
+
+
+def test_bad_gait_is_refused():
+    with pytest.raises(ValueError, match="gallop"):
+        GaitTrotEnv(1, gait="gallop")

@@ -1,0 +1,245 @@
+"""``GaitTrotEnv``: the paper's execution layer task on the 12-DoF robot (000_a0322c4443d2a7dd.txt).
+
+The robot follows a CPG gait clock (Table 1 offsets, trot by default) and a 6-entry command
+(Table 2: v_x, v_y, ω_z, f, h_com, h_foot), actuated by the joint PD servos at 100 Hz.
+
+Observation groups (flat float32, sizes in brackets):
+
+* ``"policy"`` [57]:
+  ``[0:37]`` the paper's state s_t —
+  ``[0:12]`` joint angles minus the default pose [rad], ``[12:24]`` joint velocities [rad/s],
+  ``[24:27]`` base angular velocity, base frame [rad/s], ``[27:30]`` gravity direction, base frame,
+  ``[30:33]`` velocity command (v_x, v_y [m/s], ω_z [rad/s]), ``[33:37]`` control parameters
+  c_t = (f [Hz], h_com [m], h_foot [m], global gait phase t [cycles]);
+  ``[37:45]`` gait clock: sin(2π φ_leg) then cos(2π φ_leg) for LF, RF, LH, RH (the phase alone
+  wraps from 1 to 0; the clock lets the policy see it continuously);
+  ``[45:57]`` previous action.
+* ``"privileged"`` [22]: as :class:`~wlocomotion.envs.TrotEnv` (friction, foot contact forces,
+  base linear velocity, base height, foot slip speed, episode progress).
+
+Observation noise: uniform noise of ``obs_noise`` × the per-slice scale below is added to
+``"policy"`` (not to ``"privileged"``).
+
+Reward: ``r_total = r_task · exp(r_aux)`` (:func:`wlocomotion.rewards.compose`), terms and weights in
+``GaitTrotEnvConfig.reward_weights``:
+
+* task (positive): ``lin_vel`` exp(−‖v_xy − v_cmd‖²/0.25), ``ang_vel`` exp(−(ω_z − ω_cmd)²/0.25),
+  ``gait`` mean over feet of C·exp(−‖v_foot‖²/0.25) + (1 − C)·exp(−‖F_foot‖²/(50 N)²) — feet still
+  while the schedule says stance, unloaded while it says swing (C the smooth schedule),
+  ``height`` exp(−(h − h_nominal − h_com)² / 0.001 m²) (h the base height above the ground);
+* aux (penalties): ``lin_vel_z`` v_z², ``ang_vel_xy`` ‖ω_xy‖², ``orientation`` ‖g_xy‖²,
+  ``action_rate`` ‖a − a_prev‖², ``torque`` ‖τ‖² (PD torque estimate) [N²m²],
+  ``swing_height`` Σ(1 − C)(z_foot − z_target(φ))² with a half-sine swing profile of height h_foot,
+  ``foot_placement`` Σ‖p_foot − p_cmd‖ · I(touchdown): the single foot-placement penalty, charged
+  only at the first contact of a stance, with the Raibert target p_cmd = nominal foot position +
+  v_cmd · T_stance / 2 in the heading frame (T_stance = 0.5 / f).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+
+from ..gait import GAIT_OFFSETS, GaitClock, contact_schedule
+from ..gait.contact import DEFAULT_SIGMA
+from ..rewards import compose, foot_placement_error, squared_norm, touchdown, tracking_ang_vel, tracking_lin_vel
+from .commands import TABLE2_RANGES, CommandConfig, CommandSampler, robot_height_range
+from .trot import TrotEnv, TrotEnvConfig
+
+__all__ = ["GaitTrotEnv", "GaitTrotEnvConfig", "DEFAULT_REWARD_WEIGHTS", "default_commands"]
+
+DEFAULT_REWARD_WEIGHTS = {
+    # task terms (r_task)
+    "lin_vel": 1.0, "ang_vel": 0.5, "gait": 0.5, "height": 0.2,
+    # penalties (r_aux = -sum)
+    "lin_vel_z": 0.5, "ang_vel_xy": 0.02, "orientation": 2.0, "action_rate": 0.005,
+    "torque": 1e-4, "swing_height": 10.0, "foot_placement": 0.5,
+}
+"""Weights of the reward terms (names as logged)."""
+
+_NOISE_SCALE = [0.01] * 12 + [1.5] * 12 + [0.2] * 3 + [0.05] * 3 + [0.0] * 7 + [0.0] * 8 + [0.0] * 12
+"""Per-entry noise half-width of ``"policy"`` at ``obs_noise = 1`` (joint pos [rad], joint vel
+[rad/s], gyro [rad/s], gravity; commands, clock and previous action are exact)."""
+
+
+def default_commands() -> CommandConfig:
+    """The training default: v_x in [-1, 2], v_y in [-0.5, 0.5], ω_z in Table 2's range; f, h_com, h_foot fixed."""
+    return CommandConfig(
+        ranges={**TABLE2_RANGES, "vx": (-1.0, 2.0), "vy": (-0.5, 0.5)},
+        active=("vx", "vy", "wz"),
+        fixed={"vx": 0.0, "vy": 0.0, "wz": 0.0, "f": 2.5, "h_com": 0.0, "h_foot": 0.08},
+    )
+
+
+@dataclass
+class GaitTrotEnvConfig(TrotEnvConfig):
+    """Options of :class:`GaitTrotEnv` (adds the gait, commands and reward to :class:`TrotEnvConfig`)."""
+
+    gait: str = "trot"
+    """Gait of the clock, a key of :data:`~wlocomotion.gait.GAIT_OFFSETS`."""
+    sigma: float = DEFAULT_SIGMA
+    """Transition width of the smooth contact schedule [cycles]."""
+    commands: CommandConfig = field(default_factory=default_commands)
+    """Command sampling (Table 2 ranges; by default v_x, v_y, ω_z are sampled, f/h_com/h_foot fixed)."""
+    reward_weights: dict = field(default_factory=lambda: dict(DEFAULT_REWARD_WEIGHTS))
+    """Weight of each reward term."""
+    obs_noise: float = 0.0
+    """Scale of the uniform observation noise on ``"policy"`` (1.0 = the documented per-slice scale)."""
+
+
+class GaitTrotEnv(TrotEnv):
+    """The paper's gait-conditioned velocity-tracking task (see the module docstring).
+
+    Args:
+        num_envs: Number of parallel envs.
+        device: ``"cpu"`` or ``"cuda[:N]"``.
+        seed: Seed of resets, commands and noise.
+        config: A :class:`GaitTrotEnvConfig`; keyword ``overrides`` replace its fields.
+    """
+
+    observation_sizes = {"policy": 57, "privileged": 22}
+    config_class = GaitTrotEnvConfig
+    command_slice = slice(30, 33)
+    gyro_slice = slice(24, 27)
+
+    def _init_task(self) -> None:
+        cfg, dev, n, robot = self.cfg, self.device, self.num_envs, self.robot
+        if cfg.gait not in GAIT_OFFSETS:
+            raise ValueError(f"unknown gait {cfg.gait!r}; expected one of {sorted(GAIT_OFFSETS)}")
+        missing = set(DEFAULT_REWARD_WEIGHTS) - set(cfg.reward_weights)
+        if missing:
+            raise ValueError(f"reward_weights lacks {sorted(missing)}")
+        leg = 0.213 + 0.213  # thigh + calf of trot12 [m]
+        cmd = cfg.commands
+        cmd.ranges = {**cmd.ranges, "h_com": robot_height_range(robot.nominal_base_height, leg, cmd.ranges["h_com"])}
+        self.command_sampler = CommandSampler(n, cmd, control_dt=self.world.control_dt, generator=self._cmd_generator)
+        self.commands = self.command_sampler.commands  # (N, 6): vx, vy, wz, f, h_com, h_foot
+        self.clock = GaitClock(n, update_rate=1.0 / self.world.control_dt, device=dev)
+        self.theta = torch.tensor(GAIT_OFFSETS[cfg.gait], device=dev)
+        self._prev_contact = torch.zeros(n, robot.num_feet, dtype=torch.bool, device=dev)
+        self._noise_scale = torch.tensor(_NOISE_SCALE, device=dev) * cfg.obs_noise
+        self._noise_generator = torch.Generator(device=dev).manual_seed(int(self._cmd_generator.initial_seed()) + 7)
+        self._kp, self._kd = robot.kp, robot.kd
+        # nominal foot positions relative to the base, heading frame, from the standing pose
+        rel = self.world.foot_pos - self.world.base_pos[:, None, :]
+        self._nominal_foot_xy = rel[0, :, 0:2].clone()
+        self._terms = list(DEFAULT_REWARD_WEIGHTS)
+        self._term_sum = torch.zeros(len(self._terms), device=dev)
+        self._term_count = torch.zeros((), device=dev)
+
+    # ------------------------------------------------------------------ hooks
+    def _on_reset(self, mask: torch.Tensor) -> None:
+        self.command_sampler.resample(mask)
+        self.clock.reset(mask)
+        self._prev_contact.masked_fill_(mask[:, None], True)  # a reset robot stands: no touchdown at step 1
+
+    def _rng_seeded(self, seed: int) -> None:
+        self._cmd_generator.manual_seed(seed + 1)
+        self._noise_generator.manual_seed(seed + 8)
+
+    def _apply_action(self, action: torch.Tensor) -> None:
+        super()._apply_action(action)
+        self.clock.step(self.commands[:, 3])
+        self.command_sampler.step()
+
+    def leg_phases(self) -> torch.Tensor:
+        """``(N, 4)`` current leg phases in [0, 1)."""
+        return self.clock.phases(self.theta)
+
+    def desired_contact(self) -> torch.Tensor:
+        """``(N, 4)`` smooth desired contact state C_foot in [0, 1]."""
+        return contact_schedule(self.leg_phases(), self.cfg.sigma)
+
+    def _observations(self) -> dict[str, torch.Tensor]:
+        w = self.world
+        phases = self.leg_phases()
+        c_t = torch.cat([self.commands[:, 3:6], self.clock.t[:, None]], dim=-1)
+        clock = torch.cat([torch.sin(2 * math.pi * phases), torch.cos(2 * math.pi * phases)], dim=-1)
+        policy = torch.cat(
+            [w.joint_pos - w.default_joint_pos, w.joint_vel, w.base_ang_vel, w.projected_gravity,
+             self.commands[:, 0:3], c_t, clock, self.last_action],
+            dim=-1,
+        )
+        if self.cfg.obs_noise:
+            u = torch.rand(policy.shape, generator=self._noise_generator, device=self.device) * 2 - 1
+            policy = policy + u * self._noise_scale
+        return {"policy": policy, "privileged": self._privileged()}
+
+    def reward_terms(self, action: torch.Tensor) -> tuple[dict, dict]:
+        """The task terms and penalty magnitudes ``(N,)`` of the current state (see module docstring).
+
+        Pure: reads the touchdown state of the previous step but does not advance it.
+        """
+        w, cmd = self.world, self.commands
+        v = self._heading_velocity()
+        ang = w.base_ang_vel
+        contact = w.foot_contact
+        c = self.desired_contact()
+        foot_speed2 = (w.foot_vel**2).sum(-1)
+        force2 = (w.foot_contact_force**2).sum(-1)
+        gait = (c * torch.exp(-foot_speed2 / 0.25) + (1 - c) * torch.exp(-force2 / 2500.0)).mean(-1)
+        height_err = self._base_height() - self.robot.nominal_base_height - cmd[:, 4]
+        task = {
+            "lin_vel": tracking_lin_vel(v[:, 0:2], cmd[:, 0:2]),
+            "ang_vel": tracking_ang_vel(ang[:, 2], cmd[:, 2]),
+            "gait": gait,
+            "height": torch.exp(-(height_err**2) / 1e-3),
+        }
+        # swing profile: half sine of height h_foot over the swing half (phase 0.5 .. 1)
+        phases = self.leg_phases()
+        swing = torch.clamp((phases - 0.5) / 0.5, 0.0, 1.0)
+        z_target = self.robot.foot_radius + cmd[:, 5:6] * torch.sin(math.pi * swing)
+        foot_z = w.foot_pos[..., 2] - self._terrain_under_feet()
+        # Raibert touchdown target in the heading frame
+        yaw_c, yaw_s = self._yaw_cos_sin()
+        rel = w.foot_pos[..., 0:2] - w.base_pos[:, None, 0:2]
+        rel_h = torch.stack([yaw_c[:, None] * rel[..., 0] + yaw_s[:, None] * rel[..., 1],
+                             -yaw_s[:, None] * rel[..., 0] + yaw_c[:, None] * rel[..., 1]], dim=-1)
+        stance_time = 0.5 / cmd[:, 3]
+        target = self._nominal_foot_xy + (cmd[:, None, 0:2] * (stance_time / 2)[:, None, None])
+        touched = touchdown(contact, self._prev_contact)
+        q_target = w.default_joint_pos + self.cfg.action_scale * action
+        torque = self._kp * (q_target - w.joint_pos) - self._kd * w.joint_vel
+        aux = {
+            "lin_vel_z": v[:, 2] ** 2,
+            "ang_vel_xy": squared_norm(ang[:, 0:2]),
+            "orientation": squared_norm(w.projected_gravity[:, 0:2]),
+            "action_rate": squared_norm(action - self.last_action),
+            "torque": squared_norm(torque),
+            "swing_height": ((1 - c) * (foot_z - z_target) ** 2).sum(-1),
+            "foot_placement": foot_placement_error(rel_h, target, touched),
+        }
+        return task, aux
+
+    def _reward(self, action: torch.Tensor) -> torch.Tensor:
+        task, aux = self.reward_terms(action)
+        self._prev_contact.copy_(self.world.foot_contact)  # touchdown detection of the next step
+        total, terms = compose(task, aux, self.cfg.reward_weights)
+        self._term_sum += torch.stack([terms[k].mean() for k in self._terms])
+        self._term_count += 1
+        return total
+
+    def batch_metrics(self, batch) -> dict[str, float]:
+        """Tracking errors of the batch plus the mean of every weighted reward term since the last call."""
+        out = super().batch_metrics(batch)
+        means = (self._term_sum / self._term_count.clamp(min=1)).tolist()
+        out.update({f"reward/{k}": v for k, v in zip(self._terms, means)})
+        self._term_sum.zero_()
+        self._term_count.zero_()
+        return out
+
+    # ------------------------------------------------------------------ helpers
+    def _yaw_cos_sin(self):
+        q = self.world.base_quat
+        yaw = torch.atan2(2 * (q[:, 3] * q[:, 2] + q[:, 0] * q[:, 1]), 1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2))
+        return torch.cos(yaw), torch.sin(yaw)
+
+    def _terrain_under_feet(self) -> torch.Tensor:
+        xy = self.world.foot_pos[..., 0:2]
+        n, f = xy.shape[:2]
+        alpha = self.world.slope_angle.repeat_interleave(f)
+        psi = self.world.slope_heading.repeat_interleave(f)
+        h = self.world.terrain.height_at(xy.reshape(-1, 2), alpha, psi, heights=self.world._hfield)
+        return h.view(n, f)
