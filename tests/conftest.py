@@ -4,6 +4,7 @@ import os
 from pathlib import Path
 
 # One kernel cache for every test process and CI run (cold compile ~1 min, cached ~seconds).
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless offscreen rendering (recipes/play.py); before mujoco loads
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
 
 import pytest  # noqa: E402

@@ -1,0 +1,50 @@
+"""Smoke tests of the recipes with tiny budgets (CleanRL style): they run end to end and write their files."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "recipes"))
+
+
+def test_rollout_recipe(tmp_path):
+    import rollout
+
+    out = rollout.main(["--num-envs", "2", "--seconds", "0.3", "--run-dir", str(tmp_path)])
+    assert (out / "rollout.png").stat().st_size > 10_000
+    lines = (out / "rollout.csv").read_text().splitlines()
+    assert lines[0].startswith("time_s") and len(lines) == 31
+
+
+def _renderer_available() -> bool:
+    try:
+        import os
+
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        import mujoco
+
+        m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
+        mujoco.Renderer(m, 8, 8).close()
+        return True
+    except Exception:  # no EGL on this machine
+        return False
+
+
+def test_ppo_teacher_then_play(tmp_path):
+    import ppo_teacher
+
+    run = ppo_teacher.main(["--num-envs", "4", "--iterations", "2", "--run-dir", str(tmp_path),
+                            "--actor-hidden", "32", "32", "--critic-hidden", "32", "32"])
+    for name in ("policy.pt", "deploy.json", "checkpoint.pt", "learning_curves.png", "config.json"):
+        assert (run / name).is_file(), name
+    resumed = ppo_teacher.main(["--num-envs", "4", "--iterations", "3", "--run-dir", str(tmp_path), "--resume",
+                                "--actor-hidden", "32", "32", "--critic-hidden", "32", "32"])
+    assert (resumed / "ppo" / "scalars" / "reward.csv").read_text().count("\n") >= 3
+    if not _renderer_available():
+        pytest.skip("MuJoCo offscreen rendering (EGL) is not available here")
+    import play
+
+    out = play.main(["--deploy", str(run), "--seconds", "0.2", "--frame-every", "5", "--out", str(tmp_path / "play")])
+    assert (out / "play.gif").stat().st_size > 1_000 and (out / "play.png").is_file()
