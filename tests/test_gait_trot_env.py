@@ -1,7 +1,5 @@
 """GaitTrotEnv: the paper's 37-dim state, gait clock, r_task*exp(r_aux) reward and touchdown penalty."""
 
-import math
-
 import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
@@ -67,7 +65,6 @@ def test_foot_placement_penalty_only_at_touchdown(env):
     zero = env.action_spec.zero()
     charged = []
     for _ in range(20):
-        before = env.world.foot_contact.clone()
         task, aux = env.reward_terms(zero)
         charged.append((aux["foot_placement"] > 0, env.world.foot_contact & ~env._prev_contact))
         env._prev_contact.copy_(env.world.foot_contact)

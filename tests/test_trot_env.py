@@ -127,10 +127,15 @@ def test_invalid_arguments_raise_value_error(env):
 
 
 @pytest.mark.skipif(not DEVICE.startswith("cuda"), reason="CUDA graphs of the env step need a GPU")
-def test_cuda_graph_step_equals_eager_step():
-    """The CUDA-graph replay of the per-step torch work gives exactly the eager results."""
-    a = TrotEnv(64, device=DEVICE, seed=2)
-    b = TrotEnv(64, device=DEVICE, seed=2, use_cuda_graph=False)
+@pytest.mark.parametrize("kind", ["trot", "gait_trot"])
+def test_cuda_graph_step_equals_eager_step(kind):
+    """The CUDA-graph replay of the per-step torch work gives the eager results (random commands and
+    observation noise included: they are drawn outside the graphs)."""
+    from wlocomotion.envs import GaitTrotEnv
+
+    make = (lambda **kw: TrotEnv(64, device=DEVICE, seed=2, **kw)) if kind == "trot" else (
+        lambda **kw: GaitTrotEnv(64, device=DEVICE, seed=2, obs_noise=1.0, **kw))
+    a, b = make(), make(use_cuda_graph=False)
     ta, tb = a.reset(), b.reset()
     g = torch.Generator().manual_seed(4)
     for i in range(30):

@@ -97,16 +97,23 @@ class CommandSampler:
         """``(N, 6)`` current commands."""
         self.steps_since = torch.zeros(num_envs, dtype=torch.long, device=dev)
 
-    def resample(self, mask: torch.Tensor) -> None:
-        """Draw new commands for the envs in ``mask`` ``(N,)`` (in place; no host sync)."""
-        u = torch.rand(self.commands.shape, generator=self.generator, device=self.commands.device)
+    def resample(self, mask: torch.Tensor, uniform: torch.Tensor | None = None) -> None:
+        """Draw new commands for the envs in ``mask`` ``(N,)`` (in place; no host sync).
+
+        ``uniform`` ``(N, 6)`` are pre-drawn U(0, 1) numbers (for CUDA-graph replay); drawn here if ``None``.
+        """
+        u = uniform if uniform is not None else self.draw()
         self.commands.copy_(torch.where(mask[:, None], self.low + u * (self.high - self.low), self.commands))
         self.steps_since.masked_fill_(mask, 0)
 
-    def step(self) -> None:
-        """Count one control step and resample the envs whose interval has elapsed."""
+    def draw(self) -> torch.Tensor:
+        """``(N, 6)`` fresh U(0, 1) numbers from the sampler's generator."""
+        return torch.rand(self.commands.shape, generator=self.generator, device=self.commands.device)
+
+    def step(self, uniform: torch.Tensor | None = None) -> None:
+        """Count one control step and resample the envs whose interval has elapsed (see :meth:`resample`)."""
         self.steps_since += 1
-        self.resample(self.steps_since >= self.interval_steps)
+        self.resample(self.steps_since >= self.interval_steps, uniform)
 
     def __getitem__(self, name: str) -> torch.Tensor:
         """``(N,)`` view of one command by name."""

@@ -120,6 +120,8 @@ class GaitTrotEnv(TrotEnv):
         self.theta = torch.tensor(GAIT_OFFSETS[cfg.gait], device=dev)
         self._prev_contact = torch.zeros(n, robot.num_feet, dtype=torch.bool, device=dev)
         self._noise_scale = torch.tensor(_NOISE_SCALE, device=dev) * cfg.obs_noise
+        self._cmd_uniform = torch.zeros(n, 6, device=dev)  # this step's random numbers (see _draw_random)
+        self._noise_uniform = torch.zeros(n, self.observation_sizes["policy"], device=dev)
         self._noise_generator = torch.Generator(device=dev).manual_seed(int(self._cmd_generator.initial_seed()) + 7)
         self._kp, self._kd = robot.kp, robot.kd
         # nominal foot positions relative to the base, heading frame, from the standing pose
@@ -139,10 +141,16 @@ class GaitTrotEnv(TrotEnv):
         self._cmd_generator.manual_seed(seed + 1)
         self._noise_generator.manual_seed(seed + 8)
 
+    def _draw_random(self) -> None:
+        torch.rand(self._cmd_uniform.shape, generator=self._cmd_generator, device=self.device, out=self._cmd_uniform)
+        if self.cfg.obs_noise:
+            torch.rand(self._noise_uniform.shape, generator=self._noise_generator, device=self.device,
+                       out=self._noise_uniform)
+
     def _apply_action(self, action: torch.Tensor) -> None:
         super()._apply_action(action)
         self.clock.step(self.commands[:, 3])
-        self.command_sampler.step()
+        self.command_sampler.step(self._cmd_uniform)
 
     def leg_phases(self) -> torch.Tensor:
         """``(N, 4)`` current leg phases in [0, 1)."""
@@ -163,8 +171,7 @@ class GaitTrotEnv(TrotEnv):
             dim=-1,
         )
         if self.cfg.obs_noise:
-            u = torch.rand(policy.shape, generator=self._noise_generator, device=self.device) * 2 - 1
-            policy = policy + u * self._noise_scale
+            policy = policy + (self._noise_uniform * 2 - 1) * self._noise_scale
         return {"policy": policy, "privileged": self._privileged()}
 
     def reward_terms(self, action: torch.Tensor) -> tuple[dict, dict]:

@@ -99,6 +99,10 @@ class LocomotionEnv(EnvBase):
     def _apply_action(self, action: torch.Tensor) -> None:
         """Turn a clipped ``(N, action_dim)`` action (NaN rows allowed) into ``world.write_targets(...)``."""
 
+    def _draw_random(self) -> None:
+        """Fill the static buffers of this step's random numbers (runs outside the CUDA graphs, so
+        that every replay gets fresh numbers from the env's own generators)."""
+
     def _on_reset(self, mask: torch.Tensor) -> None:
         """Reset per-env state of the subclass (commands, clocks) for the rows in ``mask`` ``(N,)``."""
 
@@ -156,6 +160,7 @@ class LocomotionEnv(EnvBase):
         if action.device != self.device:
             raise ValueError(f"action is on {action.device}, the env is on {self.device}")
         self._action_in.copy_(action)
+        self._draw_random()
         if self.use_cuda_graph:
             if self._pre_graph is None:
                 self._capture_step_graphs()
