@@ -37,6 +37,7 @@ Reward: ``r_total = r_task · exp(r_aux)`` (:func:`wlocomotion.rewards.compose`)
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -112,8 +113,8 @@ class GaitTrotEnv(TrotEnv):
         if missing:
             raise ValueError(f"reward_weights lacks {sorted(missing)}")
         leg = 0.213 + 0.213  # thigh + calf of trot12 [m]
-        cmd = cfg.commands
-        cmd.ranges = {**cmd.ranges, "h_com": robot_height_range(robot.nominal_base_height, leg, cmd.ranges["h_com"])}
+        h_com = robot_height_range(robot.nominal_base_height, leg, cfg.commands.ranges["h_com"])
+        cmd = dataclasses.replace(cfg.commands, ranges={**cfg.commands.ranges, "h_com": h_com})
         self.command_sampler = CommandSampler(n, cmd, control_dt=self.world.control_dt, generator=self._cmd_generator)
         self.commands = self.command_sampler.commands  # (N, 6): vx, vy, wz, f, h_com, h_foot
         self.clock = GaitClock(n, update_rate=1.0 / self.world.control_dt, device=dev)
