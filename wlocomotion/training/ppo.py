@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import math
+import signal
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -179,13 +181,15 @@ class PPOTrainer:
     def train(self, iterations: int | None = None) -> list[dict]:
         """Run PPO up to ``iterations`` (default ``config.iterations``) total; returns the metric history.
 
-        Ctrl-C stops cleanly after writing a checkpoint.
+        Ctrl-C (and SIGTERM, as sent by schedulers on pre-emption) stops cleanly after writing a
+        checkpoint.
         """
         cfg, env = self.cfg, self.env
         target = iterations or cfg.iterations
         frames = env.num_envs * cfg.steps_per_env
         collector = Collector(env, self.actor, frames_per_batch=frames, total_frames=-1, trust_policy=True)
         bar = tqdm(total=target, initial=self.iteration, desc="PPO", unit="it")
+        previous_sigterm = _sigterm_as_interrupt()
         t_start = t_prev = time.perf_counter()
         wall0 = self.history[-1]["wall_s"] if self.history else 0.0
         try:
@@ -218,5 +222,18 @@ class PPOTrainer:
         finally:
             bar.close()
             collector.shutdown()
+            if previous_sigterm is not None:
+                signal.signal(signal.SIGTERM, previous_sigterm)
         self.save()
         return self.history
+
+
+def _sigterm_as_interrupt():
+    """Turn SIGTERM into KeyboardInterrupt (main thread only); returns the previous handler or None."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, handler)
