@@ -9,6 +9,8 @@ nav:
       - 2 · Train a PPO teacher: tutorials/02_train_teacher.md
   - Robots: robots.md
   - Performance: performance.md
+  - Results:
+      - PPO teacher (CPU, interim): results/ppo_teacher_cpu.md
 markdown_extensions:
   - tables
   - admonition
