@@ -2,7 +2,7 @@
 
 Usage::
 
-    python recipes/ppo_teacher.py                                  # CPU default: 64 envs, ~5 min on 2 cores
+    python recipes/ppo_teacher.py                                  # CPU default: 64 envs, forward-only, ~7-10 min
     python recipes/ppo_teacher.py --device cuda                    # paper scale: 4096 envs x 24 steps
     python recipes/ppo_teacher.py --iterations 50 --run-dir runs/t --resume   # continue a run
 
@@ -31,16 +31,23 @@ def main(argv=None) -> Path:
     p.add_argument("--device", default="cpu")
     p.add_argument("--run-dir", type=Path, default=Path("runs/ppo_teacher"))
     p.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
-    p.add_argument("--vx-range", type=float, nargs=2, default=(-1.0, 2.0), help="forward command range [m/s]")
-    p.add_argument("--vy-range", type=float, nargs=2, default=(-0.5, 0.5))
-    p.add_argument("--wz-range", type=float, nargs=2, default=(-1.0, 1.0))
+    p.add_argument("--vx-range", type=float, nargs=2, default=None,
+                   help="forward command range [m/s] (default: 0 1.5 on CPU, -1 2 on CUDA)")
+    p.add_argument("--vy-range", type=float, nargs=2, default=None, help="(default: 0 0 on CPU, -0.5 0.5 on CUDA)")
+    p.add_argument("--wz-range", type=float, nargs=2, default=None, help="(default: 0 0 on CPU, -1 1 on CUDA)")
     p.add_argument("--obs-noise", type=float, default=1.0, help="scale of the policy observation noise")
     add_dataclass_args(p, PPOConfig)
     args = p.parse_args(argv)
     cuda = args.device.startswith("cuda")
-    base = {} if cuda else {"iterations": 200, "actor_hidden": (256, 128, 64), "critic_hidden": (256, 128, 64)}
-    if cuda:
-        base["iterations"] = 1500
+    # CPU: a forward-only first training that finishes in ~7-10 min on 2 cores and visibly learns
+    # (docs/results/ppo_teacher_cpu.md); CUDA: the paper's scale with the full command ranges.
+    base = {"iterations": 1500} if cuda else {"iterations": 450, "actor_hidden": (256, 128, 64),
+                                              "critic_hidden": (256, 128, 64)}
+    ranges = {"vx": (-1.0, 2.0), "vy": (-0.5, 0.5), "wz": (-1.0, 1.0)} if cuda else {"vx": (0.0, 1.5), "vy": (0.0, 0.0), "wz": (0.0, 0.0)}
+    for k in ranges:
+        given = getattr(args, f"{k}_range")
+        if given is not None:
+            ranges[k] = tuple(given)
     cfg = dataclass_from_args(PPOConfig, args, **base)
     num_envs = args.num_envs or (4096 if cuda else 64)
 
@@ -54,7 +61,7 @@ def main(argv=None) -> Path:
     from wlocomotion.training.logging import plot_history
 
     commands = default_commands()
-    commands.ranges.update(vx=tuple(args.vx_range), vy=tuple(args.vy_range), wz=tuple(args.wz_range))
+    commands.ranges.update(ranges)
     env = GaitTrotEnv(num_envs, device=args.device, seed=cfg.seed,
                       config=GaitTrotEnvConfig(commands=commands, obs_noise=args.obs_noise))
     trainer = PPOTrainer(env, cfg, args.run_dir)
