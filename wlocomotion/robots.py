@@ -48,6 +48,10 @@ class RobotSpec:
     standing_base_quat: tuple[float, float, float, float]
     nominal_base_height: float
     total_mass: float
+    passive_joint_names: tuple[str, ...] = ()
+    """Unactuated joints whose standing angle must be set too (e.g. the knees of a five-bar loop)."""
+    standing_passive_pos: tuple[float, ...] = ()
+    """Standing angles of :attr:`passive_joint_names` [rad]."""
 
     @property
     def num_joints(self) -> int:
@@ -118,6 +122,8 @@ def load_robot(name: str) -> RobotSpec:
         standing_base_quat=tuple(float(x) for x in c.STANDING_BASE_QUAT_XYZW),
         nominal_base_height=float(c.NOMINAL_BASE_HEIGHT),
         total_mass=float(c.TOTAL_MASS),
+        passive_joint_names=tuple(getattr(c, "PASSIVE_JOINT_NAMES", ())),
+        standing_passive_pos=tuple(float(x) for x in getattr(c, "STANDING_PASSIVE_POS", ())),
     )
     _validate(spec)
     return spec
@@ -131,6 +137,12 @@ def _validate(spec: RobotSpec) -> None:
     for field in ("default_joint_pos", "effort_limit", "joint_lower", "joint_upper", "standing_joint_pos"):
         if len(getattr(spec, field)) != n:
             raise ValueError(f"{spec.name}: {field} has {len(getattr(spec, field))} entries, expected {n}")
+    if len(spec.standing_passive_pos) != len(spec.passive_joint_names):
+        raise ValueError(f"{spec.name}: {len(spec.standing_passive_pos)} standing passive angles for "
+                         f"{len(spec.passive_joint_names)} passive joints")
+    for jname in spec.passive_joint_names:
+        if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, jname) < 0:
+            raise ValueError(f"{spec.name}: passive joint {jname!r} is not in {spec.mjcf_path.name}")
     if len(spec.foot_bodies) != spec.num_feet:
         raise ValueError(f"{spec.name}: {len(spec.foot_bodies)} foot bodies for {spec.num_feet} foot geoms")
     for j, jname in enumerate(spec.joint_names):
@@ -174,7 +186,8 @@ def standing_equilibrium(spec: RobotSpec, *, seconds: float = 15.0, friction: fl
         friction: Foot/ground friction coefficient.
 
     Returns:
-        ``{"joint_pos": (num_joints,) array [rad], "base_height": float [m],
+        ``{"joint_pos": (num_joints,) array [rad], "passive_pos": (num_passive,) array [rad],
+        "base_height": float [m],
         "base_quat_xyzw": (4,) array, "max_speed": float [m/s or rad/s] at the end}``.
     """
     import mujoco
@@ -183,6 +196,7 @@ def standing_equilibrium(spec: RobotSpec, *, seconds: float = 15.0, friction: fl
     m = mujoco.MjModel.from_xml_string(spec.mjcf_xml.replace("<worldbody>", "<worldbody>" + floor, 1))
     d = mujoco.MjData(m)
     qadr = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in spec.joint_names]
+    padr = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in spec.passive_joint_names]
     aid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, j) for j in spec.joint_names]
     d.qpos[qadr] = spec.default_joint_pos
     d.ctrl[aid] = spec.default_joint_pos
@@ -195,6 +209,7 @@ def standing_equilibrium(spec: RobotSpec, *, seconds: float = 15.0, friction: fl
     w, x, y, z = d.qpos[3:7]
     return {
         "joint_pos": d.qpos[qadr].copy(),
+        "passive_pos": d.qpos[padr].copy(),
         "base_height": float(d.qpos[2]),
         "base_quat_xyzw": np.array([x, y, z, w]),
         "max_speed": float(np.abs(d.qvel).max()),

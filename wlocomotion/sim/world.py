@@ -159,6 +159,8 @@ class BatchedWorld(StateViews):
         if missing:
             raise ValueError(f"robot {r.name}: joints {missing} not found in the Newton model")
         self._q_idx = torch.tensor([int(qstart[labels0.index(j)]) for j in r.joint_names], device=dev)
+        self._passive_idx = torch.tensor([int(qstart[labels0.index(j)]) for j in r.passive_joint_names], dtype=torch.long, device=dev)
+        self._passive_pos = torch.tensor(r.standing_passive_pos, device=dev)
         self._qd_idx = torch.tensor([int(dstart[labels0.index(j)]) for j in r.joint_names], device=dev)
         body0 = [lbl.split("/")[-1] for lbl in model.body_label[: self._bodies]]
         self._base_body = body0.index(r.base_body)
@@ -197,6 +199,7 @@ class BatchedWorld(StateViews):
         model_q[:, 0:3] = self.init_base_pos
         model_q[:, 3:7] = self.init_base_quat
         model_q[:, self._q_idx] = self.init_joint_pos
+        model_q[:, self._passive_idx] = self._passive_pos
         self._joint_lower = torch.tensor(r.joint_lower, device=dev)
         self._joint_upper = torch.tensor(r.joint_upper, device=dev)
 
@@ -386,6 +389,7 @@ class BatchedWorld(StateViews):
         if joint_pos_noise:
             jp = jp + (torch.rand(jp.shape, generator=self._generator, device=dev) * 2 - 1) * joint_pos_noise
         q[:, self._q_idx] = torch.clamp(jp, self._joint_lower, self._joint_upper)
+        q[:, self._passive_idx] = self._passive_pos  # closed-loop legs start closed (standing pose)
         quat = self.init_base_quat if base_quat is None else base_quat
         if yaw_range:
             yaw = (torch.rand(n, generator=self._generator, device=dev) * 2 - 1) * yaw_range
