@@ -1,7 +1,6 @@
 """SpotDog robot model: generated MJCF, standing equilibrium, and the five-bar loop staying closed."""
 
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -10,7 +10,6 @@ that the committed file is what this script writes.
 from __future__ import annotations
 
 import importlib.util
-import math
 import sys
 from pathlib import Path
 
