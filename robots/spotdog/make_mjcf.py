@@ -40,32 +40,33 @@ def nominal_angles(c) -> tuple[float, float, float, float]:
     return tuple(round(float(v), 6) for v in (q1, q2, q3, q4))
 
 
+def _link(name: str, pos: str, angle: float, length: float, mass: float, joint: str, joint_class: str,
+          child: str, indent: str) -> str:
+    """One link body along its local x (a capsule of ``length``), rotated by ``angle`` about body -y."""
+    rod = f"{mass * length ** 2 / 12:.3e}"
+    return f"""
+{indent}<body name="{name}" pos="{pos}" axisangle="0 -1 0 {angle}">
+{indent}  <inertial pos="{length / 2} 0 0" mass="{mass}" diaginertia="1e-5 {rod} {rod}"/>
+{indent}  <joint name="{joint}" class="{joint_class}"/>
+{indent}  <geom class="link" fromto="0 0 0 {length} 0 0"/>{child}
+{indent}</body>"""
+
+
+def _chain(c, leg: str, side: str, motor_x: float, hip_y: float, q_crank: float, q_lower: float,
+           crank: float, lower: float, lower_mass: float, foot: bool) -> str:
+    """Crank (actuated) + lower link (passive knee) of one side of a leg; the rear lower link carries the foot."""
+    foot_geom = f'\n          <geom name="{leg}_foot" class="foot" pos="{lower} 0 0"/>' if foot else ""
+    lower_body = _link(f"{leg}_lower_{side}", f"{crank} 0 0", round(q_lower - q_crank, 6), lower, lower_mass,
+                       f"{leg}_knee_{side}", "passive", foot_geom, "        ")
+    return _link(f"{leg}_crank_{side}", f"{motor_x:.4f} {hip_y:.4f} 0", q_crank, crank, c.MASS_CRANK,
+                 f"{leg}_crank_{side}", "motor", lower_body, "      ")
+
+
 def _leg(c, leg: str, hip_x: float, hip_y: float, q) -> tuple[str, str]:
     q1, q2, q3, q4 = q
-    rear_x, front_x = hip_x - c.L5 / 2, hip_x + c.L5 / 2
     # leg-frame angles are counter-clockwise in the x-z plane, i.e. rotations about body -y
-    body = f"""
-      <body name="{leg}_crank_rear" pos="{rear_x:.4f} {hip_y:.4f} 0" axisangle="0 -1 0 {q1}">
-        <inertial pos="{c.L1 / 2} 0 0" mass="{c.MASS_CRANK}" diaginertia="1e-5 {c.MASS_CRANK * c.L1 ** 2 / 12:.3e} {c.MASS_CRANK * c.L1 ** 2 / 12:.3e}"/>
-        <joint name="{leg}_crank_rear" class="motor"/>
-        <geom class="link" fromto="0 0 0 {c.L1} 0 0"/>
-        <body name="{leg}_lower_rear" pos="{c.L1} 0 0" axisangle="0 -1 0 {round(q3 - q1, 6)}">
-          <inertial pos="{c.L3 / 2} 0 0" mass="{c.MASS_LOWER_REAR}" diaginertia="1e-5 {c.MASS_LOWER_REAR * c.L3 ** 2 / 12:.3e} {c.MASS_LOWER_REAR * c.L3 ** 2 / 12:.3e}"/>
-          <joint name="{leg}_knee_rear" class="passive"/>
-          <geom class="link" fromto="0 0 0 {c.L3} 0 0"/>
-          <geom name="{leg}_foot" class="foot" pos="{c.L3} 0 0"/>
-        </body>
-      </body>
-      <body name="{leg}_crank_front" pos="{front_x:.4f} {hip_y:.4f} 0" axisangle="0 -1 0 {q2}">
-        <inertial pos="{c.L2 / 2} 0 0" mass="{c.MASS_CRANK}" diaginertia="1e-5 {c.MASS_CRANK * c.L2 ** 2 / 12:.3e} {c.MASS_CRANK * c.L2 ** 2 / 12:.3e}"/>
-        <joint name="{leg}_crank_front" class="motor"/>
-        <geom class="link" fromto="0 0 0 {c.L2} 0 0"/>
-        <body name="{leg}_lower_front" pos="{c.L2} 0 0" axisangle="0 -1 0 {round(q4 - q2, 6)}">
-          <inertial pos="{c.L4 / 2} 0 0" mass="{c.MASS_LOWER_FRONT}" diaginertia="1e-5 {c.MASS_LOWER_FRONT * c.L4 ** 2 / 12:.3e} {c.MASS_LOWER_FRONT * c.L4 ** 2 / 12:.3e}"/>
-          <joint name="{leg}_knee_front" class="passive"/>
-          <geom class="link" fromto="0 0 0 {c.L4} 0 0"/>
-        </body>
-      </body>"""
+    body = (_chain(c, leg, "rear", hip_x - c.L5 / 2, hip_y, q1, q3, c.L1, c.L3, c.MASS_LOWER_REAR, True)
+            + _chain(c, leg, "front", hip_x + c.L5 / 2, hip_y, q2, q4, c.L2, c.L4, c.MASS_LOWER_FRONT, False))
     loop = f'    <connect name="{leg}_loop" body1="{leg}_lower_rear" body2="{leg}_lower_front" anchor="{c.L3} 0 0" solref="{c.LOOP_SOLREF[0]} {c.LOOP_SOLREF[1]}"/>\n'
     return body, loop
 

@@ -6,15 +6,7 @@ mujoco_warp backend) steps them all at once on Warp's CPU backend or on CUDA. On
 graph and replayed with ``wp.capture_launch`` — on CPU as on CUDA — so a step costs no Python loop
 and no host synchronisation.
 
-Frames and conventions (all SI):
-
-* World frame: z up, gravity (0, 0, -9.81) m/s². Each world's robot starts at that world's origin.
-* Quaternions are (x, y, z, w) (Newton's convention).
-* ``base_lin_vel`` is the world-frame velocity of the base-link origin; ``base_ang_vel`` is the base
-  angular velocity expressed in the base frame (what a body-fixed gyro reads); ``projected_gravity``
-  is the unit gravity direction in the base frame ((0, 0, -1) when level).
-* Feet are the centres of the foot spheres; ``foot_vel`` is their world-frame velocity;
-  ``foot_contact_force`` is the world-frame contact force on each foot from the ground [N].
+State tensors, their frames and units are documented in :mod:`wlocomotion.sim.sensors`.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ import math
 import signal
 import threading
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
@@ -72,8 +72,6 @@ class PPOConfig:
     """Write a checkpoint every this many iterations (and at the end)."""
     seed: int = 0
     """Seed of torch and of the env."""
-    extra: dict = field(default_factory=dict)
-    """Free-form notes stored with the config."""
 
 
 class PPOTrainer:
