@@ -8,7 +8,8 @@ Usage::
 
 Every PPO field is a flag too (``--entropy-coeff 0.005``, ``--actor-hidden 256 128``).
 Writes to ``--run-dir``: ``config.json``, ``ppo/scalars/*.csv`` (torchrl CSVLogger),
-``learning_curves.png``, ``checkpoint.pt`` and the exported ``policy.pt`` + ``deploy.json``.
+``learning_curves.png``, ``summary.json`` (throughput, evaluation at ``--eval-vx``, time to the
+tracking target), ``checkpoint.pt`` and the exported ``policy.pt`` + ``deploy.json``.
 """
 
 from __future__ import annotations
@@ -36,6 +37,15 @@ def main(argv=None) -> Path:
     p.add_argument("--vy-range", type=float, nargs=2, default=None, help="(default: 0 0 on CPU, -0.5 0.5 on CUDA)")
     p.add_argument("--wz-range", type=float, nargs=2, default=None, help="(default: 0 0 on CPU, -1 1 on CUDA)")
     p.add_argument("--obs-noise", type=float, default=1.0, help="scale of the policy observation noise")
+    p.add_argument("--eval-interval", type=int, default=None,
+                   help="evaluate the mean action at --eval-vx every n iterations and at the end (default: 25 on "
+                        "CUDA, 0 = off on CPU); its time is excluded from wall_s")
+    p.add_argument("--eval-vx", type=float, default=1.5, help="forward command of the evaluation [m/s]")
+    p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the evaluation [s]")
+    p.add_argument("--eval-envs", type=int, default=None, help="evaluation envs (default: 64 on CUDA, 8 on CPU)")
+    p.add_argument("--target-error", type=float, default=0.1,
+                   help="tracking target [m/s]: the first evaluation with speed_error <= this and no fall is "
+                        "reported as time-to-target in summary.json")
     add_dataclass_args(p, PPOConfig)
     args = p.parse_args(argv)
     cuda = args.device.startswith("cuda")
@@ -50,6 +60,7 @@ def main(argv=None) -> Path:
             ranges[k] = tuple(given)
     cfg = dataclass_from_args(PPOConfig, args, **base)
     num_envs = args.num_envs or (4096 if cuda else 64)
+    eval_interval = args.eval_interval if args.eval_interval is not None else (25 if cuda else 0)
 
     import warp as wp
 
@@ -58,6 +69,7 @@ def main(argv=None) -> Path:
     from wlocomotion.envs.gait_trot import default_commands
     from wlocomotion.export import export_policy
     from wlocomotion.training import PPOTrainer
+    from wlocomotion.training.evaluate import evaluate_tracking, make_tracking_env
     from wlocomotion.training.logging import plot_history
 
     commands = default_commands()
@@ -71,8 +83,25 @@ def main(argv=None) -> Path:
             raise SystemExit(f"--resume: no checkpoint at {ckpt}")
         trainer.load(ckpt)
         print(f"resumed from {ckpt} at iteration {trainer.iteration}")
-    history = trainer.train()
-    plot_history(history, args.run_dir / "learning_curves.png")
+    on_iteration = None
+    if eval_interval > 0:
+        eval_env = make_tracking_env(args.eval_envs or (64 if cuda else 8), args.eval_vx, device=args.device,
+                                     seed=cfg.seed + 1000)
+        head = trainer.actor.module[0].module
+
+        def on_iteration(tr, metrics):
+            if tr.iteration % eval_interval and tr.iteration < tr.cfg.iterations:
+                return None
+            result = evaluate_tracking(eval_env, lambda obs: head(obs)[0], list(cfg.actor_keys), vx=args.eval_vx,
+                                       seconds=args.eval_seconds)
+            tqdm_write(f"eval @ {tr.iteration}: speed error {result['speed_error']:.3f} m/s, mean speed "
+                       f"{result['mean_speed']:.3f} m/s, falls {result['falls']}, wall {metrics['wall_s']:.0f} s")
+            return {f"eval/{k}": v for k, v in result.items()}
+
+    history = trainer.train(on_iteration=on_iteration)
+    plot_history(history, args.run_dir / "learning_curves.png",
+                 keys=("reward", "lin_vel_error", "eval/speed_error", "eval/falls", "done_fraction", "learning_rate"))
+    _write_summary(args.run_dir / "summary.json", history, args, num_envs)
     head = trainer.actor.module[0].module
     observation = {k: env.observation_spec[k].shape[-1] for k in cfg.actor_keys}
     export_policy(head, args.run_dir, robot=env.robot, observation=observation, action_scale=env.cfg.action_scale,
@@ -82,6 +111,39 @@ def main(argv=None) -> Path:
           f"reward {last.get('reward', float('nan')):.3f}, tracking error {last.get('lin_vel_error', float('nan')):.3f} m/s")
     print(f"wrote {args.run_dir}/policy.pt, deploy.json, learning_curves.png, checkpoint.pt")
     return args.run_dir
+
+
+def tqdm_write(msg: str) -> None:
+    from tqdm import tqdm
+
+    tqdm.write(msg)
+
+
+def _write_summary(path: Path, history: list[dict], args, num_envs: int) -> None:
+    """Final metrics, throughput and the first evaluation that met the tracking target."""
+    import json
+
+    if not history:
+        return
+    evals = [h for h in history if "eval/speed_error" in h]
+    hit = next((h for h in evals if h["eval/speed_error"] <= args.target_error and h["eval/falls"] == 0), None)
+    last = history[-1]
+    summary = {
+        "device": args.device, "num_envs": num_envs, "iterations": last["iteration"], "env_steps": last["env_steps"],
+        "wall_s": last["wall_s"], "env_steps_per_s": last["env_steps"] / max(last["wall_s"], 1e-9),
+        "eval": {"vx": args.eval_vx, "seconds": args.eval_seconds, "target_error": args.target_error,
+                 "last": {k[5:]: v for k, v in evals[-1].items() if k.startswith("eval/")} if evals else None},
+        "time_to_target": None if hit is None else
+        {"iteration": hit["iteration"], "env_steps": hit["env_steps"], "wall_s": hit["wall_s"]},
+    }
+    try:
+        import torch
+
+        if args.device.startswith("cuda"):
+            summary["gpu"] = torch.cuda.get_device_name(torch.device(args.device))
+    except Exception:  # device name is informative only
+        pass
+    path.write_text(json.dumps(summary, indent=2))
 
 
 if __name__ == "__main__":

@@ -70,6 +70,8 @@ class PPOConfig:
     """Observation groups of the critic."""
     save_interval: int = 50
     """Write a checkpoint every this many iterations (and at the end)."""
+    time_limit_min: float = 0.0
+    """Stop after this many minutes of training in this call (0: no limit); a checkpoint is written."""
     seed: int = 0
     """Seed of torch and of the env."""
 
@@ -176,11 +178,17 @@ class PPOTrainer:
         update_normalizers(self.actor, self.critic, batch)
         return {k: v / count for k, v in sums.items()}
 
-    def train(self, iterations: int | None = None) -> list[dict]:
+    def train(self, iterations: int | None = None, on_iteration=None) -> list[dict]:
         """Run PPO up to ``iterations`` (default ``config.iterations``) total; returns the metric history.
 
-        Ctrl-C (and SIGTERM, as sent by schedulers on pre-emption) stops cleanly after writing a
-        checkpoint.
+        Args:
+            iterations: Total iterations to reach (counting those of a resumed checkpoint).
+            on_iteration: Optional ``f(trainer, metrics) -> dict | None`` called after every update
+                (e.g. a periodic evaluation); what it returns is merged into the logged metrics.
+                Its time is excluded from ``wall_s`` and ``steps_per_s``.
+
+        Stops at ``iterations``, after ``config.time_limit_min`` minutes, or on Ctrl-C (and SIGTERM,
+        as sent by schedulers on pre-emption), always writing a checkpoint.
         """
         cfg, env = self.cfg, self.env
         target = iterations or cfg.iterations
@@ -190,6 +198,7 @@ class PPOTrainer:
         previous_sigterm = _sigterm_as_interrupt()
         t_start = t_prev = time.perf_counter()
         wall0 = self.history[-1]["wall_s"] if self.history else 0.0
+        paused = 0.0  # seconds spent in on_iteration
         try:
             for batch in collector:
                 if self.iteration >= target:
@@ -204,9 +213,12 @@ class PPOTrainer:
                 metrics["action_std"] = float(self.actor.module[0].module.log_std.detach().exp().mean())
                 metrics["env_steps"] = self.env_steps
                 now = time.perf_counter()
-                metrics["wall_s"] = wall0 + now - t_start
+                metrics["wall_s"] = wall0 + now - t_start - paused
                 metrics["steps_per_s"] = frames / max(now - t_prev, 1e-9)  # collection + update
-                t_prev = now
+                if on_iteration is not None:
+                    metrics.update(on_iteration(self, metrics) or {})
+                    paused += time.perf_counter() - now
+                t_prev = time.perf_counter()
                 self.history.append({"iteration": self.iteration, **metrics})
                 for k, v in metrics.items():
                     self.logger.log_scalar(k, v, step=self.iteration)
@@ -215,6 +227,11 @@ class PPOTrainer:
                                 sps=f"{metrics['steps_per_s']:,.0f}")
                 if self.iteration % cfg.save_interval == 0:
                     self.save()
+                if cfg.time_limit_min and time.perf_counter() - t_start > 60.0 * cfg.time_limit_min:
+                    print(f"time limit of {cfg.time_limit_min} min reached at iteration {self.iteration}")
+                    break
+                if self.iteration >= target:
+                    break
         except KeyboardInterrupt:
             print(f"interrupted at iteration {self.iteration}; checkpoint saved to {self.save()}")
         finally:
