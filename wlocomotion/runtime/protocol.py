@@ -1,0 +1,150 @@
+"""UART wire format between the Jetson and the STM32 joint drivers / IMU board.
+
+Every message travels in one frame; all multi-byte fields are little-endian:
+
+| Offset  | Size | Field   | Content                                                                 |
+|---------|------|---------|-------------------------------------------------------------------------|
+| 0       | 1    | start 0 | ``0xAA``                                                                |
+| 1       | 1    | start 1 | ``0x55``                                                                |
+| 2       | 1    | type    | :class:`MessageType`                                                    |
+| 3       | 1    | seq     | per-sender frame counter, 0–255, wraps 255 → 0                          |
+| 4       | 1    | length  | payload length ``L`` in bytes (what each type allows: table below)      |
+| 5       | L    | payload | per type, below                                                         |
+| 5 + L   | 2    | crc     | CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) of bytes 2 … 4 + L, uint16 |
+
+Payloads (``u8/u16/u32`` unsigned, ``i16`` signed, ``f32`` IEEE-754 single; ``N`` joints,
+1 ≤ N ≤ :data:`MAX_JOINTS`; reserved bits must be 0):
+
+| Type (code)          | Direction       | Payload                                                             | L          |
+|----------------------|-----------------|---------------------------------------------------------------------|------------|
+| JOINT_COMMAND (0x01) | Jetson → driver | u8 mode (:class:`DriveMode`), u8 N, N × f32 target angle [rad]      | 2 + 4N     |
+| JOINT_STATE (0x02)   | driver → Jetson | u32 time [µs], u8 flags (bit 0: angles follow), u8 N, N × u16 ADC   | 6 + 2N     |
+|                      |                 | count, then if bit 0: N × f32 joint angle [rad]                     | or 6 + 6N  |
+| IMU_SAMPLE (0x03)    | IMU → Jetson    | u32 time [µs], 3 × i16 accel x/y/z, 3 × i16 gyro x/y/z, i16 temp    | 18         |
+|                      |                 | (raw MPU6050 register values, see :mod:`wlocomotion.runtime.imu`)   |            |
+| HEARTBEAT (0x04)     | both            | u32 time [µs], u8 mode (:class:`DriveMode`), u8 status (bit 0:      | 6          |
+|                      |                 | a fault is active)                                                  |            |
+| FAULT (0x05)         | driver → Jetson | u32 time [µs], u8 code (:class:`FaultCode`), u8 joint (0xFF: none), | 8          |
+|                      |                 | u16 detail (code-specific, e.g. the offending ADC count)            |            |
+
+Times are the sender's free-running microsecond clock (uint32, wraps every ~71.6 min; use
+:func:`elapsed_us`). Each sender numbers its frames on one link with one counter, so a receiver sees
+lost frames as gaps in ``seq``. A frame is accepted only if its start bytes, type, length (checked
+against the type before the payload is awaited) and CRC are right and its payload decodes.
+
+This module holds the frame level; :mod:`~wlocomotion.runtime.messages` the payload dataclasses
+(``encode()`` / ``decode()``), :mod:`~wlocomotion.runtime.framing` the streaming
+:class:`~wlocomotion.runtime.framing.FrameDecoder` that resynchronises after garbage.
+"""
+
+from __future__ import annotations
+
+import binascii
+import struct
+from enum import IntEnum
+
+import numpy as np
+
+__all__ = [
+    "CRC16_TABLE",
+    "CRC_SIZE",
+    "HEADER_SIZE",
+    "MAX_FRAME_SIZE",
+    "MAX_JOINTS",
+    "MAX_PAYLOAD",
+    "NO_JOINT",
+    "START_BYTES",
+    "MessageType",
+    "crc16_ccitt_false",
+    "crc16_ccitt_false_reference",
+    "elapsed_us",
+    "encode_frame",
+]
+
+START_BYTES = b"\xaa\x55"
+"""The two bytes every frame starts with."""
+HEADER_SIZE = 5
+"""Start bytes + type + seq + length [bytes]."""
+CRC_SIZE = 2
+"""CRC trailer [bytes]."""
+MAX_PAYLOAD = 255
+"""Longest payload one frame carries (the length field is one byte) [bytes]."""
+MAX_FRAME_SIZE = HEADER_SIZE + MAX_PAYLOAD + CRC_SIZE
+"""Longest frame [bytes]."""
+MAX_JOINTS = 32
+"""Most joints one message carries (every message type then fits in :data:`MAX_PAYLOAD`)."""
+NO_JOINT = 0xFF
+"""``Fault.joint`` on the wire when a fault concerns no single joint."""
+
+
+# --- CRC ----------------------------------------------------------------------------------------
+# Hand-written, not a dependency such as crcmod: on the robot the runtime may rely on torch, numpy
+# and pyserial only. The fast path is the standard library's binascii.crc_hqx (same polynomial, chosen
+# initial value); the table-driven reference is the form to port to the STM32 firmware (C).
+def _make_crc_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
+        table.append(crc & 0xFFFF)
+    return tuple(table)
+
+
+CRC16_TABLE = _make_crc_table()
+"""256-entry table of CRC-16/CCITT-FALSE (poly 0x1021, MSB first)."""
+
+
+def crc16_ccitt_false_reference(data: bytes) -> int:
+    """Table-driven CRC-16/CCITT-FALSE, byte by byte as the firmware computes it (slow in Python)."""
+    crc = 0xFFFF
+    for byte in data:
+        crc = ((crc << 8) & 0xFFFF) ^ CRC16_TABLE[((crc >> 8) ^ byte) & 0xFF]
+    return crc
+
+
+def crc16_ccitt_false(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor); ``b"123456789"`` → 0x29B1.
+
+    Uses the standard library's C implementation (``binascii.crc_hqx`` is the same CRC with a
+    chosen initial value); :func:`crc16_ccitt_false_reference` is the table-driven equivalent.
+    """
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+class MessageType(IntEnum):
+    """The ``type`` byte of a frame."""
+
+    JOINT_COMMAND = 0x01
+    JOINT_STATE = 0x02
+    IMU_SAMPLE = 0x03
+    HEARTBEAT = 0x04
+    FAULT = 0x05
+
+
+def check_uint(name: str, value, bits: int) -> int:
+    """``value`` as an int if it is an integer in [0, 2**bits); ``TypeError``/``ValueError`` naming it otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name}={value!r} is not an integer")
+    if not 0 <= value < (1 << bits):
+        raise ValueError(f"{name}={value} is outside the uint{bits} range [0, {(1 << bits) - 1}]")
+    return int(value)
+
+
+def encode_frame(msg_type: int, seq: int, payload: bytes) -> bytes:
+    """Frame a payload: start bytes, type, seq, length, payload, CRC (see the module docstring).
+
+    Raises:
+        ValueError: ``msg_type`` or ``seq`` is not a byte, or the payload is longer than :data:`MAX_PAYLOAD`.
+    """
+    msg_type, seq = check_uint("msg_type", msg_type, 8), check_uint("seq", seq, 8)
+    if len(payload) > MAX_PAYLOAD:
+        raise ValueError(f"payload is {len(payload)} bytes; a frame carries at most {MAX_PAYLOAD}")
+    body = bytes((msg_type, seq, len(payload))) + bytes(payload)
+    return START_BYTES + body + struct.pack("<H", crc16_ccitt_false(body))
+
+
+def elapsed_us(now_us: int, then_us: int) -> int:
+    """Microseconds from ``then_us`` to ``now_us`` on a wrapping uint32 clock (correct across one wrap)."""
+    return (int(now_us) - int(then_us)) & 0xFFFFFFFF
+
