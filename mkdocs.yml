@@ -10,6 +10,7 @@ nav:
   - Robots: robots.md
   - Performance: performance.md
   - Results:
+      - PPO teacher (H100): results/ppo_teacher_gpu.md
       - PPO teacher (CPU, interim): results/ppo_teacher_cpu.md
 markdown_extensions:
   - tables

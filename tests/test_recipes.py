@@ -42,6 +42,12 @@ def test_ppo_teacher_then_play(tmp_path):
     resumed = ppo_teacher.main(["--num-envs", "4", "--iterations", "3", "--run-dir", str(tmp_path), "--resume",
                                 "--actor-hidden", "32", "32", "--critic-hidden", "32", "32"])
     assert (resumed / "ppo" / "scalars" / "reward.csv").read_text().count("\n") >= 3
+    import eval_tracking
+
+    result = eval_tracking.main(["--deploy", str(run), "--vx", "1.0", "--seconds", "1.2", "--num-envs", "2",
+                                 "--out", str(tmp_path / "eval")])
+    assert 0.0 <= result["speed_error"] < 5.0 and result["falls"] >= 0
+    assert (tmp_path / "eval" / "eval_vx1_mu1.json").is_file()
     if not _renderer_available():
         pytest.skip("MuJoCo offscreen rendering (EGL) is not available here")
     import play

@@ -126,6 +126,29 @@ def test_invalid_arguments_raise_value_error(env):
         env.step(TensorDict({"action": torch.zeros(4, 11, device=DEVICE)}, batch_size=[4], device=DEVICE))
 
 
+@pytest.mark.parametrize("kind", ["trot", "gait_trot"])
+def test_graph_warm_up_does_not_advance_the_env(kind):
+    """CUDA-graph capture runs the step's torch work twice as warm-up; every piece of state it touches
+    (clocks, commands, counters) must be restored, or the captured env starts a few steps ahead (this
+    caught a gait-clock offset on the GPU). Checked on any device by running the warm-up eagerly."""
+    from wlocomotion.envs import GaitTrotEnv
+
+    make = (lambda: TrotEnv(4, device=DEVICE, seed=2, use_cuda_graph=False)) if kind == "trot" else (
+        lambda: GaitTrotEnv(4, device=DEVICE, seed=2, use_cuda_graph=False, obs_noise=1.0))
+    a, b = make(), make()
+    ta, tb = a.reset(), b.reset()
+    g = torch.Generator().manual_seed(5)
+    for i in range(6):
+        act = torch.randn(4, 12, generator=g).to(DEVICE)
+        a._action_in.copy_(act)
+        if i in (0, 3):
+            a._without_advancing(a._warm_up)
+        ta = a.step_and_maybe_reset(ta.set("action", act))[1]
+        tb = b.step_and_maybe_reset(tb.set("action", act.clone()))[1]
+        for key in ("policy", "privileged"):
+            assert same(ta[key], tb[key]), (i, key)
+
+
 @pytest.mark.skipif(not DEVICE.startswith("cuda"), reason="CUDA graphs of the env step need a GPU")
 @pytest.mark.parametrize("kind", ["trot", "gait_trot"])
 def test_cuda_graph_step_equals_eager_step(kind):

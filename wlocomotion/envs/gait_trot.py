@@ -138,6 +138,10 @@ class GaitTrotEnv(TrotEnv):
         self.clock.reset(mask)
         self._prev_contact.masked_fill_(mask[:, None], True)  # a reset robot stands: no touchdown at step 1
 
+    def _step_state(self) -> list[torch.Tensor]:
+        return super()._step_state() + [self.clock.t, self.commands, self.command_sampler.steps_since,
+                                        self._prev_contact, self._term_sum, self._term_count]
+
     def _rng_seeded(self, seed: int) -> None:
         self._cmd_generator.manual_seed(seed + 1)
         self._noise_generator.manual_seed(seed + 8)

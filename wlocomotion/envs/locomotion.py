@@ -106,6 +106,14 @@ class LocomotionEnv(EnvBase):
     def _on_reset(self, mask: torch.Tensor) -> None:
         """Reset per-env state of the subclass (commands, clocks) for the rows in ``mask`` ``(N,)``."""
 
+    def _step_state(self) -> list[torch.Tensor]:
+        """Tensors that one step updates in place (subclasses add theirs, e.g. clocks and commands).
+
+        Graph capture runs the step twice as warm-up; these are saved before and restored after, so
+        that capturing does not advance the env.
+        """
+        return [self.last_action, self.episode_step]
+
     # ------------------------------------------------------------------ EnvBase
     def _pre_physics(self) -> None:
         """Action processing of one step, reading the static ``self._action_in`` (torch ops only)."""
@@ -139,19 +147,27 @@ class LocomotionEnv(EnvBase):
         """
         side = torch.cuda.Stream(self.device)
         side.wait_stream(torch.cuda.current_stream(self.device))
-        saved = [t.clone() for t in (self.last_action, self.episode_step)]
         with torch.cuda.stream(side):  # warm-up, as torch.cuda.graph requires
-            for _ in range(2):
-                self._pre_physics()
-                self._post_physics()
+            self._without_advancing(self._warm_up)
         torch.cuda.current_stream(self.device).wait_stream(side)
         self._pre_graph, self._post_graph = torch.cuda.CUDAGraph(), torch.cuda.CUDAGraph()
         with torch.cuda.graph(self._pre_graph):
             self._pre_physics()
         with torch.cuda.graph(self._post_graph):
             self._post_out = self._post_physics()
-        self.last_action.copy_(saved[0])
-        self.episode_step.copy_(saved[1])
+
+    def _warm_up(self) -> None:
+        for _ in range(2):
+            self._pre_physics()
+            self._post_physics()
+
+    def _without_advancing(self, fn) -> None:
+        """Run ``fn`` and restore :meth:`_step_state` afterwards (the physics state is not touched)."""
+        state = self._step_state()
+        saved = [t.clone() for t in state]
+        fn()
+        for t, v in zip(state, saved):
+            t.copy_(v)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")

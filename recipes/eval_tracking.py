@@ -1,0 +1,64 @@
+"""Measure how well an exported policy tracks a forward speed command (the PPO teacher's acceptance test).
+
+Usage::
+
+    python recipes/eval_tracking.py --deploy docs/results/models/trot_teacher --vx 1.5 --seconds 10
+
+Loads ``policy.pt`` + ``deploy.json`` (checked by ``load_deployment``), runs ``--num-envs`` standing
+robots with the fixed command for ``--seconds`` (the metrics of
+:mod:`wlocomotion.training.evaluate`: time-averaged ``|v_x - v_cmd|`` after 1 s of start-up, mean
+speed, falls, yaw drift) and writes them to ``<out>/eval_vx<vx>_mu<friction>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--deploy", type=Path, required=True, help="folder with policy.pt and deploy.json")
+    p.add_argument("--vx", type=float, default=1.5, help="forward speed command [m/s]")
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--friction", type=float, default=1.0)
+    p.add_argument("--num-envs", type=int, default=16)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: the deploy folder)")
+    args = p.parse_args(argv)
+
+    import torch
+    import warp as wp
+
+    wp.config.quiet = True
+    from wlocomotion.export import load_deployment
+    from wlocomotion.training.evaluate import evaluate_tracking, make_tracking_env
+
+    policy, meta = load_deployment(args.deploy)
+    policy = policy.to(args.device)
+    env = make_tracking_env(args.num_envs, args.vx, device=args.device, friction=args.friction, robot=meta["robot"],
+                            seed=args.seed)
+    if list(env.robot.joint_names) != meta["joint_names"]:
+        raise SystemExit(f"joint order of {args.deploy} does not match robot {meta['robot']}")
+    keys = [o["key"] for o in meta["observation"]]
+    with torch.no_grad():
+        result = evaluate_tracking(env, policy, keys, vx=args.vx, seconds=args.seconds)
+    result.update(vx=args.vx, friction=args.friction, seconds=args.seconds, num_envs=args.num_envs, device=args.device)
+    out = args.out or args.deploy
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"eval_vx{args.vx:g}_mu{args.friction:g}.json"
+    path.write_text(json.dumps(result, indent=2))
+    print(f"speed error {result['speed_error']:.3f} m/s, mean speed {result['mean_speed']:.3f} m/s "
+          f"(command {args.vx}), falls {result['falls']}, |yaw rate| {result['yaw_rate']:.3f} rad/s -> {path}")
+    return result
+
+
+if __name__ == "__main__":
+    main()
