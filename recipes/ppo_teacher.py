@@ -105,7 +105,8 @@ def main(argv=None) -> Path:
     head = trainer.actor.module[0].module
     observation = {k: env.observation_spec[k].shape[-1] for k in cfg.actor_keys}
     export_policy(head, args.run_dir, robot=env.robot, observation=observation, action_scale=env.cfg.action_scale,
-                  action_clip=env.action_clip, control_rate_hz=1.0 / env.world.control_dt, source_checkpoint=ckpt)
+                  action_clip=env.action_clip, control_rate_hz=1.0 / env.world.control_dt, source_checkpoint=ckpt,
+                  env_info=env.deploy_info())
     last = history[-1] if history else {}
     print(f"done: {trainer.iteration} iterations, {trainer.env_steps:,} env steps, "
           f"reward {last.get('reward', float('nan')):.3f}, tracking error {last.get('lin_vel_error', float('nan')):.3f} m/s")

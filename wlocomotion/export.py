@@ -2,8 +2,9 @@
 
 ``policy.pt`` maps one ``(B, obs_dim)`` tensor — the observation groups concatenated in
 ``deploy.json``'s order — to the deterministic ``(B, action_dim)`` action (the Gaussian mean). ``deploy.json`` carries what a runtime needs to use it without the simulator:
-robot, joint order, default pose, PD gains, action scale and clip, the observation layout with each
-key's size, control rate, and the SHA-256 of the policy file. :func:`load_deployment` checks the pair
+robot, joint order, default pose, PD gains, action scale and clip, the observation layout (each
+group's start and size and, where the env describes them, its named fields with slices and units),
+the gait clock a runtime must run (GaitTrotEnv), control rate, and the SHA-256 of the policy file. :func:`load_deployment` checks the pair
 and refuses a mismatched or corrupted bundle.
 """
 
@@ -18,7 +19,7 @@ from torch import nn
 
 __all__ = ["export_policy", "load_deployment", "DEPLOY_FORMAT"]
 
-DEPLOY_FORMAT = 1
+DEPLOY_FORMAT = 2
 """Version of the ``deploy.json`` schema."""
 
 
@@ -38,7 +39,8 @@ def _sha256(path: Path) -> str:
 
 
 def export_policy(head: nn.Module, out_dir: Path, *, robot, observation: dict[str, int], action_scale: float,
-                  action_clip: float, control_rate_hz: float, source_checkpoint: Path | None = None) -> Path:
+                  action_clip: float, control_rate_hz: float, source_checkpoint: Path | None = None,
+                  env_info: dict | None = None) -> Path:
     """Write ``out_dir/policy.pt`` (TorchScript) and ``out_dir/deploy.json``.
 
     Args:
@@ -50,21 +52,31 @@ def export_policy(head: nn.Module, out_dir: Path, *, robot, observation: dict[st
         action_clip: Actions are clipped to ±this before scaling.
         control_rate_hz: Policy rate [Hz].
         source_checkpoint: Checkpoint the policy came from (its hash is recorded).
+        env_info: The env's ``deploy_info()`` (named observation fields with slices and units, gait
+            clock parameters); each group it describes must add up to the size in ``observation``.
 
     Returns:
         The folder.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    layout, start = [], 0
+    for key, size in observation.items():
+        layout.append({"key": key, "start": start, "size": int(size)})
+        start += int(size)
+    fields = (env_info or {}).get("observation_fields", {})
+    for entry in layout:
+        described = fields.get(entry["key"])
+        if described is not None:
+            if sum(f["size"] for f in described) != entry["size"]:
+                raise ValueError(f"observation fields of {entry['key']!r} cover {sum(f['size'] for f in described)} "
+                                 f"entries, the group has {entry['size']}")
+            entry["fields"] = described
     module = _DeterministicPolicy(head).to("cpu").eval()
     size = sum(int(v) for v in observation.values())
     # A feed-forward network has no data-dependent control flow, so tracing is exact.
     traced = torch.jit.trace(module, torch.zeros(1, size), check_trace=True)
     traced.save(str(out_dir / "policy.pt"))
-    layout, start = [], 0
-    for key, size in observation.items():
-        layout.append({"key": key, "start": start, "size": int(size)})
-        start += int(size)
     meta = {
         "format": DEPLOY_FORMAT,
         "robot": robot.name,
@@ -81,6 +93,7 @@ def export_policy(head: nn.Module, out_dir: Path, *, robot, observation: dict[st
         "source_checkpoint_sha256": _sha256(Path(source_checkpoint)) if source_checkpoint else None,
         "versions": {"torch": torch.__version__},
     }
+    meta.update({k: v for k, v in (env_info or {}).items() if k != "observation_fields"})
     (out_dir / "deploy.json").write_text(json.dumps(meta, indent=2))
     return out_dir
 

@@ -101,6 +101,16 @@ class GaitTrotEnv(TrotEnv):
     """
 
     observation_sizes = {"policy": 57, "privileged": 22}
+    observation_fields = {
+        "policy": [("joint_pos_rel", 12, "rad, joint angle minus default_joint_pos, joint order"),
+                   ("joint_vel", 12, "rad/s, joint order"), ("base_ang_vel", 3, "rad/s, base frame"),
+                   ("projected_gravity", 3, "unit vector, base frame"),
+                   ("command_vel", 3, "v_x m/s, v_y m/s, w_z rad/s; heading frame"),
+                   ("gait_params", 3, "f Hz, h_com m, h_foot m"), ("gait_phase", 1, "global phase t, cycles in [0, 1)"),
+                   ("gait_clock", 8, "sin(2 pi phi_leg) for LF RF LH RH, then cos(2 pi phi_leg)"),
+                   ("last_action", 12, "previous action (unscaled)")],
+        "privileged": TrotEnv.observation_fields["privileged"],
+    }
     config_class = GaitTrotEnvConfig
     command_slice = slice(30, 33)
     gyro_slice = slice(24, 27)
@@ -156,6 +166,17 @@ class GaitTrotEnv(TrotEnv):
         super()._apply_action(action)
         self.clock.step(self.commands[:, 3])
         self.command_sampler.step(self._cmd_uniform)
+
+    def deploy_info(self) -> dict:
+        """:meth:`TrotEnv.deploy_info` plus the gait clock (offsets, legs, update rate) a runtime must run."""
+        info = super().deploy_info()
+        info["gait"] = {"name": self.cfg.gait, "theta_rad": list(GAIT_OFFSETS[self.cfg.gait]),
+                        "legs": ["LF", "RF", "LH", "RH"], "update_rate_hz": 1.0 / self.world.control_dt,
+                        "phase_update": "t <- (t + f / update_rate_hz) mod 1; phi_leg = (t + delta_leg / 2pi) mod 1, "
+                                        "delta = (0, theta_1, theta_2, theta_3)",
+                        "sigma": self.cfg.sigma}
+        info["command_fixed"] = {k: v for k, v in self.cfg.commands.fixed.items() if k not in self.cfg.commands.active}
+        return info
 
     def leg_phases(self) -> torch.Tensor:
         """``(N, 4)`` current leg phases in [0, 1)."""

@@ -84,6 +84,18 @@ class TrotEnv(LocomotionEnv):
     """Flat observation groups and their sizes (subclasses with other layouts override this)."""
     config_class = TrotEnvConfig
     """Config dataclass used when no ``config`` is given."""
+    observation_fields = {
+        "policy": [("base_ang_vel", 3, "rad/s, base frame"), ("projected_gravity", 3, "unit vector, base frame"),
+                   ("command_vel", 3, "v_x m/s, v_y m/s, w_z rad/s; heading frame"),
+                   ("joint_pos_rel", 12, "rad, joint angle minus default_joint_pos, joint order"),
+                   ("joint_vel", 12, "rad/s, joint order"), ("last_action", 12, "previous action (unscaled)")],
+        "privileged": [("friction", 1, "ground friction coefficient"),
+                       ("foot_contact_force", 12, "N, world frame, 4 feet x xyz"),
+                       ("base_lin_vel", 3, "m/s, base frame"), ("base_height", 1, "m above the ground"),
+                       ("foot_slip", 4, "m/s, horizontal foot speed while in contact"),
+                       ("episode_progress", 1, "fraction of the time-out elapsed")],
+    }
+    """Named fields of each observation group in order: ``(name, size, unit)`` (exported to deploy.json)."""
     command_slice = slice(6, 9)
     """Where (v_x, v_y, ω_z) of the command sit in ``"policy"``."""
     gyro_slice = slice(0, 3)
@@ -182,6 +194,19 @@ class TrotEnv(LocomotionEnv):
             dim=-1,
         )
         return {"policy": policy, "privileged": self._privileged()}
+
+    def deploy_info(self) -> dict:
+        """What a runtime needs to rebuild the observation: each group's named fields with slices and units."""
+        fields = {}
+        for key, items in self.observation_fields.items():
+            start, out = 0, []
+            for name, size, unit in items:
+                out.append({"name": name, "start": start, "size": size, "unit": unit})
+                start += size
+            if start != self.observation_sizes[key]:
+                raise AssertionError(f"observation_fields[{key!r}] covers {start} of {self.observation_sizes[key]} entries")
+            fields[key] = out
+        return {"observation_fields": fields, "env": type(self).__name__}
 
     def _privileged(self) -> torch.Tensor:
         w = self.world
