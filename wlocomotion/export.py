@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-__all__ = ["export_policy", "load_deployment", "DEPLOY_FORMAT"]
+__all__ = ["export_policy", "export_trajectory_policy", "load_deployment", "DEPLOY_FORMAT"]
 
 DEPLOY_FORMAT = 2
 """Version of the ``deploy.json`` schema."""
@@ -87,6 +87,7 @@ def export_policy(head: nn.Module, out_dir: Path, *, robot, observation: dict[st
         "action_scale": action_scale,
         "action_clip": action_clip,
         "action_dim": robot.num_joints,
+        "output": {"kind": "action", "target": "default_joint_pos + action_scale * clip(action, ±action_clip) [rad]"},
         "observation": layout,
         "control_rate_hz": control_rate_hz,
         "policy_sha256": _sha256(out_dir / "policy.pt"),
@@ -94,6 +95,50 @@ def export_policy(head: nn.Module, out_dir: Path, *, robot, observation: dict[st
         "versions": {"torch": torch.__version__},
     }
     meta.update({k: v for k, v in (env_info or {}).items() if k != "observation_fields"})
+    (out_dir / "deploy.json").write_text(json.dumps(meta, indent=2))
+    return out_dir
+
+
+def export_trajectory_policy(actor: nn.Module, env, out_dir: Path, *, source_checkpoint: Path | None = None) -> Path:
+    """Write a SpotDog bundle: ``policy.pt`` maps the 11-dim observation to the 8 crank-angle targets.
+
+    The TorchScript module (:class:`~wlocomotion.modules.td3.TrajectoryPolicy`, scripted) contains the
+    actor, the trot clock, the semi-elliptical generator and the five-bar IK; it holds the gait phase
+    (one robot) and has ``reset()``. ``deploy.json``'s ``output`` says the outputs are joint targets.
+
+    Args:
+        actor: The trained tanh actor (observation → action in [−1, 1]).
+        env: The :class:`~wlocomotion.envs.SpotDogSlopeEnv` it was trained in (trajectory, rates).
+        out_dir: Target folder (created).
+        source_checkpoint: Checkpoint the actor came from (its hash is recorded).
+    """
+    import copy
+    from dataclasses import asdict
+
+    from .modules.td3 import TrajectoryPolicy
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    # torchrl's MLP takes *inputs and does not script; a feed-forward actor traces exactly.
+    traced = torch.jit.trace(copy.deepcopy(actor).cpu().eval(), torch.zeros(1, obs_dim), check_trace=True)
+    module = TrajectoryPolicy(traced, copy.deepcopy(env.trajectory).cpu(), env.world.control_dt, batch=1)
+    torch.jit.script(module).save(str(out_dir / "policy.pt"))
+    robot, info = env.robot, env.deploy_info()
+    size = sum(f["size"] for f in info["observation_fields"]["observation"])
+    meta = {
+        "format": DEPLOY_FORMAT, "robot": robot.name, "joint_names": list(robot.joint_names),
+        "default_joint_pos": list(robot.default_joint_pos), "kp": robot.kp, "kd": robot.kd,
+        "action_scale": None, "action_clip": None, "action_dim": robot.num_joints,
+        "output": {"kind": "joint_targets", "unit": "rad", "stateful": "gait phase inside; call reset() at start"},
+        "observation": [{"key": "observation", "start": 0, "size": size, "fields": info["observation_fields"]["observation"]}],
+        "control_rate_hz": 1.0 / env.world.control_dt,
+        "trajectory": asdict(env.cfg.trajectory),
+        "policy_sha256": _sha256(out_dir / "policy.pt"),
+        "source_checkpoint_sha256": _sha256(Path(source_checkpoint)) if source_checkpoint else None,
+        "versions": {"torch": torch.__version__},
+    }
+    meta.update({k: v for k, v in info.items() if k != "observation_fields"})
     (out_dir / "deploy.json").write_text(json.dumps(meta, indent=2))
     return out_dir
 

@@ -52,6 +52,10 @@ class RobotSpec:
     """Unactuated joints whose standing angle must be set too (e.g. the knees of a five-bar loop)."""
     standing_passive_pos: tuple[float, ...] = ()
     """Standing angles of :attr:`passive_joint_names` [rad]."""
+    fivebar_lengths: tuple[float, ...] = ()
+    """Five-bar legs only: (l1, l2, l3, l4, l5) [m] (see :mod:`wlocomotion.gait.fivebar`)."""
+    crank_angles_at_zero: tuple[float, ...] = ()
+    """Five-bar legs only: absolute crank angles (q1, q2) [rad] of the leg frame at joint angle 0."""
 
     @property
     def num_joints(self) -> int:
@@ -124,6 +128,8 @@ def load_robot(name: str) -> RobotSpec:
         total_mass=float(c.TOTAL_MASS),
         passive_joint_names=tuple(getattr(c, "PASSIVE_JOINT_NAMES", ())),
         standing_passive_pos=tuple(float(x) for x in getattr(c, "STANDING_PASSIVE_POS", ())),
+        fivebar_lengths=tuple(float(x) for x in getattr(c, "FIVEBAR_LENGTHS", ())),
+        crank_angles_at_zero=tuple(float(x) for x in getattr(c, "CRANK_ANGLES_AT_ZERO", ())),
     )
     _validate(spec)
     return spec

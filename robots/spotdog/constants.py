@@ -30,6 +30,16 @@ KP, KD = 30.0, 0.6
 SERVO_TORQUE = 8.0  # N·m
 MOTOR_RANGE = 1.2  # rad
 
+FIVEBAR_LENGTHS = (L1, L2, L3, L4, L5)
+"""(l1, l2, l3, l4, l5) of wlocomotion.gait.fivebar (motor 1 = the rear servo, motor 2 = the front one)."""
+CRANK_ANGLES_AT_ZERO = (-2.244135, -0.434646)
+"""Absolute crank angles (q1, q2) [rad] in the leg frame at joint angle 0, i.e. the IK of NOMINAL_FOOT
+(make_mjcf.nominal_angles; a test checks it). Joint angle = absolute angle - this (both turn about -y
+of the body, which is counter-clockwise in the leg's x-forward, y-up frame)."""
+MOTOR_X = tuple(sx * HIP_X - L5 / 2 for sx in (1, 1, -1, -1))
+"""x of each leg's rear motor (the leg-frame origin) in the body frame [m], LF RF LH RH; the leg frame's
+y axis is the body z axis and its origin is at the height of the base origin."""
+
 LEGS = ("LF", "RF", "LH", "RH")
 JOINT_NAMES = tuple(f"{leg}_{m}" for leg in LEGS for m in ("crank_rear", "crank_front"))
 PASSIVE_JOINT_NAMES = tuple(f"{leg}_{k}" for leg in LEGS for k in ("knee_rear", "knee_front"))

@@ -2,6 +2,7 @@
 
 from .gait_trot import GaitTrotEnv, GaitTrotEnvConfig
 from .locomotion import LocomotionEnv
+from .spotdog import SpotDogSlopeEnv, SpotDogSlopeEnvConfig
 from .trot import TrotEnv, TrotEnvConfig
 
-__all__ = ["GaitTrotEnv", "GaitTrotEnvConfig", "LocomotionEnv", "TrotEnv", "TrotEnvConfig"]
+__all__ = ["GaitTrotEnv", "GaitTrotEnvConfig", "LocomotionEnv", "SpotDogSlopeEnv", "SpotDogSlopeEnvConfig", "TrotEnv", "TrotEnvConfig"]

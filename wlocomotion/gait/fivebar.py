@@ -49,6 +49,17 @@ class FiveBarGeometry:
         if self.l5 < 0:
             raise ValueError(f"five-bar motor spacing l5 must be >= 0, got {self.l5}")
 
+    @staticmethod
+    def from_robot(robot) -> "FiveBarGeometry":
+        """The geometry of a five-bar robot's legs (its ``fivebar_lengths``), e.g. ``load_robot("spotdog")``.
+
+        Raises:
+            ValueError: If the robot has no five-bar legs.
+        """
+        if len(getattr(robot, "fivebar_lengths", ())) != 5:
+            raise ValueError(f"robot {robot.name!r} has no five-bar legs (no FIVEBAR_LENGTHS in its constants)")
+        return FiveBarGeometry(*robot.fivebar_lengths)
+
     def as_tuple(self) -> tuple[float, float, float, float, float]:
         return (self.l1, self.l2, self.l3, self.l4, self.l5)
 
@@ -83,18 +94,20 @@ def clamp_to_workspace(x: torch.Tensor, y: torch.Tensor, l1: float, l2: float, l
     Returns:
         ``(x, y, clamped)`` with ``clamped`` a bool tensor marking the points that were moved.
     """
-    x0, y0 = x, y
     r1_lo, r1_hi = abs(l3 - l1) + margin, l1 + l3 - margin
     r2_lo, r2_hi = abs(l4 - l2) + margin, l2 + l4 - margin
+    clamped = torch.zeros_like(x, dtype=torch.bool)
     for _ in range(2):
         r1 = torch.sqrt(x * x + y * y).clamp_min(1e-6)
-        s1 = torch.clamp(r1, r1_lo, r1_hi) / r1
+        out1 = (r1 < r1_lo) | (r1 > r1_hi)
+        s1 = torch.where(out1, torch.clamp(r1, r1_lo, r1_hi) / r1, torch.ones_like(r1))
         x, y = x * s1, y * s1
         dx = x - l5
         r2 = torch.sqrt(dx * dx + y * y).clamp_min(1e-6)
-        s2 = torch.clamp(r2, r2_lo, r2_hi) / r2
+        out2 = (r2 < r2_lo) | (r2 > r2_hi)
+        s2 = torch.where(out2, torch.clamp(r2, r2_lo, r2_hi) / r2, torch.ones_like(r2))
         x, y = l5 + dx * s2, y * s2
-    clamped = (torch.abs(x - x0) > 1e-9) | (torch.abs(y - y0) > 1e-9)
+        clamped = clamped | out1 | out2
     return x, y, clamped
 
 

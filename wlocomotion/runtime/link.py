@@ -106,6 +106,10 @@ class SerialLink:
         """Receive-side counters: frames, CRC errors, dropped bytes, sequence gaps, ..."""
         return self.decoder.stats
 
+    def fileno(self) -> int | None:
+        """The port's file descriptor, for ``select`` (``None`` for ports without one, e.g. ``loop://``)."""
+        return self._fileno
+
     @property
     def next_seq(self) -> int:
         """Sequence number the next :meth:`send` will stamp."""

@@ -21,14 +21,14 @@ __all__ = ["Terrain"]
 
 @dataclass(frozen=True)
 class Terrain:
-    """A terrain description; build one with :meth:`flat`, :meth:`slope` or :meth:`rough`.
+    """A terrain description; build one with :meth:`flat`, :meth:`slope`, :meth:`rough` or :meth:`hill`.
 
     Attributes:
-        kind: ``"flat"``, ``"slope"`` or ``"rough"``.
+        kind: ``"flat"``, ``"slope"``, ``"rough"`` or ``"hill"`` (the last two are heightfields).
         slope_deg: Slope angle [deg], a float (shared) or a tuple with one entry per world.
         heading: Uphill direction [rad] in the world x-y plane, float or per-world tuple.
-        heights: For ``"rough"``: the ``(rows, cols)`` elevation grid [m]; rows run along y, columns along x.
-        size: For ``"rough"``: edge length of the square heightfield [m], centred on the origin.
+        heights: For heightfields: the ``(rows, cols)`` elevation grid [m]; rows run along y, columns along x.
+        size: For heightfields: edge length of the square heightfield [m], centred on the origin.
     """
 
     kind: str = "flat"
@@ -91,6 +91,35 @@ class Terrain:
         h = h * np.clip((r - 0.5) / 0.5, 0.0, 1.0)  # flat 0.5 m pad under the spawn point
         return Terrain(kind="rough", heights=h.astype(np.float32), size=float(size))
 
+    @staticmethod
+    def hill(*, slope_deg: float = 5.0, start: float = 1.0, ramp: float = 2.5, plateau: float = 2.5,
+             resolution: float = 0.05) -> Terrain:
+        """A hill course along +x (the thesis' Figure 24 experiment): flat, ascent, flat top, descent, flat.
+
+        The ascent begins ``start`` m ahead of the origin (where the robot starts, facing +x), climbs at
+        ``slope_deg`` for ``ramp`` m (horizontal), stays level for ``plateau`` m and descends at the
+        same angle for ``ramp`` m. Built as a heightfield, the same in every world and constant along y.
+
+        Raises:
+            ValueError: On a slope outside (0, 45) degrees or non-positive lengths.
+        """
+        if not 0.0 < slope_deg < 45.0:
+            raise ValueError(f"hill slope_deg must be in (0, 45), got {slope_deg}")
+        if min(ramp, plateau, resolution) <= 0 or start < 0:
+            raise ValueError(f"hill needs start >= 0 and ramp, plateau, resolution > 0; got {start}, {ramp}, {plateau}, {resolution}")
+        end = start + 2 * ramp + plateau
+        size = 2.0 * (end + 1.5)
+        n = int(round(size / resolution)) + 1
+        xs = np.linspace(-size / 2, size / 2, n)
+        top = math.tan(math.radians(slope_deg)) * ramp
+        profile = np.interp(xs, [start, start + ramp, start + ramp + plateau, end], [0.0, top, top, 0.0])
+        return Terrain(kind="hill", heights=np.tile(profile, (n, 1)).astype(np.float32), size=float(size))
+
+    @property
+    def is_heightfield(self) -> bool:
+        """True for the heightfield terrains (``"rough"``, ``"hill"``)."""
+        return self.kind in ("rough", "hill")
+
     # ------------------------------------------------------------------ per-world values
     def per_world(self, num_worlds: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Slope angle [rad] and heading [rad] of every world, each ``(num_worlds,)`` float32 (CPU)."""
@@ -118,7 +147,7 @@ class Terrain:
 
         ``heights`` is :attr:`heights` as a tensor on ``xy``'s device (pass it to avoid a copy per call).
         """
-        if self.kind == "rough":
+        if self.is_heightfield:
             h = torch.as_tensor(self.heights, device=xy.device) if heights is None else heights
             return self._hfield_height(xy, h)
         return torch.tan(alpha) * (xy[:, 0] * torch.cos(psi) + xy[:, 1] * torch.sin(psi))

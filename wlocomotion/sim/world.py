@@ -127,7 +127,7 @@ class BatchedWorld(StateViews):
         template = newton.ModelBuilder()
         newton.solvers.SolverMuJoCo.register_custom_attributes(template)
         template.add_mjcf(str(r.mjcf_path), floating=True, enable_self_collisions=False)
-        if self.terrain.kind == "rough":
+        if self.terrain.is_heightfield:
             h = self.terrain.heights
             hf = newton.Heightfield(
                 data=h, nrow=h.shape[0], ncol=h.shape[1], hx=self.terrain.size / 2, hy=self.terrain.size / 2,
@@ -224,7 +224,7 @@ class BatchedWorld(StateViews):
         """``(N,)`` current foot/ground friction coefficient of each world."""
         self.set_friction(self.friction.clone())
         self._gravity_dir = torch.tensor([0.0, 0.0, -1.0], device=dev).expand(n, 3)
-        self._hfield = None if self.terrain.kind != "rough" else torch.as_tensor(self.terrain.heights, device=dev)
+        self._hfield = None if not self.terrain.is_heightfield else torch.as_tensor(self.terrain.heights, device=dev)
 
         # zero-copy torch views (the captured graph always leaves its results in state_0)
         self._joint_q = wp.to_torch(self.state_0.joint_q).view(n, self._coords)

@@ -17,7 +17,7 @@ from typing import Callable
 
 import torch
 
-__all__ = ["make_tracking_env", "evaluate_tracking"]
+__all__ = ["make_tracking_env", "evaluate_tracking", "evaluate_slope_walk"]
 
 
 def make_tracking_env(num_envs: int, vx: float, *, device: str = "cpu", friction: float = 1.0,
@@ -77,3 +77,36 @@ def evaluate_tracking(env, policy: Callable[[torch.Tensor], torch.Tensor], keys:
     mean_speed = float(speed_sum / count)
     return {"speed_error": float(err_sum / count), "mean_speed": mean_speed,
             "mean_speed_error": abs(mean_speed - vx), "falls": int(falls), "yaw_rate": float(yaw_sum / count)}
+
+
+@torch.no_grad()
+def evaluate_slope_walk(env, actor: Callable[[torch.Tensor], torch.Tensor], *, seconds: float = 10.0,
+                        settle_s: float = 1.0) -> dict[str, float]:
+    """Roll a deterministic actor out in a :class:`~wlocomotion.envs.SpotDogSlopeEnv` and measure its attitude.
+
+    After ``settle_s`` of start-up, at every control step: roll error |roll − γ| and pitch error
+    |pitch − σ| [deg] against the terrain's roll γ and pitch σ (on a uniform slope: |roll| and
+    |pitch − slope|), forward progress along the course. Returns means, 95th percentiles and maxima of
+    the errors over time and envs, the mean forward speed [m/s], the yaw drift [deg] and the falls.
+    """
+    dt = env.world.control_dt
+    steps, settle = round(seconds / dt), round(settle_s / dt)
+    td = env.reset()
+    roll, pitch, yaw, progress = [], [], [], []
+    falls = torch.zeros((), dtype=torch.long, device=env.device)
+    for i in range(steps):
+        stepped, td = env.step_and_maybe_reset(td.set("action", actor(td["observation"])))
+        falls += stepped["next", "terminated"].sum()
+        if i >= settle:
+            obs = stepped["next", "observation"]
+            roll.append(torch.rad2deg(obs[:, 6] - obs[:, 9]).abs())
+            pitch.append(torch.rad2deg(obs[:, 7] - obs[:, 10]).abs())
+            yaw.append(torch.rad2deg(obs[:, 8]))
+            progress.append(env._progress.clone())
+    r, p = torch.stack(roll), torch.stack(pitch)
+    return {
+        "roll_error_mean_deg": float(r.mean()), "roll_error_p95_deg": float(r.quantile(0.95)), "roll_error_max_deg": float(r.max()),
+        "pitch_error_mean_deg": float(p.mean()), "pitch_error_p95_deg": float(p.quantile(0.95)),
+        "pitch_error_max_deg": float(p.max()), "forward_speed": float(torch.stack(progress).sum(0).mean() / ((steps - settle) * dt)),
+        "yaw_drift_deg": float(torch.stack(yaw)[-1].abs().mean()), "falls": int(falls),
+    }

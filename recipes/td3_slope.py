@@ -1,0 +1,169 @@
+"""Train SpotDog with TD3 to walk up a slope through the trajectory generator (thesis Table 2 hyper-parameters).
+
+Usage::
+
+    python recipes/td3_slope.py                                  # CPU default: 9° slope, 16 envs, 150k steps, ~8 min
+    python recipes/td3_slope.py --slope-deg 5 --run-dir runs/td3_5deg
+    python recipes/td3_slope.py --device cuda --num-envs 1024 --steps 3000000
+    python recipes/td3_slope.py --run-dir runs/td3_slope --steps 300000 --resume   # continue a run
+
+Every TD3 field is a flag too (``--updates-per-step 0.5``, ``--actor-hidden 600 400``). Writes to
+``--run-dir``: ``config.json``, ``td3/scalars/*.csv`` (torchrl CSVLogger), ``episodes.csv`` and
+``rewards.png`` (episode reward and its moving average, like the thesis' Figures 20–22),
+``checkpoint.pt``, the exported ``policy.pt`` (observation → 8 crank angles, trajectory generator and
+IK inside) + ``deploy.json``, ``summary.json`` (evaluation on the training slope) and, unless
+``--no-hill``, ``hill.png``/``hill.csv``: roll and pitch over the hill course (Figure 24).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def main(argv=None) -> Path:
+    from wlocomotion.training.config import add_dataclass_args, dataclass_from_args
+    from wlocomotion.training.td3 import TD3Config
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--slope-deg", type=float, default=9.0, help="slope of the training terrain [deg] (0 = flat)")
+    p.add_argument("--num-envs", type=int, default=None, help="default: 1024 on CUDA, 16 on CPU")
+    p.add_argument("--steps", type=int, default=None, help="env transitions in all (default: 150k CPU, 3M CUDA)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--run-dir", type=Path, default=Path("runs/td3_slope"))
+    p.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
+    p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
+    p.add_argument("--no-hill", action="store_true", help="skip the hill-course roll/pitch trace")
+    add_dataclass_args(p, TD3Config)
+    args = p.parse_args(argv)
+    cuda = args.device.startswith("cuda")
+    cfg = dataclass_from_args(TD3Config, args, total_steps=3_000_000 if cuda else 150_000)
+    if args.steps is not None:
+        cfg.total_steps = args.steps
+    num_envs = args.num_envs or (1024 if cuda else 16)
+
+    import torch
+    import warp as wp
+
+    wp.config.quiet = True
+    from wlocomotion.envs import SpotDogSlopeEnv
+    from wlocomotion.export import export_trajectory_policy
+    from wlocomotion.training.evaluate import evaluate_slope_walk
+    from wlocomotion.training.td3 import TD3Trainer
+
+    terrain = "slope" if args.slope_deg > 0 else "flat"
+    env = SpotDogSlopeEnv(num_envs, device=args.device, seed=cfg.seed, terrain=terrain, slope_deg=args.slope_deg)
+    trainer = TD3Trainer(env, cfg, args.run_dir)
+    ckpt = args.run_dir / "checkpoint.pt"
+    if args.resume:
+        if not ckpt.is_file():
+            raise SystemExit(f"--resume: no checkpoint at {ckpt}")
+        trainer.load(ckpt)
+        print(f"resumed from {ckpt} at {trainer.env_steps} steps")
+    history = trainer.train()
+    actor = trainer.policy_module()
+    export_trajectory_policy(actor, env, args.run_dir, source_checkpoint=ckpt)
+    _write_episodes(args.run_dir, trainer.episodes)
+
+    eval_env = SpotDogSlopeEnv(min(num_envs, 16), device=args.device, seed=cfg.seed + 1000, terrain=terrain,
+                               slope_deg=args.slope_deg, reset_joint_noise=0.0)
+    with torch.no_grad():
+        result = evaluate_slope_walk(eval_env, actor, seconds=args.eval_seconds)
+    summary = {"slope_deg": args.slope_deg, "device": args.device, "num_envs": num_envs, "env_steps": trainer.env_steps,
+               "updates": trainer.updates, "episodes": len(trainer.episodes),
+               "wall_s": history[-1]["wall_s"] if history else 0.0, "eval": result}
+    if not args.no_hill:
+        summary["hill"] = _hill_trace(actor, args.run_dir, device=args.device, slope_deg=max(args.slope_deg, 5.0))
+    (args.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(f"done: {trainer.env_steps:,} steps, {len(trainer.episodes)} episodes; on {args.slope_deg:g}°: |roll| "
+          f"{result['roll_error_mean_deg']:.1f}° (p95 {result['roll_error_p95_deg']:.1f}°), |pitch - slope| "
+          f"{result['pitch_error_mean_deg']:.1f}° (p95 {result['pitch_error_p95_deg']:.1f}°), speed "
+          f"{result['forward_speed']:.3f} m/s, falls {result['falls']}")
+    print(f"wrote {args.run_dir}/policy.pt, deploy.json, rewards.png, summary.json")
+    return args.run_dir
+
+
+def _write_episodes(run_dir: Path, episodes: list[dict]) -> None:
+    """``episodes.csv`` and ``rewards.png``: each episode's reward and its 10-episode moving average."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(run_dir / "episodes.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["episode", "env_steps", "return", "length"])
+        for i, e in enumerate(episodes):
+            w.writerow([i + 1, e["env_steps"], f"{e['return']:.3f}", e["length"]])
+    returns = [e["return"] for e in episodes]
+    avg = [sum(returns[max(0, i - 9): i + 1]) / len(returns[max(0, i - 9): i + 1]) for i in range(len(returns))]
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    ax[0].plot(range(1, len(returns) + 1), returns, lw=0.8)
+    ax[0].set_ylabel("episode reward")
+    ax[1].plot(range(1, len(avg) + 1), avg, color="C1")
+    ax[1].set_ylabel("moving average (10)")
+    ax[1].set_xlabel("episode (all envs, in order of ending)")
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(run_dir / "rewards.png", dpi=100)
+    plt.close(fig)
+
+
+def _hill_trace(actor, run_dir: Path, *, device: str, slope_deg: float, max_seconds: float = 60.0) -> dict:
+    """Walk the hill course once (Figure 24): roll and pitch per control step until the end of the course."""
+    import matplotlib
+    import torch
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from wlocomotion.envs import SpotDogSlopeEnv
+    from wlocomotion.sim import Terrain
+
+    terrain = Terrain.hill(slope_deg=slope_deg)
+    env = SpotDogSlopeEnv(1, device=device, terrain=terrain, reset_joint_noise=0.0, episode_length_s=max_seconds)
+    end = 1.0 + 2 * 2.5 + 2.5 + 0.5  # Terrain.hill defaults: start + 2 ramps + plateau, then 0.5 m of flat
+    td = env.reset()
+    rows, fell = [], False
+    with torch.no_grad():
+        for i in range(round(max_seconds / env.world.control_dt)):
+            stepped, td = env.step_and_maybe_reset(td.set("action", actor(td["observation"])))
+            o = stepped["next", "observation"][0]
+            x = float(env.world.base_pos[0, 0])
+            rows.append((i, x, float(torch.rad2deg(o[6])), float(torch.rad2deg(o[7])), float(torch.rad2deg(o[10]))))
+            if bool(stepped["next", "terminated"][0]):
+                fell = True
+                break
+            if x > end:
+                break
+    with open(run_dir / "hill.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["step", "x_m", "roll_deg", "pitch_deg", "terrain_pitch_deg"])
+        w.writerows([[f"{v:.4f}" if isinstance(v, float) else v for v in r] for r in rows])
+    steps = [r[0] for r in rows]
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    ax.plot(steps, [r[2] for r in rows], label="roll")
+    ax.plot(steps, [r[3] for r in rows], label="pitch")
+    ax.plot(steps, [r[4] for r in rows], "k--", lw=0.8, label="terrain pitch (flush reference)")
+    ax.set_xlabel(f"control step ({1 / env.world.control_dt:.0f} Hz)")
+    ax.set_ylabel("angle [deg]")
+    ax.set_title(f"hill course: {slope_deg:g}° ascent, flat top, descent" + (" — fell" if fell else ""))
+    ax.grid(alpha=0.3)
+    ax.legend(ncol=3, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(run_dir / "hill.png", dpi=100)
+    plt.close(fig)
+    return {"steps": len(rows), "final_x_m": rows[-1][1] if rows else 0.0, "completed": bool(rows) and rows[-1][1] > end,
+            "fell": fell, "max_abs_roll_deg": max(abs(r[2]) for r in rows) if rows else 0.0}
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,79 @@
+"""TD3 actor and twin-critic networks (thesis Table 2) and the deployable SpotDog policy.
+
+Actor: observation → 600 → 400 → action, ReLU hidden layers and a tanh output in [−1, 1]. Critic:
+[observation, action] → 600 → 400 → Q, ReLU. :class:`TrajectoryPolicy` wraps a trained actor with
+the trajectory generator and the five-bar IK so that one TorchScript module maps the 11-dim
+observation to the 8 crank-angle targets, holding the gait phase inside (``reset()`` zeroes it).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.modules import MLP, ValueOperator
+
+from ..gait.trajectory import TrajectoryGenerator
+
+__all__ = ["make_td3_actor", "make_td3_critic", "TrajectoryPolicy"]
+
+
+class TanhActor(nn.Module):
+    """MLP with ReLU hidden layers and a tanh output (the deterministic TD3 policy)."""
+
+    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...]):
+        super().__init__()
+        self.mlp = MLP(in_features=obs_dim, out_features=action_dim, num_cells=list(hidden), activation_class=nn.ReLU)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.mlp(obs))
+
+
+def make_td3_actor(obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (600, 400),
+                   obs_key: str = "observation") -> TensorDictSequential:
+    """The TD3 actor as a TensorDict module reading ``obs_key`` and writing ``"action"``."""
+    return TensorDictSequential(TensorDictModule(TanhActor(obs_dim, action_dim, hidden), in_keys=[obs_key],
+                                                 out_keys=["action"]))
+
+
+def make_td3_critic(obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (600, 400),
+                    obs_key: str = "observation") -> ValueOperator:
+    """A Q-network ``Q(s, a)`` writing ``"state_action_value"`` (TD3Loss makes the twin copies)."""
+    mlp = MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=list(hidden), activation_class=nn.ReLU)
+    return ValueOperator(mlp, in_keys=[obs_key, "action"])
+
+
+class TrajectoryPolicy(nn.Module):
+    """Observation ``(B, obs_dim)`` → crank targets ``(B, 8)`` [rad]: actor, trot clock, eq 16, IK.
+
+    Each call advances the gait phase by ``frequency · control_dt`` first, exactly as
+    :class:`~wlocomotion.envs.SpotDogSlopeEnv` does, then evaluates the generator at the new phase.
+
+    Args:
+        actor: The :class:`TanhActor` (its weights are copied by TorchScript export).
+        trajectory: The env's :class:`~wlocomotion.gait.trajectory.TrajectoryGenerator`.
+        control_dt: Control period [s].
+        batch: Number of robots served (the phase buffer has one entry per robot).
+    """
+
+    def __init__(self, actor: nn.Module, trajectory: TrajectoryGenerator, control_dt: float, batch: int = 1):
+        super().__init__()
+        self.actor = actor
+        self.trajectory = trajectory
+        self.dphase = float(trajectory.frequency * control_dt)
+        self.register_buffer("phase", torch.zeros(batch))
+
+    @torch.jit.export
+    def reset(self) -> None:
+        """Restart the gait cycle (phase 0), as the env does at reset."""
+        self.phase.zero_()
+
+    @torch.jit.export
+    def step_at(self, obs: torch.Tensor, phase: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Stateless: crank targets ``(B, 8)`` and ``clamped`` ``(B, 4)`` at the given phase ``(B,)``."""
+        return self.trajectory(self.actor(obs), phase)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        self.phase.copy_(torch.remainder(self.phase + self.dphase, 1.0))
+        joints, _ = self.trajectory(self.actor(obs), self.phase)
+        return joints

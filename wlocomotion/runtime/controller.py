@@ -1,0 +1,532 @@
+"""``Controller``: the fixed-rate loop that runs an exported policy on the robot.
+
+Each cycle (``control_rate_hz`` of ``deploy.json``, 100 Hz): take the freshest JOINT_STATE and
+IMU_SAMPLE (drained from the link as they arrive, also while waiting for the next cycle), build the
+observation (:class:`~wlocomotion.runtime.observation.ObservationBuilder`), run the TorchScript
+policy (``torch.no_grad``, one thread), clamp, send one JOINT_COMMAND, log the cycle.
+
+**Phases.** ``WAITING`` (silent until both sensor streams deliver and ``gyro_calibration_s`` of
+still IMU samples calibrated the attitude filter; the drivers keep their power-up state) →
+``RAMP`` (targets from the measured pose to ``default_joint_pos`` over ``ramp_s``, smoothstep,
+then held for ``settle_s``) → ``POLICY`` (or ``STAND``: the default pose, with ``stand_only``) →
+``STOPPED`` (latched; :meth:`Controller.rearm` starts a new ramp).
+
+**Safety** (all latched into ``STOPPED`` with a reason, logged as an event):
+
+- *sensor watchdog*: a stream silent for ``sensor_timeout_s`` (30 ms) → HOLD at once — it is also
+  checked while the loop waits for the next cycle, so HOLD leaves ≈ 30–31 ms after the last sample;
+  still silent after ``limp_timeout_s`` → LIMP;
+- *tilt stop*: |roll| or |pitch| beyond ``tilt_limit_rad`` → ``tilt_action`` (LIMP);
+- *driver faults* (FAULT frames other than PROTOCOL_ERROR), encoder readings outside the
+  calibration's valid range, or a non-finite policy output → ``fault_action`` (LIMP);
+- *target clamps* on every RUN command: at most ``max_target_step`` rad change per cycle, then the
+  joint limits (``deploy.json``'s, else the robot's constants, else ``joint_lower``/``joint_upper``).
+  ``last_action`` in the observation stays the policy's clipped action, as in training.
+
+**Timing.** Cycles are scheduled at ``t0 + k / rate`` on ``time.perf_counter``: the loop waits in
+``select`` on the port (waking for arriving bytes) or ``sleep``, then spins the last ``spin_s``. A
+cycle that starts more than one period late skips the missed slots (counted). The start error of
+every cycle is kept (:meth:`Controller.timing`).
+
+**Estimator slot.** :meth:`Controller.set_estimator` registers a hook run every ``rate / 10`` cycles
+during ``POLICY`` (the paper's 10 Hz terrain estimator + CoM-height adapter, from another issue):
+it gets an :class:`EstimatorInput` and may return new gait parameters ``{"f", "h_com", "h_foot"}``.
+Nothing is estimated unless a hook is set.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field
+from enum import IntEnum
+
+import numpy as np
+import torch
+
+from .attitude import AttitudeFilterConfig, AttitudeKalmanFilter
+from .cyclelog import CycleLog
+from .deployment import DEFAULT_IMU_SCALE, joint_limits, mid_travel_calibration
+from .imu import Mpu6050Scale
+from .messages import DriveMode, Fault, FaultCode, Heartbeat, ImuSample, JointCommand, JointState
+from .observation import GAIT_PARAM_NAMES, JointVelocityEstimator, ObservationBuilder
+from .protocol import elapsed_us
+from .safety import SensorWatchdog, StartupRamp, TargetLimiter, TiltGuard
+from .sensors import EncoderCalibration
+
+__all__ = ["ControllerConfig", "Controller", "EstimatorInput", "Phase"]
+
+
+class Phase(IntEnum):
+    """Where the controller is (see the module docstring)."""
+
+    WAITING = 0
+    RAMP = 1
+    STAND = 2
+    POLICY = 3
+    STOPPED = 4
+
+
+@dataclass
+class ControllerConfig:
+    """Options of :class:`Controller` (SI units)."""
+
+    ramp_s: float = 2.0
+    """Start-up ramp from the measured pose to the default pose [s]."""
+    settle_s: float = 0.5
+    """Time the default pose is held after the ramp, before the policy starts [s]."""
+    stand_only: bool = False
+    """After the ramp, keep standing at the default pose; the policy never runs (bring-up)."""
+    max_target_step: float = 0.2
+    """Largest joint-target change per cycle [rad] (0.2 rad at 100 Hz = 20 rad/s)."""
+    joint_lower: tuple[float, ...] | None = None
+    """Lowest joint targets [rad]; ``None``: deploy.json's, else ``robots/<robot>/constants.py``."""
+    joint_upper: tuple[float, ...] | None = None
+    """Highest joint targets [rad]; as ``joint_lower``."""
+    sensor_timeout_s: float = 0.03
+    """A sensor stream silent this long → HOLD [s]."""
+    limp_timeout_s: float = 0.5
+    """Still silent this long → LIMP [s]."""
+    startup_timeout_s: float = 2.0
+    """No sensor data this long after the start → LIMP (stopped) [s]."""
+    tilt_limit_rad: float = 0.7
+    """|roll| or |pitch| beyond this stops the robot [rad] (0.7 ≈ 40°)."""
+    tilt_action: DriveMode = DriveMode.LIMP
+    """Mode of a tilt stop."""
+    fault_action: DriveMode = DriveMode.LIMP
+    """Mode of a stop on a driver fault, an encoder out of range or a non-finite action."""
+    gyro_calibration_s: float = 0.2
+    """Still IMU samples collected before the ramp to calibrate the gyro bias and tilt [s] (0: none)."""
+    velocity_cutoff_hz: float | None = 25.0
+    """Cutoff of the joint-velocity low-pass [Hz] (:class:`JointVelocityEstimator`)."""
+    use_driver_angles: bool = False
+    """Use the angles the drivers send (if any) instead of converting the ADC counts."""
+    max_command: tuple[float, float, float] = (2.0, 0.5, 1.0)
+    """Largest |v_x| [m/s], |v_y| [m/s], |ω_z| [rad/s] the command setter accepts."""
+    spin_s: float = 0.0005
+    """Busy-wait before each cycle start (sleep/select until then) [s]."""
+    attitude: AttitudeFilterConfig = field(default_factory=lambda: AttitudeFilterConfig(r_measure=math.radians(2.0) ** 2))
+    """Attitude filter noise model (R raised to (2°)² for a walking body)."""
+    imu_scale: Mpu6050Scale = DEFAULT_IMU_SCALE
+    """IMU full-scale ranges (must match the IMU board)."""
+    log_path: str | None = None
+    """Per-cycle log (``.npz`` or ``.jsonl``), or ``None``."""
+
+
+@dataclass
+class EstimatorInput:
+    """What an estimator hook sees (arrays are copies)."""
+
+    time_s: float
+    """Seconds since the controller started."""
+    observation: np.ndarray
+    """``(obs_dim,)`` the policy input of this cycle."""
+    joint_pos: np.ndarray
+    joint_vel: np.ndarray
+    base_ang_vel: np.ndarray
+    projected_gravity: np.ndarray
+    command: np.ndarray
+    """``(3,)`` (v_x, v_y, ω_z)."""
+    gait_params: np.ndarray
+    """``(3,)`` (f, h_com, h_foot) in use."""
+
+
+EstimatorHook = Callable[[EstimatorInput], Mapping[str, float] | None]
+
+
+class Controller:
+    """Runs ``policy`` on the robot behind ``link`` (see the module docstring).
+
+    Args:
+        link: A :class:`~wlocomotion.runtime.link.SerialLink` or anything with ``send(message)``,
+            ``poll() -> list[Message]`` and ``fileno() -> int | None``.
+        policy: The TorchScript policy: ``(1, obs_dim)`` → ``(1, action_dim)``.
+        meta: The parsed ``deploy.json``.
+        config: Options.
+        calibration: Encoder calibration; default :func:`~wlocomotion.runtime.deployment.mid_travel_calibration`.
+        clock: Time source [s] (``time.perf_counter``).
+
+    Raises:
+        ValueError: The bundle needs privileged inputs, limits or calibration do not fit its joints.
+    """
+
+    def __init__(self, link, policy, meta: dict, *, config: ControllerConfig | None = None,
+                 calibration: EncoderCalibration | None = None, clock: Callable[[], float] = time.perf_counter):
+        self.config = cfg = config or ControllerConfig()
+        self.link, self.policy, self.meta, self._clock = link, policy, meta, clock
+        self.builder = ObservationBuilder(meta)
+        self.joint_names = list(meta["joint_names"])
+        n = len(self.joint_names)
+        self.calibration = calibration or mid_travel_calibration(self.joint_names)
+        if list(self.calibration.joint_names) != self.joint_names:
+            raise ValueError(f"calibration joints {list(self.calibration.joint_names)} differ from the bundle's "
+                             f"{self.joint_names}")
+        self.rate_hz = float(meta["control_rate_hz"])
+        self.period = 1.0 / self.rate_hz
+        self.default_joint_pos = np.asarray(meta["default_joint_pos"], dtype=np.float64)
+        self.action_scale = float(meta["action_scale"])
+        lower, upper = joint_limits(meta, lower=cfg.joint_lower, upper=cfg.joint_upper)
+        self.limiter = TargetLimiter(lower, upper, cfg.max_target_step)
+        self.watchdog = SensorWatchdog(("joint_state", "imu"), cfg.sensor_timeout_s, cfg.limp_timeout_s)
+        self.tilt = TiltGuard(cfg.tilt_limit_rad)
+        self.attitude = AttitudeKalmanFilter(cfg.attitude)
+        self.velocity = JointVelocityEstimator(n, cutoff_hz=cfg.velocity_cutoff_hz)
+        self.joint_pos: np.ndarray | None = None
+        """``(N,)`` latest measured joint angles [rad] (``None`` before the first JOINT_STATE)."""
+        self.drivers_mode: DriveMode | None = None
+        """Mode in the drivers' latest HEARTBEAT."""
+        self.faults: list[Fault] = []
+        self.phase = Phase.WAITING
+        self.stop_mode: DriveMode | None = None
+        self.stop_reason: str | None = None
+        self.stop_time: float | None = None
+        """Clock time the controller stopped [s]."""
+        self._t0: float | None = None
+        self._imu_stamp: int | None = None
+        self._calib: list[tuple[np.ndarray, np.ndarray, int]] = []
+        self._calibrated = cfg.gyro_calibration_s <= 0
+        self._ramp: StartupRamp | None = None
+        self._ramp_t0 = 0.0
+        self._estimator: EstimatorHook | None = None
+        self._estimator_every = 10
+        self._policy_cycles = 0
+        self._stop_request = threading.Event()
+        self._starts: list[float] = []
+        self._errors: list[float] = []
+        self._computes: list[float] = []
+        self.skipped_cycles = 0
+        """Cycle slots skipped because a cycle started more than one period late."""
+        self.cycle_count = 0
+        with torch.no_grad():  # TorchScript optimises on the first calls: do them before the loop
+            for _ in range(3):
+                policy(torch.zeros(1, self.builder.obs_dim))
+        self.log: CycleLog | None = None
+        if cfg.log_path:
+            schema = {"t": (), "scheduled": (), "period_error": (), "compute": (), "phase": (), "mode": (),
+                      "target": (n,), "action": (n,), "obs": (self.builder.obs_dim,), "joint_pos": (n,),
+                      "joint_vel": (n,), "rpy": (3,), "gyro": (3,), "age_joint": (), "age_imu": (),
+                      "rate_clamped": (), "limit_clamped": (), "command": (3,)}
+            header = {"robot": meta.get("robot"), "policy_sha256": meta.get("policy_sha256"),
+                      "control_rate_hz": self.rate_hz, "config": _config_dict(cfg)}
+            self.log = CycleLog(cfg.log_path, schema, header)
+
+    # --- operator interface ----------------------------------------------------------------------
+    @property
+    def command(self) -> tuple[float, float, float]:
+        """Velocity command (v_x [m/s], v_y [m/s], ω_z [rad/s]) in the heading frame."""
+        return tuple(float(v) for v in self.builder.command)
+
+    @command.setter
+    def command(self, value) -> None:
+        vals = np.asarray(value, dtype=np.float64).reshape(-1)
+        if vals.shape != (3,) or not np.isfinite(vals).all():
+            raise ValueError(f"command={value!r} must be (v_x, v_y, w_z), 3 finite numbers")
+        for name, v, lim in zip(("v_x", "v_y", "w_z"), vals, self.config.max_command):
+            if abs(v) > lim:
+                raise ValueError(f"command {name}={v} is beyond the limit ±{lim} (ControllerConfig.max_command)")
+        self.builder.command[:] = vals
+
+    def set_estimator(self, hook: EstimatorHook | None, *, rate_hz: float = 10.0) -> None:
+        """Register the slow estimator hook (``None`` removes it); see the module docstring."""
+        every = self.rate_hz / float(rate_hz)
+        if not (every >= 1 and abs(every - round(every)) < 1e-9):
+            raise ValueError(f"estimator rate_hz={rate_hz} must divide the control rate {self.rate_hz} Hz")
+        self._estimator, self._estimator_every = hook, int(round(every))
+
+    def request_stop(self) -> None:
+        """Make :meth:`run` return after the current cycle (thread-safe)."""
+        self._stop_request.set()
+
+    def rearm(self) -> None:
+        """Leave ``STOPPED``: a new ramp from the measured pose starts at the next cycle (sensors permitting)."""
+        if self.phase is Phase.STOPPED:
+            self.phase, self.stop_mode, self.stop_reason, self.stop_time = Phase.WAITING, None, None, None
+            self._event(self._clock(), "rearm", "")
+
+    @property
+    def stopped(self) -> bool:
+        return self.phase is Phase.STOPPED
+
+    # --- message handling ------------------------------------------------------------------------
+    def _drain(self, now: float) -> None:
+        for msg in self.link.poll():
+            if isinstance(msg, JointState):
+                self._on_joint_state(msg, now)
+            elif isinstance(msg, ImuSample):
+                self._on_imu(msg, now)
+            elif isinstance(msg, Fault):
+                self.faults.append(msg)
+                code = msg.code.name if isinstance(msg.code, FaultCode) else str(msg.code)
+                self._event(now, "fault", f"{code} joint={msg.joint} detail={msg.detail}")
+                if msg.code != FaultCode.PROTOCOL_ERROR:
+                    self._stop(self.config.fault_action, f"driver fault {code} (joint {msg.joint})", now)
+            elif isinstance(msg, Heartbeat):
+                self.drivers_mode = msg.mode
+
+    def _on_joint_state(self, msg: JointState, now: float) -> None:
+        if len(msg.adc) != len(self.joint_names):
+            self._stop(self.config.fault_action, f"JOINT_STATE has {len(msg.adc)} joints, expected "
+                       f"{len(self.joint_names)}", now)
+            return
+        ok = self.calibration.adc_in_range(np.asarray(msg.adc))
+        if not ok.all():
+            i = int(np.flatnonzero(~ok)[0])
+            self._stop(self.config.fault_action, f"encoder out of range: {self.joint_names[i]} adc={msg.adc[i]}", now)
+            return
+        if self.config.use_driver_angles and msg.angles is not None:
+            q = np.asarray(msg.angles, dtype=np.float64)
+        else:
+            q = self.calibration.adc_to_angle(msg.adc)
+        self.joint_pos = q
+        self.velocity.update(q, msg.timestamp_us)
+        self.watchdog.feed("joint_state", now)
+
+    def _on_imu(self, msg: ImuSample, now: float) -> None:
+        reading = self.config.imu_scale.convert(msg)
+        dt = 0.0 if self._imu_stamp is None else min(elapsed_us(msg.timestamp_us, self._imu_stamp) * 1e-6, 0.05)
+        self._imu_stamp = msg.timestamp_us
+        if not self._calibrated:
+            self._calib.append((reading.accel, reading.gyro, msg.timestamp_us))
+            span = elapsed_us(self._calib[-1][2], self._calib[0][2]) * 1e-6
+            if span >= self.config.gyro_calibration_s:
+                accel = np.array([c[0] for c in self._calib])
+                gyro = np.array([c[1] for c in self._calib])
+                self.attitude.calibrate_still(accel, gyro)
+                self._calibrated = True
+                self._event(now, "calibrated", f"{len(self._calib)} IMU samples, gyro bias "
+                            f"{np.round(self.attitude.gyro_bias, 5).tolist()} rad/s")
+        else:
+            self.attitude.update(reading.accel, reading.gyro, dt)
+        self.watchdog.feed("imu", now)
+
+    # --- safety ------------------------------------------------------------------------------------
+    def _stop(self, mode: DriveMode, reason: str, now: float) -> None:
+        """Latch ``STOPPED`` in ``mode`` and send it at once (a later, stricter stop still escalates)."""
+        if self.phase is Phase.STOPPED and not (mode == DriveMode.LIMP and self.stop_mode == DriveMode.HOLD):
+            return
+        self.phase, self.stop_mode, self.stop_reason = Phase.STOPPED, DriveMode(mode), reason
+        self.stop_time = now if self.stop_time is None else self.stop_time
+        self._event(now, f"stop_{DriveMode(mode).name.lower()}", reason)
+        self._send(self.stop_mode, self._hold_targets())
+
+    def _check_watchdog(self, now: float) -> None:
+        active = self.phase in (Phase.RAMP, Phase.STAND, Phase.POLICY) or (
+            self.phase is Phase.STOPPED and self.stop_mode == DriveMode.HOLD)
+        if not active:
+            return
+        demanded = self.watchdog.check(now)
+        if demanded is not None:
+            ages = {k: round(v * 1e3, 1) for k, v in self.watchdog.ages(now).items()}
+            self._stop(demanded, f"sensor watchdog: stream ages {ages} ms", now)
+
+    def _safety_deadline(self) -> float:
+        """Clock time at which the watchdog would next act (HOLD while running, LIMP while holding)."""
+        if self.phase in (Phase.RAMP, Phase.STAND, Phase.POLICY):
+            return self.watchdog.deadline()
+        if self.phase is Phase.STOPPED and self.stop_mode == DriveMode.HOLD:
+            return self.watchdog.deadline() - self.watchdog.hold_timeout + self.watchdog.limp_timeout
+        return math.inf
+
+    def _hold_targets(self) -> np.ndarray:
+        if self.joint_pos is not None:
+            return self.joint_pos
+        return self.limiter.previous if self.limiter.previous is not None else self.default_joint_pos
+
+    def _send(self, mode: DriveMode, targets) -> None:
+        self.link.send(JointCommand(mode, tuple(float(v) for v in targets)))
+        self._sent_mode = int(mode)
+
+    def _event(self, now: float, kind: str, text: str) -> None:
+        if self.log is not None:
+            self.log.event(now - (self._t0 if self._t0 is not None else now), kind, text)
+
+    # --- one cycle -----------------------------------------------------------------------------------
+    def step(self, now: float | None = None, *, scheduled: float | None = None) -> None:
+        """Run one control cycle at ``now`` (default: the clock) — what :meth:`run` calls at the rate."""
+        now = self._clock() if now is None else now
+        if self._t0 is None:
+            self._t0 = now
+        was_stopped = self.phase is Phase.STOPPED
+        self._sent_mode = -1
+        self._drain(now)
+        self._check_watchdog(now)
+        if self.phase is Phase.WAITING:
+            if self.watchdog.started and self._calibrated and self.joint_pos is not None:
+                if self.watchdog.check(now) is None:
+                    self._start_ramp(now)
+            elif now - self._t0 > self.config.startup_timeout_s and self.stop_time is None:
+                self._stop(DriveMode.LIMP, f"no sensor data within {self.config.startup_timeout_s} s "
+                           f"(ages {self.watchdog.ages(now)})", now)
+        if self.phase in (Phase.RAMP, Phase.STAND, Phase.POLICY):
+            roll, pitch, _ = self.attitude.attitude
+            if self.tilt.check(roll, pitch):
+                self._stop(self.config.tilt_action, f"tilt: roll {roll:.3f} rad, pitch {pitch:.3f} rad", now)
+        target = action = obs = None
+        rate_n = limit_n = 0
+        if self.phase is Phase.RAMP:
+            elapsed = now - self._ramp_t0
+            target = self._ramp.target(elapsed)
+            if elapsed >= self._ramp.duration + self.config.settle_s:
+                self.phase = Phase.STAND if self.config.stand_only else Phase.POLICY
+                self._event(now, "phase", self.phase.name)
+                if self.phase is Phase.POLICY:
+                    self.builder.reset()
+                    self._policy_cycles = 0
+        if self.phase is Phase.STAND:
+            target = self.default_joint_pos
+        if self.phase is Phase.POLICY:
+            obs, action = self._policy_step()
+            if not np.isfinite(action).all():
+                self._stop(self.config.fault_action, "policy returned a non-finite action", now)
+                target = None
+            else:
+                target = self.default_joint_pos + self.action_scale * self.builder.advance(action).astype(np.float64)
+                self._run_estimator(now, obs)
+        if target is not None and self.phase is not Phase.STOPPED:
+            target, rate_n, limit_n = self.limiter.apply(target)
+            self._send(DriveMode.RUN, target)
+        elif self.phase is Phase.STOPPED and was_stopped:
+            self._send(self.stop_mode, self._hold_targets())
+        self.cycle_count += 1
+        compute = self._clock() - now
+        if scheduled is not None:
+            self._starts.append(now)
+            self._errors.append(now - scheduled)
+            self._computes.append(compute)
+        if self.log is not None:
+            self._log_cycle(now, scheduled, compute, target, action, obs, rate_n, limit_n)
+
+    def _start_ramp(self, now: float) -> None:
+        self._ramp = StartupRamp(self.joint_pos, self.default_joint_pos, self.config.ramp_s)
+        self._ramp_t0 = now
+        self.limiter.reset(self.joint_pos)
+        self.phase = Phase.RAMP
+        self._event(now, "phase", f"RAMP from {np.round(self.joint_pos, 3).tolist()}")
+
+    def _policy_step(self) -> tuple[np.ndarray, np.ndarray]:
+        rpy_gravity = self.attitude.projected_gravity
+        obs = self.builder.build(joint_pos=self.joint_pos, joint_vel=self.velocity.velocity,
+                                 base_ang_vel=self.attitude.angular_velocity, projected_gravity=rpy_gravity)
+        with torch.no_grad():
+            action = self.policy(self.builder.tensor)[0].numpy()
+        self._policy_cycles += 1
+        return obs, action
+
+    def _run_estimator(self, now: float, obs: np.ndarray) -> None:
+        if self._estimator is None or self._policy_cycles % self._estimator_every:
+            return
+        out = self._estimator(EstimatorInput(now - self._t0, obs.copy(), self.joint_pos.copy(),
+                                             self.velocity.velocity.copy(), self.attitude.angular_velocity,
+                                             self.attitude.projected_gravity, self.builder.command.copy(),
+                                             self.builder.gait_params.copy()))
+        if out:
+            unknown = set(out) - set(GAIT_PARAM_NAMES)
+            if unknown:
+                raise ValueError(f"estimator returned unknown keys {sorted(unknown)}; allowed {list(GAIT_PARAM_NAMES)}")
+            self.builder.set_gait_params(**out)
+
+    def _log_cycle(self, now, scheduled, compute, target, action, obs, rate_n, limit_n) -> None:
+        t0 = self._t0
+        ages = self.watchdog.ages(now)
+        self.log.record({
+            "t": now - t0, "scheduled": None if scheduled is None else scheduled - t0,
+            "period_error": None if scheduled is None else now - scheduled, "compute": compute,
+            "phase": int(self.phase), "mode": self._sent_mode, "target": target, "action": action, "obs": obs,
+            "joint_pos": self.joint_pos, "joint_vel": self.velocity.velocity, "rpy": np.array(self.attitude.attitude),
+            "gyro": self.attitude.angular_velocity, "age_joint": min(ages["joint_state"], 1e9),
+            "age_imu": min(ages["imu"], 1e9), "rate_clamped": rate_n, "limit_clamped": limit_n,
+            "command": self.builder.command})
+
+    # --- the real-time loop ----------------------------------------------------------------------------
+    def _wait_until(self, deadline: float) -> None:
+        """Drain the link and watch the sensors until ``deadline - spin_s``, then spin to ``deadline``."""
+        fd = self.link.fileno() if hasattr(self.link, "fileno") else None
+        spin = self.config.spin_s
+        while True:
+            now = self._clock()
+            left = deadline - now - spin
+            if left <= 0:
+                break
+            timeout = min(left, max(self._safety_deadline() - now, 0.0) + 1e-4)
+            if fd is not None:
+                select.select([fd], [], [], timeout)
+            else:
+                time.sleep(min(timeout, 0.001))
+            now = self._clock()
+            self._drain(now)
+            self._check_watchdog(now)
+        while self._clock() < deadline:
+            pass
+
+    def run(self, duration: float | None = None, *, hold_at_end: bool = True) -> dict:
+        """Run cycles at the control rate until ``duration`` [s] elapsed, :meth:`request_stop` or Ctrl-C.
+
+        Args:
+            duration: Seconds to run (``None``: until stopped).
+            hold_at_end: Send HOLD when the loop ends while the robot is still running.
+
+        Returns:
+            :meth:`summary`.
+        """
+        self._stop_request.clear()
+        start = self._clock()
+        self._t0 = start if self._t0 is None else self._t0
+        k = 0
+        try:
+            while not self._stop_request.is_set():
+                scheduled = start + k * self.period
+                if duration is not None and scheduled - start >= duration:
+                    break
+                self._wait_until(scheduled)
+                self.step(self._clock(), scheduled=scheduled)
+                k += 1
+                behind = self._clock() - (start + k * self.period)
+                if behind > self.period:
+                    skipped = int(behind // self.period)
+                    k += skipped
+                    self.skipped_cycles += skipped
+        except KeyboardInterrupt:
+            self._stop(DriveMode.HOLD, "interrupted (Ctrl-C)", self._clock())
+        if hold_at_end and not self.stopped:
+            self._stop(DriveMode.HOLD, "run ended", self._clock())
+        return self.summary()
+
+    def timing(self) -> dict[str, float]:
+        """Loop timing of :meth:`run` cycles: start error (actual − scheduled) and compute time [ms]."""
+        err = np.asarray(self._errors) * 1e3
+        comp = np.asarray(self._computes) * 1e3
+        periods = np.diff(np.asarray(self._starts)) * 1e3 if len(self._starts) > 1 else np.zeros(0)
+        out = {"cycles": len(err), "skipped_cycles": self.skipped_cycles}
+        for name, arr in (("start_error_ms", err), ("compute_ms", comp), ("period_ms", periods)):
+            if arr.size:
+                out.update({f"{name}_p50": float(np.percentile(arr, 50)), f"{name}_p99": float(np.percentile(arr, 99)),
+                            f"{name}_max": float(arr.max())})
+        if periods.size:
+            out["period_ms_min"] = float(periods.min())
+        return out
+
+    def summary(self) -> dict:
+        """Phase, stop reason, timing and link counters."""
+        out = {"phase": self.phase.name, "stop_mode": None if self.stop_mode is None else self.stop_mode.name,
+               "stop_reason": self.stop_reason, "cycles": self.cycle_count, "timing": self.timing(),
+               "faults": len(self.faults)}
+        stats = getattr(self.link, "decoder_stats", None)
+        if stats is not None:
+            out["decoder"] = stats.as_dict()
+        return out
+
+    def close(self) -> None:
+        """Write/close the log (the link belongs to the caller)."""
+        if self.log is not None:
+            self.log.close()
+
+
+def _config_dict(cfg: ControllerConfig) -> dict:
+    out = {}
+    for k, v in asdict(cfg).items():
+        out[k] = v.name if isinstance(v, DriveMode) else (v if isinstance(v, (int, float, str, bool, type(None), list,
+                                                                                  tuple, dict)) else str(v))
+    return out

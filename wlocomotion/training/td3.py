@@ -1,0 +1,248 @@
+"""TD3 for batched envs on TorchRL's ``Collector``, ``TD3Loss``, ``SoftUpdate`` and a replay buffer.
+
+Defaults are the thesis' Table 2 (001_489b9e3e5ad10960.txt): mini-batch 256, γ 0.9995, τ 0.005,
+target-policy noise 0.2 clipped at 0.1, actor (and target) update every 2 critic updates, actor
+and critic 600-400 ReLU with a tanh actor output, Adam at 1e-4, a replay buffer of 1,000,000
+transitions. Collection runs all envs at once: each batch is ``num_envs × steps_per_env``
+transitions, followed by ``updates_per_step ×`` that many gradient steps (the thesis' one update
+per step is ``updates_per_step = 1``; batched worlds make cheaper ratios worthwhile). The first
+``init_random_steps`` transitions use uniform random actions; afterwards the actor acts with
+Gaussian exploration noise (σ = ``exploration_noise``).
+
+Episode returns are tracked per env from the collected rewards and done flags (an episode's return
+is logged when it ends), so the reward / moving-average curves match the thesis' Figures 20–22.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from tensordict.nn import TensorDictSequential
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.modules import AdditiveGaussianModule
+from torchrl.objectives import SoftUpdate, TD3Loss
+from torchrl.record.loggers import CSVLogger
+from tqdm import tqdm
+
+from ..modules.td3 import make_td3_actor, make_td3_critic
+from .ppo import _sigterm_as_interrupt
+
+__all__ = ["TD3Config", "TD3Trainer"]
+
+_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"), ("next", "terminated"))
+
+
+@dataclass
+class TD3Config:
+    """TD3 hyper-parameters (thesis Table 2 defaults) and run options."""
+
+    total_steps: int = 150_000
+    """Env transitions to collect in all (summed over envs)."""
+    steps_per_env: int = 8
+    """Env steps per env per collected batch."""
+    init_random_steps: int = 10_000
+    """Transitions collected with uniform random actions before the actor acts."""
+    updates_per_step: float = 0.25
+    """Gradient (critic) updates per collected transition."""
+    buffer_size: int = 1_000_000
+    """Replay buffer capacity (Table: 1,000,000 transitions)."""
+    batch_size: int = 256
+    """Mini-batch size (Table 2)."""
+    gamma: float = 0.9995
+    """Discount factor (Table 2)."""
+    tau: float = 0.005
+    """Polyak averaging of the target networks (Table 2)."""
+    policy_noise: float = 0.2
+    """Std of the target-policy smoothing noise (Table 2)."""
+    noise_clip: float = 0.1
+    """Clip of the target-policy noise (Table 2)."""
+    policy_delay: int = 2
+    """Critic updates per actor (and target) update (Table 2)."""
+    exploration_noise: float = 0.1
+    """Std of the Gaussian exploration noise added to the actor's action while collecting."""
+    actor_hidden: tuple[int, ...] = (600, 400)
+    """Actor hidden layers (Table 2)."""
+    critic_hidden: tuple[int, ...] = (600, 400)
+    """Critic hidden layers (Table 2)."""
+    learning_rate: float = 1e-4
+    """Adam learning rate of actor and critic (Table 2)."""
+    reward_scale: float = 0.02
+    """Rewards are multiplied by this in the replay buffer (not in the logs). With γ = 0.9995 and
+    per-step rewards of ~4, unscaled Q-values reach ~8000, which a critic at Adam 1e-4 needs very
+    many steps to fit; scaling changes no optimum. (The thesis does not say what it did.)"""
+    save_interval: int = 100
+    """Write a checkpoint every this many batches (and at the end)."""
+    time_limit_min: float = 0.0
+    """Stop after this many minutes in this call (0: no limit); a checkpoint is written."""
+    seed: int = 0
+    """Seed of torch and of the env."""
+
+
+class TD3Trainer:
+    """Train a deterministic tanh policy with TD3 on a batched TorchRL env (``"observation"`` → ``"action"``).
+
+    Args:
+        env: Batched env (``batch_size=[num_envs]``) with an ``"observation"`` entry and actions in [−1, 1].
+        config: Hyper-parameters.
+        run_dir: Where the config, metrics CSV, plots and checkpoints go.
+    """
+
+    def __init__(self, env, config: TD3Config, run_dir: Path):
+        self.env, self.cfg, self.run_dir = env, config, Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(config.seed)
+        obs_dim, act_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
+        dev = env.device
+        self.actor = make_td3_actor(obs_dim, act_dim, config.actor_hidden).to(dev)
+        self.critic = make_td3_critic(obs_dim, act_dim, config.critic_hidden).to(dev)
+        self.explore = TensorDictSequential(self.actor, AdditiveGaussianModule(
+            env.action_spec_unbatched.to(dev), sigma_init=float(config.exploration_noise),
+            sigma_end=float(config.exploration_noise), annealing_num_steps=1, device=dev))
+        self.loss = TD3Loss(self.actor, self.critic, action_spec=env.action_spec_unbatched.to(dev), num_qvalue_nets=2,
+                            policy_noise=config.policy_noise, noise_clip=config.noise_clip, loss_function="l2",
+                            delay_actor=True, delay_qvalue=True)
+        self.loss.make_value_estimator(gamma=config.gamma)
+        self.target_update = SoftUpdate(self.loss, tau=config.tau)
+        self.optim_actor = torch.optim.Adam(self.loss.actor_network_params.flatten_keys().values(), lr=config.learning_rate)
+        self.optim_critic = torch.optim.Adam(self.loss.qvalue_network_params.flatten_keys().values(), lr=config.learning_rate)
+        self.buffer = ReplayBuffer(storage=LazyTensorStorage(config.buffer_size, device=dev), batch_size=config.batch_size)
+        self.env_steps = self.updates = self.batches = 0
+        self.history: list[dict] = []
+        self.episodes: list[dict] = []  # {"env_steps", "return", "length"} of every finished episode
+        self._ep_return = torch.zeros(env.num_envs, device=dev)
+        self._ep_length = torch.zeros(env.num_envs, dtype=torch.long, device=dev)
+        self._update_credit = 0.0
+        self.logger = CSVLogger(exp_name="td3", log_dir=str(self.run_dir))
+        (self.run_dir / "config.json").write_text(json.dumps(asdict(config), indent=2, default=str))
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        return {"loss": self.loss.state_dict(), "optim_actor": self.optim_actor.state_dict(),
+                "optim_critic": self.optim_critic.state_dict(), "env_steps": self.env_steps, "updates": self.updates,
+                "batches": self.batches, "history": self.history, "episodes": self.episodes, "config": asdict(self.cfg)}
+
+    def save(self, path: Path | None = None) -> Path:
+        """Write a checkpoint (networks, targets, optimizers, counters, curves; not the replay buffer)."""
+        path = Path(path or self.run_dir / "checkpoint.pt")
+        torch.save(self.state_dict(), path)
+        return path
+
+    def load(self, path: Path) -> None:
+        """Resume from :meth:`save`'s checkpoint; the replay buffer refills from fresh collection."""
+        ckpt = torch.load(path, map_location=self.env.device, weights_only=False)
+        self.loss.load_state_dict(ckpt["loss"])
+        self.optim_actor.load_state_dict(ckpt["optim_actor"])
+        self.optim_critic.load_state_dict(ckpt["optim_critic"])
+        self.env_steps, self.updates, self.batches = ckpt["env_steps"], ckpt["updates"], ckpt["batches"]
+        self.history, self.episodes = ckpt["history"], ckpt["episodes"]
+
+    # ------------------------------------------------------------------ training
+    def _track_episodes(self, batch) -> None:
+        reward, done = batch["next", "reward"][..., 0], batch["next", "done"][..., 0]  # (N, T)
+        for t in range(reward.shape[1]):
+            self._ep_return += reward[:, t]
+            self._ep_length += 1
+            ended = done[:, t]
+            if bool(ended.any()):
+                for r, n in zip(self._ep_return[ended].tolist(), self._ep_length[ended].tolist()):
+                    self.episodes.append({"env_steps": self.env_steps, "return": r, "length": n})
+                self._ep_return.masked_fill_(ended, 0.0)
+                self._ep_length.masked_fill_(ended, 0)
+
+    def _update(self) -> dict[str, float]:
+        cfg = self.cfg
+        self._update_credit += cfg.updates_per_step * self.env.num_envs * cfg.steps_per_env
+        n = int(self._update_credit)
+        self._update_credit -= n
+        sums = {"loss_qvalue": 0.0, "loss_actor": 0.0}
+        actor_updates = 0
+        for _ in range(n):
+            sample = self.buffer.sample()
+            q_loss, _ = self.loss.value_loss(sample)
+            self.optim_critic.zero_grad(set_to_none=True)
+            q_loss.backward()
+            self.optim_critic.step()
+            sums["loss_qvalue"] += float(q_loss.detach())
+            self.updates += 1
+            if self.updates % cfg.policy_delay == 0:
+                a_loss, _ = self.loss.actor_loss(sample)
+                self.optim_actor.zero_grad(set_to_none=True)
+                a_loss.backward()
+                self.optim_actor.step()
+                self.target_update.step()
+                sums["loss_actor"] += float(a_loss.detach())
+                actor_updates += 1
+        return {"loss_qvalue": sums["loss_qvalue"] / max(n, 1), "loss_actor": sums["loss_actor"] / max(actor_updates, 1),
+                "updates": self.updates}
+
+    def train(self, total_steps: int | None = None) -> list[dict]:
+        """Collect and learn until ``total_steps`` transitions (default ``config.total_steps``); returns the history.
+
+        Stops early after ``config.time_limit_min`` minutes or on Ctrl-C / SIGTERM, writing a checkpoint.
+        """
+        cfg, env = self.cfg, self.env
+        target = total_steps or cfg.total_steps
+        frames = env.num_envs * cfg.steps_per_env
+        random_left = max(0, cfg.init_random_steps - self.env_steps)
+        collector = Collector(env, self.explore, frames_per_batch=frames, total_frames=-1, trust_policy=True,
+                              init_random_frames=random_left)
+        bar = tqdm(total=target, initial=self.env_steps, desc="TD3", unit="step", unit_scale=True)
+        previous_sigterm = _sigterm_as_interrupt()
+        t_start = t_prev = time.perf_counter()
+        wall0 = self.history[-1]["wall_s"] if self.history else 0.0
+        try:
+            for batch in collector:
+                if self.env_steps >= target:
+                    break
+                self.env_steps += frames
+                self.batches += 1
+                self._track_episodes(batch)
+                stored = batch.reshape(-1).select(*_KEYS)
+                stored["next", "reward"] = stored["next", "reward"] * cfg.reward_scale
+                self.buffer.extend(stored)
+                metrics = self._update() if self.env_steps >= cfg.init_random_steps else {}
+                metrics.update(env.batch_metrics(batch) if hasattr(env, "batch_metrics") else {})
+                metrics["reward"] = float(batch["next", "reward"].mean())
+                metrics["done_fraction"] = float(batch["next", "done"].float().mean())
+                recent = [e["return"] for e in self.episodes[-20:]]
+                if recent:
+                    metrics["episode_return_avg20"] = sum(recent) / len(recent)
+                metrics["episodes"] = len(self.episodes)
+                metrics["env_steps"] = self.env_steps
+                now = time.perf_counter()
+                metrics["wall_s"] = wall0 + now - t_start
+                metrics["steps_per_s"] = frames / max(now - t_prev, 1e-9)
+                t_prev = now
+                self.history.append({"batch": self.batches, **metrics})
+                for k, v in metrics.items():
+                    self.logger.log_scalar(k, v, step=self.env_steps)
+                bar.update(frames)
+                bar.set_postfix(ret=f"{metrics.get('episode_return_avg20', math.nan):.0f}", r=f"{metrics['reward']:.2f}",
+                                sps=f"{metrics['steps_per_s']:,.0f}")
+                if self.batches % cfg.save_interval == 0:
+                    self.save()
+                if cfg.time_limit_min and now - t_start > 60.0 * cfg.time_limit_min:
+                    print(f"time limit of {cfg.time_limit_min} min reached at {self.env_steps} steps")
+                    break
+                if self.env_steps >= target:
+                    break
+        except KeyboardInterrupt:
+            print(f"interrupted at {self.env_steps} steps; checkpoint saved to {self.save()}")
+        finally:
+            bar.close()
+            collector.shutdown()
+            if previous_sigterm is not None:
+                signal.signal(signal.SIGTERM, previous_sigterm)
+        self.save()
+        return self.history
+
+    def policy_module(self) -> torch.nn.Module:
+        """The trained deterministic actor (observation → tanh action) as a plain ``nn.Module``."""
+        return self.actor[0].module
