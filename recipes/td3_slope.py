@@ -41,6 +41,7 @@ def main(argv=None) -> Path:
     p.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
     p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
     p.add_argument("--no-hill", action="store_true", help="skip the hill-course roll/pitch trace")
+    p.add_argument("--hill-seconds", type=float, default=60.0, help="time limit of the hill-course walk [s]")
     add_dataclass_args(p, TD3Config)
     args = p.parse_args(argv)
     cuda = args.device.startswith("cuda")
@@ -80,7 +81,8 @@ def main(argv=None) -> Path:
                "updates": trainer.updates, "episodes": len(trainer.episodes),
                "wall_s": history[-1]["wall_s"] if history else 0.0, "eval": result}
     if not args.no_hill:
-        summary["hill"] = _hill_trace(actor, args.run_dir, device=args.device, slope_deg=max(args.slope_deg, 5.0))
+        summary["hill"] = _hill_trace(actor, args.run_dir, device=args.device, slope_deg=max(args.slope_deg, 5.0),
+                                       max_seconds=args.hill_seconds)
     (args.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     print(f"done: {trainer.env_steps:,} steps, {len(trainer.episodes)} episodes; on {args.slope_deg:g}°: |roll| "
           f"{result['roll_error_mean_deg']:.1f}° (p95 {result['roll_error_p95_deg']:.1f}°), |pitch - slope| "

@@ -54,3 +54,19 @@ def test_ppo_teacher_then_play(tmp_path):
 
     out = play.main(["--deploy", str(run), "--seconds", "0.2", "--frame-every", "5", "--out", str(tmp_path / "play")])
     assert (out / "play.gif").stat().st_size > 1_000 and (out / "play.png").is_file()
+
+
+def test_td3_slope_recipe(tmp_path):
+    import json
+
+    import td3_slope
+
+    run = td3_slope.main(["--num-envs", "2", "--steps", "96", "--init-random-steps", "32", "--batch-size", "16",
+                          "--actor-hidden", "16", "--critic-hidden", "16", "--run-dir", str(tmp_path),
+                          "--eval-seconds", "1.5", "--slope-deg", "5", "--hill-seconds", "0.5"])
+    for name in ("policy.pt", "deploy.json", "checkpoint.pt", "rewards.png", "episodes.csv", "summary.json",
+                 "hill.png", "hill.csv", "config.json"):
+        assert (run / name).is_file(), name
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["env_steps"] == 96 and summary["eval"]["falls"] >= 0
+    assert summary["hill"]["steps"] > 0

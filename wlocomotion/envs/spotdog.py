@@ -39,7 +39,7 @@ from ..gait.fivebar import FiveBarGeometry
 from ..gait.trajectory import TrajectoryConfig, TrajectoryGenerator
 from ..robots import load_robot
 from ..sim import BatchedWorld, Terrain
-from ..sim.kinematics import quat_to_euler_xyz
+from ..sim.kinematics import quat_mul, quat_to_euler_xyz
 from .locomotion import LocomotionEnv
 
 __all__ = ["SpotDogSlopeEnv", "SpotDogSlopeEnvConfig"]
@@ -138,6 +138,12 @@ class SpotDogSlopeEnv(LocomotionEnv):
         self._progress = torch.zeros(n, device=dev)
         self.clamped_fraction = torch.zeros((), device=dev)
         """Fraction of leg targets moved onto the five-bar workspace boundary in the last step."""
+        # start facing the course heading: yaw the standing pose about the ground normal (as world.reset does)
+        half = torch.full((n,), self.course_heading / 2, device=dev)
+        zq = torch.stack([torch.zeros_like(half), torch.zeros_like(half), torch.sin(half), torch.cos(half)], -1)
+        g = world.ground_quat
+        g_conj = torch.cat([-g[:, 0:3], g[:, 3:4]], dim=-1)
+        self._start_quat = quat_mul(g, quat_mul(zq, quat_mul(g_conj, world.init_base_quat)))
         self._fall_tilt = math.radians(cfg.fall_tilt_deg)
         self._h0 = robot.nominal_base_height
 
@@ -150,7 +156,7 @@ class SpotDogSlopeEnv(LocomotionEnv):
         self.world.write_targets(joints)
 
     def _reset_world(self, mask: torch.Tensor) -> None:
-        self.world.reset(mask, joint_pos_noise=self.cfg.reset_joint_noise)
+        self.world.reset(mask, joint_pos_noise=self.cfg.reset_joint_noise, base_quat=self._start_quat)
 
     def _on_reset(self, mask: torch.Tensor) -> None:
         self.phase.masked_fill_(mask, 0.0)

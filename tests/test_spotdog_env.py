@@ -1,0 +1,141 @@
+"""SpotDogSlopeEnv (eqs 24-26), the exported TD3 actor with the generator inside, and a tiny TD3 run."""
+
+import math
+
+import pytest
+import torch
+
+from conftest import DEVICE
+from wlocomotion.envs import SpotDogSlopeEnv
+from wlocomotion.sim import Terrain
+from wlocomotion.sim.kinematics import quat_rotate
+
+
+@pytest.fixture(scope="module")
+def slope_env():
+    return SpotDogSlopeEnv(2, device=DEVICE, slope_deg=9.0)
+
+
+def test_specs_and_sizes(slope_env):
+    from torchrl.envs.utils import check_env_specs
+
+    assert slope_env.observation_spec["observation"].shape[-1] == 11
+    assert slope_env.action_spec.shape[-1] == 12
+    assert float(slope_env.action_spec.space.low.min()) == -1.0 and float(slope_env.action_spec.space.high.max()) == 1.0
+    check_env_specs(slope_env)
+
+
+@pytest.mark.parametrize("heading", [0.0, math.pi / 2])
+def test_terrain_attitude_and_reference_on_a_slope(heading):
+    """Facing uphill on a 9° slope, the terrain pitch is -9° and its roll 0; the robot starts flush."""
+    env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=9.0, slope_heading=heading, reset_joint_noise=0.0)
+    obs = env.reset()["observation"]
+    assert torch.allclose(torch.rad2deg(obs[:, 10]), torch.full((2,), -9.0, device=DEVICE), atol=0.05)
+    assert torch.allclose(obs[:, 9], torch.zeros(2, device=DEVICE), atol=1e-3)
+    # standing flush with the ground: pitch = terrain pitch, yaw relative to the course = 0
+    assert torch.allclose(obs[:, 7], obs[:, 10], atol=math.radians(1.0))
+    assert torch.allclose(obs[:, 8], torch.zeros(2, device=DEVICE), atol=1e-3)
+    assert torch.allclose(obs[:, 0:3], obs[:, 6:9])  # at reset the history repeats the reset attitude
+
+
+def test_reward_is_equation_26(slope_env):
+    env, cfg = slope_env, slope_env.cfg
+    td = env.reset()
+    g = torch.Generator().manual_seed(0)
+    for _ in range(5):
+        td = env.step(td.set("action", (torch.rand(2, 12, generator=g) * 2 - 1).to(DEVICE)))
+        reward = td["next", "reward"][:, 0]
+        obs = td["next", "observation"]
+        e_r, e_p, e_y = obs[:, 6] - obs[:, 9], obs[:, 7] - obs[:, 10], obs[:, 8]
+        _, _, alpha = env.terrain_attitude()
+        e_h = env.base_height() - env.robot.nominal_base_height / torch.cos(alpha)
+        expected = (torch.exp(-cfg.w_roll * e_r**2) + torch.exp(-cfg.w_pitch * e_p**2) + torch.exp(-cfg.w_yaw * e_y**2)
+                    + torch.exp(-cfg.w_height * e_h**2) + cfg.forward_weight * env._progress)
+        assert torch.allclose(reward, expected, atol=1e-5)
+        td = td["next"]
+
+
+def test_open_loop_trot_climbs_and_the_loop_stays_closed():
+    """Full step length with no policy walks up 9° (> 0.15 m/s) and the five-bar loops stay closed (< 1 mm)."""
+    env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=9.0, reset_joint_noise=0.0)
+    w = env.world
+    labels = [lbl.split("/")[-1] for lbl in w.model.body_label[: w._bodies]]
+    front = torch.tensor([labels.index(f"{leg}_lower_front") for leg in ("LF", "RF", "LH", "RH")], device=DEVICE)
+    tip = torch.tensor([0.250, 0.0, 0.0], device=DEVICE)
+    td = env.reset()
+    start = w.base_pos[:, 0:2].clone()
+    action = torch.zeros(2, 12, device=DEVICE)
+    action[:, 0:4] = 1.0
+    worst = 0.0
+    for _ in range(100):  # 2 s
+        td = env.step_and_maybe_reset(td.set("action", action))[1]
+        bq = w._body_q[:, front]
+        end = bq[..., 0:3] + quat_rotate(bq[..., 3:7], tip.expand_as(bq[..., 0:3]))
+        worst = max(worst, float((end - w.foot_pos).norm(dim=-1).max()))
+    assert worst < 1e-3, worst
+    climbed = (w.base_pos[:, 0] - start[:, 0]) / 2.0
+    assert bool((climbed > 0.15).all()), climbed
+    assert bool((env.base_height() > 0.2).all())
+
+
+def test_hill_course_profile():
+    terrain = Terrain.hill(slope_deg=5.0)
+    env = SpotDogSlopeEnv(1, device=DEVICE, terrain=terrain, reset_joint_noise=0.0)
+    env.reset()
+    xy = torch.tensor([[0.0, 0.0], [2.0, 0.0], [4.5, 0.0], [7.0, 0.0], [9.0, 0.0]], device=DEVICE)
+    h = terrain.height_at(xy, torch.zeros(5, device=DEVICE), torch.zeros(5, device=DEVICE),
+                          heights=env.world._hfield)
+    top = math.tan(math.radians(5.0)) * 2.5
+    expected = torch.tensor([0.0, math.tan(math.radians(5.0)) * 1.0, top, math.tan(math.radians(5.0)) * 1.5, 0.0],
+                            device=DEVICE)
+    assert torch.allclose(h, expected, atol=2e-3)
+    with pytest.raises(ValueError, match="slope_deg"):
+        Terrain.hill(slope_deg=60.0)
+
+
+def test_exported_actor_includes_generator_and_matches_eager(tmp_path):
+    from wlocomotion.export import export_trajectory_policy, load_deployment
+    from wlocomotion.modules.td3 import make_td3_actor
+
+    env = SpotDogSlopeEnv(1, device=DEVICE, slope_deg=5.0)
+    actor = make_td3_actor(11, 12, (32, 32))[0].module.to(DEVICE)
+    export_trajectory_policy(actor, env, tmp_path)
+    policy, meta = load_deployment(tmp_path)
+    assert meta["output"]["kind"] == "joint_targets" and meta["action_dim"] == 8 and meta["control_rate_hz"] == 50.0
+    assert [f["name"] for f in meta["observation"][0]["fields"]][-2:] == ["terrain_roll", "terrain_pitch"]
+    g = torch.Generator().manual_seed(1)
+    obs = torch.rand(100, 1, 11, generator=g) * 0.4 - 0.2
+    actor_cpu = actor.cpu()
+    tg = env.trajectory.cpu()
+    policy.reset()
+    phase = torch.zeros(1)
+    for k in range(100):
+        if k == 60:  # reset restarts the gait in both
+            policy.reset()
+            phase.zero_()
+        phase = torch.remainder(phase + tg.frequency * env.world.control_dt, 1.0)
+        with torch.no_grad():
+            expected, _ = tg(actor_cpu(obs[k]), phase)
+        assert torch.allclose(policy(obs[k]), expected, atol=1e-5), k
+
+
+def test_tiny_td3_run_and_resume(tmp_path):
+    from wlocomotion.training.td3 import TD3Config, TD3Trainer
+
+    env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
+    cfg = TD3Config(total_steps=96, steps_per_env=8, init_random_steps=32, batch_size=16, actor_hidden=(16,),
+                    critic_hidden=(16,), updates_per_step=0.5)
+    a = TD3Trainer(env, cfg, tmp_path)
+    a.train()
+    assert a.env_steps == 96 and a.updates == int(0.5 * (96 - 32 + 16))  # from the batch that reaches 32 on
+    assert len(a.buffer) == 96
+    before = {k: v.clone() for k, v in a.loss.state_dict().items()}
+    b = TD3Trainer(env, cfg, tmp_path)
+    b.load(tmp_path / "checkpoint.pt")
+    assert all(torch.equal(v, before[k]) for k, v in b.loss.state_dict().items())
+    b.train(total_steps=128)
+    assert b.env_steps == 128 and b.updates > a.updates
+    # target networks move slowly (tau = 0.005) towards the trained ones
+    t = b.loss.target_actor_network_params.flatten_keys()
+    p = b.loss.actor_network_params.flatten_keys()
+    assert any(not torch.equal(t[k], p[k]) for k in p.keys())
