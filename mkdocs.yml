@@ -7,11 +7,13 @@ nav:
   - Tutorials:
       - 1 · First environment: tutorials/01_first_env.md
       - 2 · Train a PPO teacher: tutorials/02_train_teacher.md
+      - 4 · SpotDog on a slope with TD3: tutorials/04_spotdog_td3.md
   - Robots: robots.md
   - Performance: performance.md
   - Results:
       - PPO teacher (H100): results/ppo_teacher_gpu.md
       - PPO teacher (CPU, interim): results/ppo_teacher_cpu.md
+      - SpotDog TD3: results/spotdog.md
 markdown_extensions:
   - tables
   - admonition
