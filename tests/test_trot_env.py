@@ -134,7 +134,7 @@ def test_graph_warm_up_does_not_advance_the_env(kind):
     from wlocomotion.envs import GaitTrotEnv
 
     make = (lambda: TrotEnv(4, device=DEVICE, seed=2, use_cuda_graph=False)) if kind == "trot" else (
-        lambda: GaitTrotEnv(4, device=DEVICE, seed=2, use_cuda_graph=False, obs_noise=1.0))
+        lambda: GaitTrotEnv(4, device=DEVICE, seed=2, use_cuda_graph=False, obs_noise=1.0, history_length=3))
     a, b = make(), make()
     ta, tb = a.reset(), b.reset()
     g = torch.Generator().manual_seed(5)
@@ -145,7 +145,7 @@ def test_graph_warm_up_does_not_advance_the_env(kind):
             a._without_advancing(a._warm_up)
         ta = a.step_and_maybe_reset(ta.set("action", act))[1]
         tb = b.step_and_maybe_reset(tb.set("action", act.clone()))[1]
-        for key in ("policy", "privileged"):
+        for key in ta.keys():
             assert same(ta[key], tb[key]), (i, key)
 
 

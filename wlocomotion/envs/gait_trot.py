@@ -49,7 +49,10 @@ from ..rewards import compose, foot_placement_error, squared_norm, touchdown, tr
 from .commands import TABLE2_RANGES, CommandConfig, CommandSampler, robot_height_range
 from .trot import TrotEnv, TrotEnvConfig
 
-__all__ = ["GaitTrotEnv", "GaitTrotEnvConfig", "DEFAULT_REWARD_WEIGHTS", "default_commands"]
+__all__ = ["GaitTrotEnv", "GaitTrotEnvConfig", "DEFAULT_REWARD_WEIGHTS", "PAPER_STATE_DIM", "default_commands"]
+
+PAPER_STATE_DIM = 37
+"""Size of the paper's state s_t (the first 37 entries of ``"policy"``)."""
 
 DEFAULT_REWARD_WEIGHTS = {
     # task terms (r_task)
@@ -88,6 +91,10 @@ class GaitTrotEnvConfig(TrotEnvConfig):
     """Weight of each reward term."""
     obs_noise: float = 0.0
     """Scale of the uniform observation noise on ``"policy"`` (1.0 = the documented per-slice scale)."""
+    history_length: int = 0
+    """If > 0, add ``"history"`` ``(N, L, 37)``: the last L paper states s_t (noisy, as in ``"policy"``,
+    oldest first), ``"history_mask"`` ``(N, L)`` (True where recorded in the current episode) and
+    ``"command"`` ``(N, 3)`` (v_x, v_y, ω_z) — the decision layer's inputs (paper: L = 50)."""
 
 
 class GaitTrotEnv(TrotEnv):
@@ -133,6 +140,18 @@ class GaitTrotEnv(TrotEnv):
         self._noise_scale = torch.tensor(_NOISE_SCALE, device=dev) * cfg.obs_noise
         self._cmd_uniform = torch.zeros(n, 6, device=dev)  # this step's random numbers (see _draw_random)
         self._noise_uniform = torch.zeros(n, self.observation_sizes["policy"], device=dev)
+        if cfg.history_length < 0:
+            raise ValueError(f"history_length must be >= 0, got {cfg.history_length}")
+        L = int(cfg.history_length)
+        self._history = torch.zeros(n, L, PAPER_STATE_DIM, device=dev)
+        self._history_count = torch.zeros(n, dtype=torch.long, device=dev)
+        self._history_index = torch.arange(L, device=dev)
+        if L:
+            from torchrl.data import Categorical, Unbounded
+
+            self.observation_spec["history"] = Unbounded(shape=(n, L, PAPER_STATE_DIM), dtype=torch.float32, device=dev)
+            self.observation_spec["history_mask"] = Categorical(2, shape=(n, L), dtype=torch.bool, device=dev)
+            self.observation_spec["command"] = Unbounded(shape=(n, 3), dtype=torch.float32, device=dev)
         self._noise_generator = torch.Generator(device=dev).manual_seed(int(self._cmd_generator.initial_seed()) + 7)
         self._kp, self._kd = robot.kp, robot.kd
         # nominal foot positions relative to the base, heading frame, from the standing pose
@@ -143,14 +162,45 @@ class GaitTrotEnv(TrotEnv):
         self._term_count = torch.zeros((), device=dev)
 
     # ------------------------------------------------------------------ hooks
+    def paper_state(self) -> torch.Tensor:
+        """``(N, 37)`` the paper's state s_t (``"policy"[:, 0:37]``, observation noise included)."""
+        w = self.world
+        c_t = torch.cat([self.commands[:, 3:6], self.clock.t[:, None]], dim=-1)
+        s = torch.cat([w.joint_pos - w.default_joint_pos, w.joint_vel, w.base_ang_vel, w.projected_gravity,
+                       self.commands[:, 0:3], c_t], dim=-1)
+        if self.cfg.obs_noise:
+            s = s + (self._noise_uniform[:, 0:PAPER_STATE_DIM] * 2 - 1) * self._noise_scale[0:PAPER_STATE_DIM]
+        return s
+
+    def _push_history(self, rows: torch.Tensor | None = None) -> None:
+        """Append the current s_t to the history (of every env, or restart it for the ``rows`` being reset)."""
+        if not self.cfg.history_length:
+            return
+        s = self.paper_state()
+        shifted = torch.cat([self._history[:, 1:], s[:, None]], dim=1)
+        if rows is None:
+            self._history.copy_(shifted)
+            self._history_count.copy_((self._history_count + 1).clamp(max=self.cfg.history_length))
+        else:
+            restarted = torch.zeros_like(self._history)
+            restarted[:, -1] = s
+            self._history.copy_(torch.where(rows[:, None, None], restarted, self._history))
+            self._history_count.copy_(torch.where(rows, 1, self._history_count))
+
+    def _post_physics(self) -> dict[str, torch.Tensor]:
+        self._push_history()
+        return super()._post_physics()
+
     def _on_reset(self, mask: torch.Tensor) -> None:
         self.command_sampler.resample(mask)
         self.clock.reset(mask)
         self._prev_contact.masked_fill_(mask[:, None], True)  # a reset robot stands: no touchdown at step 1
+        self._push_history(rows=mask)
 
     def _step_state(self) -> list[torch.Tensor]:
         return super()._step_state() + [self.clock.t, self.commands, self.command_sampler.steps_since,
-                                        self._prev_contact, self._term_sum, self._term_count]
+                                        self._prev_contact, self._term_sum, self._term_count, self._history,
+                                        self._history_count]
 
     def _rng_seeded(self, seed: int) -> None:
         self._cmd_generator.manual_seed(seed + 1)
@@ -198,7 +248,12 @@ class GaitTrotEnv(TrotEnv):
         )
         if self.cfg.obs_noise:
             policy = policy + (self._noise_uniform * 2 - 1) * self._noise_scale
-        return {"policy": policy, "privileged": self._privileged()}
+        out = {"policy": policy, "privileged": self._privileged()}
+        if self.cfg.history_length:
+            out["history"] = self._history.clone()
+            out["history_mask"] = self._history_index[None, :] >= self.cfg.history_length - self._history_count[:, None]
+            out["command"] = self.commands[:, 0:3].clone()
+        return out
 
     def reward_terms(self, action: torch.Tensor) -> tuple[dict, dict]:
         """The task terms and penalty magnitudes ``(N,)`` of the current state (see module docstring).

@@ -1,0 +1,106 @@
+"""Decision layer: LSTM-attention terrain estimator, its loss, the centroid adapter and the env's history buffer."""
+
+import pytest
+import torch
+
+from conftest import DEVICE
+from wlocomotion.modules.adapter import CentroidAdapter
+from wlocomotion.modules.estimator import ALPHA, BETA, TerrainEstimator, estimator_loss, make_estimator_module
+
+
+@pytest.fixture(scope="module")
+def estimator():
+    torch.manual_seed(0)
+    return TerrainEstimator().eval()
+
+
+def test_shapes_and_tensordict_keys(estimator):
+    from tensordict import TensorDict
+
+    b = 6
+    td = TensorDict({"history": torch.randn(b, 50, 37), "history_mask": torch.ones(b, 50, dtype=torch.bool),
+                     "command": torch.randn(b, 3)}, batch_size=[b])
+    out = make_estimator_module(estimator)(td)
+    assert out["mu_est"].shape == (b, 1) and out["slide_est"].shape == (b, 1)
+    assert bool((out["mu_est"] > 0).all()) and bool((out["slide_est"] >= 0).all())
+    assert sum(p.numel() for n, p in estimator.named_parameters() if n.startswith("lstm")) == 4 * 128 * (37 + 128 + 2)
+
+
+def test_masked_history_entries_do_not_matter(estimator):
+    """Entries from before the episode start (mask False) cannot change the estimate."""
+    g = torch.Generator().manual_seed(1)
+    hist = torch.randn(4, 50, 37, generator=g)
+    mask = torch.ones(4, 50, dtype=torch.bool)
+    mask[:, :30] = False  # only the last 20 steps were recorded in this episode
+    cmd = torch.randn(4, 3, generator=g)
+    other = hist.clone()
+    other[:, :30] = torch.randn(4, 30, 37, generator=g) * 100
+    with torch.no_grad():
+        a, b = estimator(hist, mask, cmd), estimator(other, mask, cmd)
+        c = estimator(other, torch.ones_like(mask), cmd)
+    assert torch.allclose(a[0], b[0], atol=1e-6) and torch.allclose(a[1], b[1], atol=1e-8)
+    assert not torch.allclose(a[0], c[0], atol=1e-4)  # ... while valid entries do
+
+
+def test_estimator_scripts_and_matches_eager(estimator):
+    scripted = torch.jit.script(estimator)
+    hist, mask, cmd = torch.randn(3, 50, 37), torch.rand(3, 50) > 0.3, torch.randn(3, 3)
+    mask[:, -1] = True
+    with torch.no_grad():
+        for x, y in zip(estimator(hist, mask, cmd), scripted(hist, mask, cmd)):
+            assert torch.allclose(x, y, atol=1e-6)
+
+
+def test_loss_weights():
+    mu_e, mu_t = torch.tensor([[0.5], [1.0]]), torch.tensor([[0.3], [1.0]])
+    d_e, d_t = torch.tensor([[0.02], [0.01]]), torch.tensor([[0.01], [0.01]])
+    loss, parts = estimator_loss(mu_e, mu_t, d_e, d_t)
+    mu_mse = (0.2**2 + 0.0) / 2
+    slide_mse = (1.0**2 + 0.0) / 2  # 1 cm error in cm units
+    assert (ALPHA, BETA) == (0.2, 0.8)
+    assert float(loss) == pytest.approx(0.2 * mu_mse + 0.8 * slide_mse, rel=1e-6)
+    assert float(parts["mu_mse"]) == pytest.approx(mu_mse) and float(parts["slide_mse"]) == pytest.approx(slide_mse)
+
+
+def test_adapter_clip_rate_limit_and_reset():
+    ad = CentroidAdapter(2, h_base=0.0, h_min=-0.06, h_max=0.0, gain=0.05, rate_max=0.1, dt=0.1, window=50)
+    steady = torch.tensor([0.003, 0.003])
+    for _ in range(10):  # constant slide: no deviation from the average, no change
+        h = ad(steady)
+    assert torch.allclose(h, torch.zeros(2), atol=1e-7)
+    prev = h.clone()
+    hs = []
+    for _ in range(30):  # robot 0 suddenly slides 10x more: lower the COM, at most 1 cm per decision step
+        h = ad(torch.tensor([0.03, 0.003]))
+        assert float((h - prev).abs().max()) <= 0.1 * 0.1 + 1e-7
+        prev = h.clone()
+        hs.append(float(h[0]))
+    assert hs[0] == pytest.approx(-0.01, abs=1e-6)  # rate-limited first step
+    assert min(hs) >= -0.06 - 1e-7 and min(hs) == pytest.approx(-0.06, abs=1e-6)  # clipped at h_min
+    assert abs(float(h[1])) < 1e-7
+    ad.reset(torch.tensor([True, False]))
+    assert float(ad.h_cmd[0]) == 0.0 and int(ad.count[0]) == 0 and int(ad.count[1]) == 40
+    scripted = torch.jit.script(CentroidAdapter(1))
+    assert scripted(torch.tensor([0.01])).shape == (1,)
+    with pytest.raises(ValueError, match="h_min"):
+        CentroidAdapter(1, h_base=0.1, h_max=0.0)
+
+
+def test_env_history_buffer_resets_per_env():
+    from torchrl.envs.utils import check_env_specs
+
+    from wlocomotion.envs import GaitTrotEnv
+
+    env = GaitTrotEnv(3, device=DEVICE, history_length=6, obs_noise=1.0)
+    td = env.reset()
+    assert td["history"].shape == (3, 6, 37) and td["history_mask"].sum().item() == 3  # only the reset state
+    for _ in range(4):
+        td = env.step(td.set("action", torch.zeros(3, 12, device=DEVICE)))["next"]
+        assert torch.allclose(td["history"][:, -1], td["policy"][:, 0:37])  # newest entry = this step's s_t
+    assert td["history_mask"].sum(-1).tolist() == [5, 5, 5]
+    kept = td["history"][1:].clone()
+    out = env.reset(td.set("_reset", torch.tensor([[True], [False], [False]], device=DEVICE)))
+    assert out["history_mask"].sum(-1).tolist() == [1, 5, 5]
+    assert torch.equal(out["history"][1:], kept)  # the other envs' histories are untouched
+    assert torch.count_nonzero(out["history"][0, :-1]) == 0
+    check_env_specs(env)

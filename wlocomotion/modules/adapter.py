@@ -1,0 +1,68 @@
+"""Centre-of-mass height adaptation of the decision layer (000_a0322c4443d2a7dd.txt).
+
+At every decision step (10 Hz), from the predicted slide ``d_slid``:
+
+* ``d_avg`` — mean of the last ``window`` (50) predictions of this robot (fewer right after a reset);
+* ``Δh = |d_slid − d_avg| / d_avg · c`` (``d_avg`` floored at ``min_slide`` to avoid dividing by ~0);
+* ``h_des = clip(h_base − Δh, h_min, h_max)`` — the paper clips to ``[0, h_max]`` for a height measured
+  from the lowest posture; here heights are the env's ``h_com`` *command offsets* [m] relative to the
+  nominal standing height, so the bounds are the env's ``h_com`` command range;
+* ``h_cmd = h_prev + clip(h_des − h_prev, −ḣ_max Δt, ḣ_max Δt)`` — rate-limited.
+
+TorchScript-compatible; per-robot state lives in buffers, ``reset(mask)`` clears selected robots.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+__all__ = ["CentroidAdapter"]
+
+
+class CentroidAdapter(nn.Module):
+    """Batched h_com rule (module docstring).
+
+    Args:
+        batch: Number of robots.
+        h_base: Height command with no sliding [m] (offset from nominal; 0 = nominal).
+        h_min: Lower clip of ``h_des`` [m] (the env's lowest ``h_com`` command).
+        h_max: Upper clip of ``h_des`` [m].
+        gain: ``c`` [m per unit relative deviation].
+        rate_max: ``ḣ_max`` [m/s].
+        dt: Decision period Δt [s] (0.1 at 10 Hz).
+        window: Length of the slide average (paper: 50 steps).
+        min_slide: Floor of ``d_avg`` [m].
+    """
+
+    def __init__(self, batch: int, *, h_base: float = 0.0, h_min: float = -0.08, h_max: float = 0.0, gain: float = 0.02,
+                 rate_max: float = 0.1, dt: float = 0.1, window: int = 50, min_slide: float = 1e-4):
+        super().__init__()
+        if not h_min <= h_base <= h_max:
+            raise ValueError(f"need h_min <= h_base <= h_max, got {h_min}, {h_base}, {h_max}")
+        if rate_max <= 0 or dt <= 0 or window < 1 or min_slide <= 0:
+            raise ValueError(f"rate_max, dt, min_slide must be > 0 and window >= 1; got {rate_max}, {dt}, {min_slide}, {window}")
+        self.h_base, self.h_min, self.h_max = float(h_base), float(h_min), float(h_max)
+        self.gain, self.step_max = float(gain), float(rate_max * dt)
+        self.window, self.min_slide = int(window), float(min_slide)
+        self.register_buffer("history", torch.zeros(batch, window))
+        self.register_buffer("count", torch.zeros(batch, dtype=torch.long))
+        self.register_buffer("h_cmd", torch.full((batch,), float(h_base)))
+
+    @torch.jit.export
+    def reset(self, mask: torch.Tensor) -> None:
+        """Forget the slide history and return ``h_cmd`` to ``h_base`` for the robots in ``mask`` ``(B,)``."""
+        self.history.masked_fill_(mask.unsqueeze(-1), 0.0)
+        self.count.masked_fill_(mask, 0)
+        self.h_cmd.masked_fill_(mask, self.h_base)
+
+    def forward(self, slide: torch.Tensor) -> torch.Tensor:
+        """One decision step from ``d_slid`` ``(B,)`` [m]; returns ``h_cmd`` ``(B,)`` [m] (also kept in the buffer)."""
+        self.history.copy_(torch.cat([self.history[:, 1:], slide.unsqueeze(-1)], dim=-1))
+        self.count.copy_((self.count + 1).clamp(max=self.window))
+        n = self.count.clamp(min=1).to(slide.dtype)
+        avg = (self.history.sum(-1) / n).clamp(min=self.min_slide)  # zeros before the first entries are not counted
+        delta = (slide - avg).abs() / avg * self.gain
+        h_des = (self.h_base - delta).clamp(self.h_min, self.h_max)
+        self.h_cmd.copy_(self.h_cmd + (h_des - self.h_cmd).clamp(-self.step_max, self.step_max))
+        return self.h_cmd.clone()
