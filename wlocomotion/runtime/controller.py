@@ -23,10 +23,10 @@ then held for ``settle_s``) → ``POLICY`` (or ``STAND``: the default pose, with
   joint limits (``deploy.json``'s, else the robot's constants, else ``joint_lower``/``joint_upper``).
   ``last_action`` in the observation stays the policy's clipped action, as in training.
 
-**Timing.** Cycles are scheduled at ``t0 + k / rate`` on ``time.perf_counter``: the loop waits in
-``select`` on the port (waking for arriving bytes) or ``sleep``, then spins the last ``spin_s``. A
-cycle that starts more than one period late skips the missed slots (counted). The start error of
-every cycle is kept (:meth:`Controller.timing`).
+**Timing.** :class:`~wlocomotion.runtime.scheduler.FixedRateLoop` starts cycles at ``t0 + k / rate``
+on ``time.perf_counter``; between cycles the controller blocks in ``select`` on the port (waking for
+arriving bytes, which it drains) or in 1 ms sleeps, and the loop spins the last ``spin_s``. Start
+errors, compute times and periods are kept (:meth:`Controller.timing`).
 
 **Estimator slot.** :meth:`Controller.set_estimator` registers a hook run every ``rate / 10`` cycles
 during ``POLICY`` (the paper's 10 Hz terrain estimator + CoM-height adapter, from another issue):
@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import math
 import select
-import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
@@ -51,13 +50,22 @@ from .attitude import AttitudeFilterConfig, AttitudeKalmanFilter
 from .cyclelog import CycleLog
 from .deployment import DEFAULT_IMU_SCALE, joint_limits, mid_travel_calibration
 from .imu import Mpu6050Scale
-from .messages import DriveMode, Fault, FaultCode, Heartbeat, ImuSample, JointCommand, JointState
+from .messages import (
+    DriveMode,
+    Fault,
+    FaultCode,
+    Heartbeat,
+    ImuSample,
+    JointCommand,
+    JointState,
+)
 from .observation import GAIT_PARAM_NAMES, JointVelocityEstimator, ObservationBuilder
-from .protocol import elapsed_us
 from .safety import SensorWatchdog, StartupRamp, TargetLimiter, TiltGuard
+from .scheduler import FixedRateLoop
+from .sensing import SensorState
 from .sensors import EncoderCalibration
 
-__all__ = ["ControllerConfig", "Controller", "EstimatorInput", "Phase"]
+__all__ = ["Controller", "ControllerConfig", "EstimatorInput", "Phase"]
 
 
 class Phase(IntEnum):
@@ -76,8 +84,9 @@ class ControllerConfig:
 
     ramp_s: float = 2.0
     """Start-up ramp from the measured pose to the default pose [s]."""
-    settle_s: float = 0.5
-    """Time the default pose is held after the ramp, before the policy starts [s]."""
+    settle_s: float = 1.0
+    """Time the default pose is held after the ramp, before the policy starts [s] (the soft PD needs
+    about a second to bring the body to rest; the policy was trained from a robot at rest)."""
     stand_only: bool = False
     """After the ramp, keep standing at the default pose; the policy never runs (bring-up)."""
     max_target_step: float = 0.2
@@ -157,6 +166,10 @@ class Controller:
                  calibration: EncoderCalibration | None = None, clock: Callable[[], float] = time.perf_counter):
         self.config = cfg = config or ControllerConfig()
         self.link, self.policy, self.meta, self._clock = link, policy, meta, clock
+        kind = (meta.get("output") or {}).get("kind", "action")
+        if kind != "action":
+            raise ValueError(f"deploy.json output kind {kind!r}: this controller runs policies whose output is an "
+                             f"action (target = default_joint_pos + action_scale * clip(action))")
         self.builder = ObservationBuilder(meta)
         self.joint_names = list(meta["joint_names"])
         n = len(self.joint_names)
@@ -172,10 +185,10 @@ class Controller:
         self.limiter = TargetLimiter(lower, upper, cfg.max_target_step)
         self.watchdog = SensorWatchdog(("joint_state", "imu"), cfg.sensor_timeout_s, cfg.limp_timeout_s)
         self.tilt = TiltGuard(cfg.tilt_limit_rad)
-        self.attitude = AttitudeKalmanFilter(cfg.attitude)
-        self.velocity = JointVelocityEstimator(n, cutoff_hz=cfg.velocity_cutoff_hz)
-        self.joint_pos: np.ndarray | None = None
-        """``(N,)`` latest measured joint angles [rad] (``None`` before the first JOINT_STATE)."""
+        self.sensors = SensorState(self.calibration, cfg.imu_scale, cfg.attitude,
+                                   velocity_cutoff_hz=cfg.velocity_cutoff_hz,
+                                   gyro_calibration_s=cfg.gyro_calibration_s, use_driver_angles=cfg.use_driver_angles)
+        """Joint angles, joint-velocity estimate and attitude from the sensor streams."""
         self.drivers_mode: DriveMode | None = None
         """Mode in the drivers' latest HEARTBEAT."""
         self.faults: list[Fault] = []
@@ -185,20 +198,13 @@ class Controller:
         self.stop_time: float | None = None
         """Clock time the controller stopped [s]."""
         self._t0: float | None = None
-        self._imu_stamp: int | None = None
-        self._calib: list[tuple[np.ndarray, np.ndarray, int]] = []
-        self._calibrated = cfg.gyro_calibration_s <= 0
         self._ramp: StartupRamp | None = None
         self._ramp_t0 = 0.0
         self._estimator: EstimatorHook | None = None
         self._estimator_every = 10
         self._policy_cycles = 0
-        self._stop_request = threading.Event()
-        self._starts: list[float] = []
-        self._errors: list[float] = []
-        self._computes: list[float] = []
-        self.skipped_cycles = 0
-        """Cycle slots skipped because a cycle started more than one period late."""
+        self.loop = FixedRateLoop(self.period, spin_s=cfg.spin_s, clock=clock)
+        """The scheduler of :meth:`run` (its ``stats()`` are :meth:`timing`)."""
         self.cycle_count = 0
         with torch.no_grad():  # TorchScript optimises on the first calls: do them before the loop
             for _ in range(3):
@@ -234,11 +240,7 @@ class Controller:
         every = self.rate_hz / float(rate_hz)
         if not (every >= 1 and abs(every - round(every)) < 1e-9):
             raise ValueError(f"estimator rate_hz={rate_hz} must divide the control rate {self.rate_hz} Hz")
-        self._estimator, self._estimator_every = hook, int(round(every))
-
-    def request_stop(self) -> None:
-        """Make :meth:`run` return after the current cycle (thread-safe)."""
-        self._stop_request.set()
+        self._estimator, self._estimator_every = hook, round(every)
 
     def rearm(self) -> None:
         """Leave ``STOPPED``: a new ramp from the measured pose starts at the next cycle (sensors permitting)."""
@@ -249,6 +251,19 @@ class Controller:
     @property
     def stopped(self) -> bool:
         return self.phase is Phase.STOPPED
+
+    @property
+    def joint_pos(self) -> np.ndarray | None:
+        """``(N,)`` latest measured joint angles [rad] (``None`` before the first JOINT_STATE)."""
+        return self.sensors.joint_pos
+
+    @property
+    def attitude(self) -> AttitudeKalmanFilter:
+        return self.sensors.attitude
+
+    @property
+    def velocity(self) -> JointVelocityEstimator:
+        return self.sensors.velocity
 
     # --- message handling ------------------------------------------------------------------------
     def _drain(self, now: float) -> None:
@@ -267,39 +282,16 @@ class Controller:
                 self.drivers_mode = msg.mode
 
     def _on_joint_state(self, msg: JointState, now: float) -> None:
-        if len(msg.adc) != len(self.joint_names):
-            self._stop(self.config.fault_action, f"JOINT_STATE has {len(msg.adc)} joints, expected "
-                       f"{len(self.joint_names)}", now)
-            return
-        ok = self.calibration.adc_in_range(np.asarray(msg.adc))
-        if not ok.all():
-            i = int(np.flatnonzero(~ok)[0])
-            self._stop(self.config.fault_action, f"encoder out of range: {self.joint_names[i]} adc={msg.adc[i]}", now)
-            return
-        if self.config.use_driver_angles and msg.angles is not None:
-            q = np.asarray(msg.angles, dtype=np.float64)
+        problem = self.sensors.on_joint_state(msg)
+        if problem is not None:
+            self._stop(self.config.fault_action, problem, now)
         else:
-            q = self.calibration.adc_to_angle(msg.adc)
-        self.joint_pos = q
-        self.velocity.update(q, msg.timestamp_us)
-        self.watchdog.feed("joint_state", now)
+            self.watchdog.feed("joint_state", now)
 
     def _on_imu(self, msg: ImuSample, now: float) -> None:
-        reading = self.config.imu_scale.convert(msg)
-        dt = 0.0 if self._imu_stamp is None else min(elapsed_us(msg.timestamp_us, self._imu_stamp) * 1e-6, 0.05)
-        self._imu_stamp = msg.timestamp_us
-        if not self._calibrated:
-            self._calib.append((reading.accel, reading.gyro, msg.timestamp_us))
-            span = elapsed_us(self._calib[-1][2], self._calib[0][2]) * 1e-6
-            if span >= self.config.gyro_calibration_s:
-                accel = np.array([c[0] for c in self._calib])
-                gyro = np.array([c[1] for c in self._calib])
-                self.attitude.calibrate_still(accel, gyro)
-                self._calibrated = True
-                self._event(now, "calibrated", f"{len(self._calib)} IMU samples, gyro bias "
-                            f"{np.round(self.attitude.gyro_bias, 5).tolist()} rad/s")
-        else:
-            self.attitude.update(reading.accel, reading.gyro, dt)
+        note = self.sensors.on_imu(msg)
+        if note is not None:
+            self._event(now, "calibrated", note)
         self.watchdog.feed("imu", now)
 
     # --- safety ------------------------------------------------------------------------------------
@@ -354,7 +346,7 @@ class Controller:
         self._drain(now)
         self._check_watchdog(now)
         if self.phase is Phase.WAITING:
-            if self.watchdog.started and self._calibrated and self.joint_pos is not None:
+            if self.watchdog.started and self.sensors.calibrated and self.joint_pos is not None:
                 if self.watchdog.check(now) is None:
                     self._start_ramp(now)
             elif now - self._t0 > self.config.startup_timeout_s and self.stop_time is None:
@@ -392,10 +384,6 @@ class Controller:
             self._send(self.stop_mode, self._hold_targets())
         self.cycle_count += 1
         compute = self._clock() - now
-        if scheduled is not None:
-            self._starts.append(now)
-            self._errors.append(now - scheduled)
-            self._computes.append(compute)
         if self.log is not None:
             self._log_cycle(now, scheduled, compute, target, action, obs, rate_n, limit_n)
 
@@ -442,14 +430,13 @@ class Controller:
 
     # --- the real-time loop ----------------------------------------------------------------------------
     def _wait_until(self, deadline: float) -> None:
-        """Drain the link and watch the sensors until ``deadline - spin_s``, then spin to ``deadline``."""
+        """Until ``deadline``: block in ``select`` on the port (or short sleeps), drain frames, watch the sensors."""
         fd = self.link.fileno() if hasattr(self.link, "fileno") else None
-        spin = self.config.spin_s
         while True:
             now = self._clock()
-            left = deadline - now - spin
+            left = deadline - now
             if left <= 0:
-                break
+                return
             timeout = min(left, max(self._safety_deadline() - now, 0.0) + 1e-4)
             if fd is not None:
                 select.select([fd], [], [], timeout)
@@ -458,8 +445,6 @@ class Controller:
             now = self._clock()
             self._drain(now)
             self._check_watchdog(now)
-        while self._clock() < deadline:
-            pass
 
     def run(self, duration: float | None = None, *, hold_at_end: bool = True) -> dict:
         """Run cycles at the control rate until ``duration`` [s] elapsed, :meth:`request_stop` or Ctrl-C.
@@ -471,42 +456,24 @@ class Controller:
         Returns:
             :meth:`summary`.
         """
-        self._stop_request.clear()
-        start = self._clock()
-        self._t0 = start if self._t0 is None else self._t0
-        k = 0
+        if self._t0 is None:
+            self._t0 = self._clock()
         try:
-            while not self._stop_request.is_set():
-                scheduled = start + k * self.period
-                if duration is not None and scheduled - start >= duration:
-                    break
-                self._wait_until(scheduled)
-                self.step(self._clock(), scheduled=scheduled)
-                k += 1
-                behind = self._clock() - (start + k * self.period)
-                if behind > self.period:
-                    skipped = int(behind // self.period)
-                    k += skipped
-                    self.skipped_cycles += skipped
+            self.loop.run(lambda now, scheduled: self.step(now, scheduled=scheduled), duration=duration,
+                          wait=self._wait_until)
         except KeyboardInterrupt:
             self._stop(DriveMode.HOLD, "interrupted (Ctrl-C)", self._clock())
         if hold_at_end and not self.stopped:
             self._stop(DriveMode.HOLD, "run ended", self._clock())
         return self.summary()
 
+    def request_stop(self) -> None:
+        """Make :meth:`run` return after the current cycle (thread-safe)."""
+        self.loop.stop_event.set()
+
     def timing(self) -> dict[str, float]:
-        """Loop timing of :meth:`run` cycles: start error (actual − scheduled) and compute time [ms]."""
-        err = np.asarray(self._errors) * 1e3
-        comp = np.asarray(self._computes) * 1e3
-        periods = np.diff(np.asarray(self._starts)) * 1e3 if len(self._starts) > 1 else np.zeros(0)
-        out = {"cycles": len(err), "skipped_cycles": self.skipped_cycles}
-        for name, arr in (("start_error_ms", err), ("compute_ms", comp), ("period_ms", periods)):
-            if arr.size:
-                out.update({f"{name}_p50": float(np.percentile(arr, 50)), f"{name}_p99": float(np.percentile(arr, 99)),
-                            f"{name}_max": float(arr.max())})
-        if periods.size:
-            out["period_ms_min"] = float(periods.min())
-        return out
+        """Loop timing of :meth:`run` (:meth:`FixedRateLoop.stats`): start error, compute, period [ms]."""
+        return self.loop.stats()
 
     def summary(self) -> dict:
         """Phase, stop reason, timing and link counters."""

@@ -38,7 +38,9 @@ def load_bundle(path: str | Path, *, threads: int = 1):
     Raises:
         ValueError: Missing files, unknown format, or a policy whose hash differs from deploy.json.
     """
-    from ..export import load_deployment  # torch only; the runtime may use it on the robot
+    from ..export import (
+        load_deployment,  # torch only; the runtime may use it on the robot
+    )
 
     torch.set_num_threads(int(threads))
     policy, meta = load_deployment(Path(path))

@@ -7,8 +7,8 @@ on the "driver" side, sensor frames the other way. The mechanics are kinematic, 
 
 - joints: in RUN each joint angle follows its target with a first-order lag ``tau`` (no gravity,
   no contacts); HOLD and LIMP freeze the joints where they are;
-- IMU: a still body at the roll/pitch set with :meth:`LoopbackRobot.set_tilt` (accelerometer =
-  gravity's specific force, gyro = 0);
+- IMU: a body at rest at the roll/pitch of :meth:`LoopbackRobot.set_tilt` (accelerometer = gravity's
+  specific force), or rotating towards it at a set rate (gyro = the matching body rates);
 - JOINT_STATE and IMU_SAMPLE at fixed rates on the loopback's clock; :meth:`pause_sensors` stops
   both streams (watchdog tests).
 
@@ -25,7 +25,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .attitude import specific_force_at_rest
+from .attitude import body_rates_from_euler_rates, specific_force_at_rest
 from .framing import FrameDecoder
 from .imu import Mpu6050Scale
 from .messages import DriveMode, JointCommand, JointState, Message
@@ -65,6 +65,8 @@ class LoopbackRobot:
         """The drivers' mode (LIMP until the first command)."""
         self.targets = self.joint_pos.copy()
         self.roll = self.pitch = 0.0
+        self._tilt_goal, self._tilt_rate = (0.0, 0.0), None
+        self._euler_rates = np.zeros(3)
         self.commands: list[tuple[float, JointCommand]] = []
         """``(time, command)`` of every JOINT_COMMAND received, decoded from its bytes."""
         self.tau = float(tau)
@@ -112,7 +114,7 @@ class LoopbackRobot:
 
     def fileno(self) -> None:
         """No file descriptor: the controller sleeps in short slices and polls."""
-        return None
+        return
 
     def close(self) -> None:
         """Nothing to release."""
@@ -129,9 +131,12 @@ class LoopbackRobot:
         self.paused_at = None
         self._next = {k: now for k in self._next}
 
-    def set_tilt(self, roll: float, pitch: float) -> None:
-        """Attitude the IMU reports from now on [rad]."""
-        self.roll, self.pitch = float(roll), float(pitch)
+    def set_tilt(self, roll: float, pitch: float, *, rate: float | None = None) -> None:
+        """Tilt the body to ``(roll, pitch)`` [rad]: at once, or at ``rate`` [rad/s] (then the gyro
+        reports the matching body rates, so the attitude filter sees a physical motion)."""
+        self._tilt_goal, self._tilt_rate = (float(roll), float(pitch)), rate
+        if rate is None:
+            self.roll, self.pitch = self._tilt_goal
 
     def first_command_time(self, mode: DriveMode, after: float = -math.inf) -> float | None:
         """Clock time of the first command of ``mode`` received at or after ``after``, or ``None``."""
@@ -144,11 +149,24 @@ class LoopbackRobot:
         if self.mode == DriveMode.RUN and dt > 0:
             self.joint_pos += (self.targets - self.joint_pos) * (1.0 - math.exp(-dt / self.tau))
 
+    def _tilt_step(self, dt: float) -> None:
+        """Move roll/pitch towards the goal at the set rate over ``dt``; remember the Euler rates."""
+        self._euler_rates[:] = 0.0
+        if self._tilt_rate is None or dt <= 0:
+            return
+        for i, name in enumerate(("roll", "pitch")):
+            cur, goal = getattr(self, name), self._tilt_goal[i]
+            step = float(np.clip(goal - cur, -self._tilt_rate * dt, self._tilt_rate * dt))
+            setattr(self, name, cur + step)
+            self._euler_rates[i] = step / dt
+
     def _frame(self, stream: str, t: float) -> bytes:
-        stamp = int(round(t * 1e6)) & 0xFFFFFFFF
+        stamp = round(t * 1e6) & 0xFFFFFFFF
         seq, self._seq = self._seq, (self._seq + 1) & 0xFF
         if stream == "joint_state":
             adc = self.calibration.angle_to_adc(self.joint_pos)
             return JointState(stamp, tuple(int(a) for a in adc), seq=seq).encode()
+        self._tilt_step(self._periods["imu"])
         accel = specific_force_at_rest(self.roll, self.pitch, self.imu_scale.gravity)
-        return self.imu_scale.make_sample(stamp, accel, np.zeros(3), seq=seq).encode()
+        gyro = body_rates_from_euler_rates(self.roll, self.pitch, self._euler_rates)
+        return self.imu_scale.make_sample(stamp, accel, gyro, seq=seq).encode()

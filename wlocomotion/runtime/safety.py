@@ -101,7 +101,8 @@ class TargetLimiter:
         """Clamp one ``(N,)`` target.
 
         Returns:
-            ``(clamped target, joints rate-clamped, joints limit-clamped)``.
+            ``(clamped target, joints rate-clamped, joints limit-clamped)``: a joint is limit-clamped
+            if its target is outside the limits, rate-clamped if the step bound moved it further.
         """
         target = np.asarray(target, dtype=np.float64)
         if target.shape != self.lower.shape:
@@ -110,15 +111,14 @@ class TargetLimiter:
             if self.previous is None:
                 raise ValueError(f"target {target.tolist()} is not finite and there is no previous target to keep")
             target = self.previous.copy()
-        rate_count = 0
+        in_limits = np.clip(target, self.lower, self.upper)
+        out = in_limits
         if self.previous is not None:
-            limited = np.clip(target, self.previous - self.max_step, self.previous + self.max_step)
-            rate_count = int(np.count_nonzero(limited != target))
-            target = limited
-        out = np.clip(target, self.lower, self.upper)
-        limit_count = int(np.count_nonzero(out != target))
+            stepped = np.clip(target, self.previous - self.max_step, self.previous + self.max_step)
+            out = np.clip(stepped, self.lower, self.upper)
         self.previous = out
-        return out, rate_count, limit_count
+        # a joint counts as rate-clamped only where the step bound changed what the limits alone give
+        return out, int(np.count_nonzero(out != in_limits)), int(np.count_nonzero(in_limits != target))
 
 
 class SensorWatchdog:

@@ -1,0 +1,168 @@
+"""Command line of the robot runtime: ``python -m wlocomotion.runtime --deploy DIR --port /dev/ttyTHS1``.
+
+Three ways to run the same :class:`~wlocomotion.runtime.controller.Controller`:
+
+- ``--port DEV`` — the robot: the UART to the STM32 drivers / IMU board (``--baud``, 1 Mbaud default).
+- ``--dry-run`` — no serial port and no simulator: the controller runs in real time against a
+  :class:`~wlocomotion.runtime.loopback.LoopbackRobot` (in-process fake drivers whose joints follow
+  the targets kinematically, a still and level IMU, every frame through the real encoder/decoder).
+  It checks on the Jetson itself that the bundle loads and is robot-runnable, that observation,
+  policy, clamps, watchdog and logging run at the control rate, and shows the commands it would send
+  (``--echo N``: every N-th command and every mode change). Nothing moves.
+- ``--virtual`` — the simulator as the robot: a :class:`~wlocomotion.runtime.virtual_robot.VirtualRobot`
+  in a child process on a pseudo-terminal (needs the simulation stack; for the desktop).
+
+The run lasts ``--seconds`` (default: until Ctrl-C; dry runs default to ramp + settle + 2 s) and
+ends in HOLD; ``--log`` writes the per-cycle log (``.npz`` or ``.jsonl``). The last line printed is
+a JSON summary (phase, stop reason, loop timing, link counters).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .controller import Controller, ControllerConfig
+from .deployment import DEFAULT_IMU_SCALE, load_bundle, mid_travel_calibration
+from .imu import Mpu6050Scale
+from .messages import JointCommand
+from .sensors import EncoderCalibration
+
+__all__ = ["main", "parse_args"]
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line (see the module docstring)."""
+    p = argparse.ArgumentParser(prog="python -m wlocomotion.runtime",
+                                description="Run an exported locomotion policy on the robot (or a dry run).")
+    p.add_argument("--deploy", required=True, type=Path, help="export folder with policy.pt and deploy.json")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--port", help="serial device of the drivers, e.g. /dev/ttyTHS1 (or any pyserial URL)")
+    where.add_argument("--dry-run", action="store_true", help="run against in-process fake drivers (no port)")
+    where.add_argument("--virtual", action="store_true", help="run against the simulator on a pty")
+    p.add_argument("--baud", type=int, default=1_000_000, help="UART rate [bit/s]")
+    p.add_argument("--seconds", type=float, default=None, help="run time [s] (default: until Ctrl-C)")
+    p.add_argument("--vx", type=float, default=0.0, help="forward velocity command [m/s]")
+    p.add_argument("--vy", type=float, default=0.0, help="lateral velocity command [m/s]")
+    p.add_argument("--wz", type=float, default=0.0, help="yaw-rate command [rad/s]")
+    p.add_argument("--stand", action="store_true", help="ramp to the default pose and stand; no policy")
+    p.add_argument("--ramp", type=float, default=2.0, help="start-up ramp time [s]")
+    p.add_argument("--settle", type=float, default=1.0, help="hold the default pose this long before the policy [s]")
+    p.add_argument("--tilt-limit", type=float, default=0.7, help="roll/pitch stop limit [rad]")
+    p.add_argument("--max-step", type=float, default=0.2, help="largest joint-target change per cycle [rad]")
+    p.add_argument("--calibration", type=Path, help="encoder calibration JSON (EncoderCalibration.save)")
+    p.add_argument("--joint-limits", type=Path, help='JSON {"joint_lower": [...], "joint_upper": [...]} [rad]')
+    p.add_argument("--imu-accel-range", type=int, default=DEFAULT_IMU_SCALE.accel_range_g, help="MPU6050 ±g")
+    p.add_argument("--imu-gyro-range", type=int, default=DEFAULT_IMU_SCALE.gyro_range_dps, help="MPU6050 ±°/s")
+    p.add_argument("--log", type=Path, help="per-cycle log file (.npz or .jsonl)")
+    p.add_argument("--echo", type=int, default=None, metavar="N",
+                   help="print every N-th command sent and every mode change (dry runs: 50)")
+    p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority for the loop (0: none)")
+    return p.parse_args(argv)
+
+
+class _EchoLink:
+    """Forwards to a link and prints every ``every``-th JOINT_COMMAND and every change of mode."""
+
+    def __init__(self, link, every: int, out=sys.stdout):
+        self.link, self.every, self.out = link, max(1, int(every)), out
+        self.count, self._mode = 0, None
+
+    def send(self, message):
+        sent = self.link.send(message)
+        if isinstance(message, JointCommand):
+            if message.mode != self._mode or self.count % self.every == 0:
+                targets = " ".join(f"{v:+.3f}" for v in message.targets)
+                print(f"cmd {self.count:6d} {message.mode.name:4s} [{targets}]", file=self.out, flush=True)
+            self._mode = message.mode
+            self.count += 1
+        return sent
+
+    def poll(self):
+        return self.link.poll()
+
+    def fileno(self):
+        return self.link.fileno() if hasattr(self.link, "fileno") else None
+
+    def __getattr__(self, name):  # decoder_stats, stats, ...
+        return getattr(self.link, name)
+
+
+def _set_realtime(priority: int) -> None:
+    if priority <= 0:
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        print(f"loop runs SCHED_FIFO priority {priority}")
+    except (PermissionError, OSError, AttributeError) as err:
+        print(f"warning: cannot set SCHED_FIFO priority {priority} ({err}); running with normal priority")
+
+
+def main(argv=None) -> dict:
+    """Run the controller as the command line says; returns (and prints) the summary."""
+    args = parse_args(argv)
+    policy, meta = load_bundle(args.deploy)
+    names = meta["joint_names"]
+    limits = {}
+    if args.joint_limits:
+        data = json.loads(args.joint_limits.read_text())
+        limits = {"joint_lower": tuple(data["joint_lower"]), "joint_upper": tuple(data["joint_upper"])}
+    config = ControllerConfig(ramp_s=args.ramp, settle_s=args.settle, stand_only=args.stand,
+                              max_target_step=args.max_step, tilt_limit_rad=args.tilt_limit,
+                              imu_scale=Mpu6050Scale(args.imu_accel_range, args.imu_gyro_range),
+                              log_path=str(args.log) if args.log else None, **limits)
+    seconds = args.seconds
+    robot = link = None
+    if args.dry_run:
+        from .loopback import LoopbackRobot
+
+        calibration = EncoderCalibration.load(args.calibration) if args.calibration else mid_travel_calibration(names)
+        start = np.asarray(meta["default_joint_pos"]) + np.array([0.0, 0.3, -0.4] * (len(names) // 3))
+        link = LoopbackRobot(calibration, config.imu_scale, start)
+        seconds = config.ramp_s + config.settle_s + 2.0 if seconds is None else seconds
+        echo = 50 if args.echo is None else args.echo
+    else:
+        from .link import SerialLink
+
+        if args.virtual:
+            from .virtual_process import VirtualRobotProcess
+
+            robot = VirtualRobotProcess()
+            port, calibration = robot.port, robot.calibration
+            robot.start()
+        else:
+            port = args.port
+            calibration = EncoderCalibration.load(args.calibration) if args.calibration else None
+            if calibration is None:
+                print("warning: no --calibration; assuming joint zero at mid travel of 12-bit 360° potentiometers")
+                calibration = mid_travel_calibration(names)
+        link = SerialLink(port, baudrate=args.baud)
+        echo = args.echo
+    if echo:
+        link = _EchoLink(link, echo)
+    controller = Controller(link, policy, meta, config=config, calibration=calibration)
+    controller.command = (args.vx, args.vy, args.wz)
+    _set_realtime(args.rt_priority)
+    print(f"{'dry run' if args.dry_run else 'running'}: {args.deploy} at {controller.rate_hz:g} Hz, "
+          f"command {controller.command}, {'until Ctrl-C' if seconds is None else f'{seconds:g} s'}", flush=True)
+    try:
+        summary = controller.run(seconds)
+    finally:
+        controller.close()
+        if hasattr(link, "close"):
+            link.close()
+        if robot is not None:
+            snap = robot.snapshot()
+            robot.close()
+    if robot is not None:
+        summary["virtual_robot"] = {"sim_time_s": snap.sim_time, "base_pos_m": np.round(snap.base_pos, 3).tolist(),
+                                    "mode": snap.mode.name}
+    if args.log:
+        summary["log"] = str(args.log)
+    print(json.dumps(summary, default=str))
+    return summary
