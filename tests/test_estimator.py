@@ -104,3 +104,37 @@ def test_env_history_buffer_resets_per_env():
     assert torch.equal(out["history"][1:], kept)  # the other envs' histories are untouched
     assert torch.count_nonzero(out["history"][0, :-1]) == 0
     check_env_specs(env)
+
+
+def test_future_slide_label_definition():
+    from wlocomotion.training.estimation import future_slide
+
+    T, N, dt, W = 8, 2, 0.01, 3
+    slip = torch.zeros(T, N, 4)
+    slip[:, 0, 0] = 4.0  # env 0: one foot slides at 4 m/s -> mean over feet 1 m/s -> 1 cm per step
+    slip[2, 1, :] = 2.0  # env 1: all feet slide at step 2 only
+    done = torch.zeros(T, N, dtype=torch.bool)
+    done[4, 1] = True  # env 1's episode ends at step 4
+    d, valid = future_slide(slip, done, dt, W)
+    assert torch.allclose(d[:, 0][valid[:, 0]], torch.full((T - W + 1,), 3 * 0.01))
+    assert valid[:, 0].tolist() == [True] * (T - W + 1) + [False] * (W - 1)
+    # env 1: windows [0,2], [1,3], [2,4] are valid (the episode may end at a window's last step), [3,5] is not
+    assert valid[:, 1].tolist()[:4] == [True, True, True, False]
+    assert d[0, 1] == pytest.approx(2.0 * dt) and d[2, 1] == pytest.approx(2.0 * dt)
+
+
+def test_collect_and_train_estimator_tiny(tmp_path):
+    from wlocomotion.envs import GaitTrotEnv
+    from wlocomotion.training.estimation import (EstimatorTrainConfig, collect_estimator_data, evaluate_estimator,
+                                                 train_estimator)
+
+    env = GaitTrotEnv(2, device=DEVICE, history_length=8)
+    data = collect_estimator_data(env, lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device), ["policy"], 30,
+                                  friction_range=(0.1, 0.9), friction_interval=10, progress=False)
+    assert data["history"].shape[1:] == (8, 37) and data["mu"].shape[0] == 2 * (30 - 10 + 1)
+    assert float(data["mu"].min()) >= 0.1 and float(data["mu"].max()) <= 0.9
+    est = TerrainEstimator(hidden=16, heads=2)
+    before = evaluate_estimator(est, data)["mu_rmse"]
+    hist = train_estimator(est, data, EstimatorTrainConfig(epochs=15, batch_size=16, learning_rate=3e-3), progress=False)
+    assert hist[-1]["loss"] < hist[0]["loss"]
+    assert evaluate_estimator(est, data)["mu_rmse"] < before
