@@ -37,6 +37,10 @@ def main(argv=None) -> Path:
     p.add_argument("--vy-range", type=float, nargs=2, default=None, help="(default: 0 0 on CPU, -0.5 0.5 on CUDA)")
     p.add_argument("--wz-range", type=float, nargs=2, default=None, help="(default: 0 0 on CPU, -1 1 on CUDA)")
     p.add_argument("--obs-noise", type=float, default=1.0, help="scale of the policy observation noise")
+    p.add_argument("--friction-range", type=float, nargs=2, default=None,
+                   help="draw each env's friction uniformly from [LO, HI] at its resets (default: mu = 1)")
+    p.add_argument("--active-commands", nargs="+", default=None,
+                   help="commands sampled from their ranges (default: vx vy wz; add h_com f h_foot for Table 2's others)")
     p.add_argument("--eval-interval", type=int, default=None,
                    help="evaluate the mean action at --eval-vx every n iterations and at the end (default: 25 on "
                         "CUDA, 0 = off on CPU); its time is excluded from wall_s")
@@ -74,8 +78,11 @@ def main(argv=None) -> Path:
 
     commands = default_commands()
     commands.ranges.update(ranges)
+    if args.active_commands:
+        commands.active = tuple(args.active_commands)
+    friction = tuple(args.friction_range) if args.friction_range else None
     env = GaitTrotEnv(num_envs, device=args.device, seed=cfg.seed,
-                      config=GaitTrotEnvConfig(commands=commands, obs_noise=args.obs_noise))
+                      config=GaitTrotEnvConfig(commands=commands, obs_noise=args.obs_noise, friction_range=friction))
     trainer = PPOTrainer(env, cfg, args.run_dir)
     ckpt = args.run_dir / "checkpoint.pt"
     if args.resume:

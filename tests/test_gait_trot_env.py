@@ -79,3 +79,15 @@ def test_foot_placement_penalty_only_at_touchdown(env):
 def test_bad_gait_is_refused():
     with pytest.raises(ValueError, match="gallop"):
         GaitTrotEnv(1, gait="gallop")
+
+
+def test_friction_range_is_drawn_per_env_at_reset():
+    env = GaitTrotEnv(4, device=DEVICE, seed=3, friction_range=(0.05, 0.3))
+    td = env.reset()
+    mu = env.world.friction.clone()
+    assert bool(((mu >= 0.05) & (mu <= 0.3)).all()) and len(set(mu.tolist())) == 4
+    assert torch.allclose(td["privileged"][:, 0], mu)
+    env.reset(td.set("_reset", torch.tensor([[True], [False], [False], [False]], device=DEVICE)))
+    assert env.world.friction[0] != mu[0] and torch.equal(env.world.friction[1:], mu[1:])
+    with pytest.raises(ValueError, match="friction_range"):
+        GaitTrotEnv(1, device=DEVICE, friction_range=(0.5, 0.1))

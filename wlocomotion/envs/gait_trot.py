@@ -91,6 +91,9 @@ class GaitTrotEnvConfig(TrotEnvConfig):
     """Weight of each reward term."""
     obs_noise: float = 0.0
     """Scale of the uniform observation noise on ``"policy"`` (1.0 = the documented per-slice scale)."""
+    friction_range: tuple[float, float] | None = None
+    """If set, each env's friction is drawn uniformly from this range at each of its resets (the
+    ``friction`` field is then only the value before the first reset)."""
     history_length: int = 0
     """If > 0, add ``"history"`` ``(N, L, 37)``: the last L paper states s_t (noisy, as in ``"policy"``,
     oldest first), ``"history_mask"`` ``(N, L)`` (True where recorded in the current episode) and
@@ -140,6 +143,11 @@ class GaitTrotEnv(TrotEnv):
         self._noise_scale = torch.tensor(_NOISE_SCALE, device=dev) * cfg.obs_noise
         self._cmd_uniform = torch.zeros(n, 6, device=dev)  # this step's random numbers (see _draw_random)
         self._noise_uniform = torch.zeros(n, self.observation_sizes["policy"], device=dev)
+        if cfg.friction_range is not None:
+            lo, hi = cfg.friction_range
+            if not 0.0 <= lo <= hi:
+                raise ValueError(f"friction_range must satisfy 0 <= low <= high, got {cfg.friction_range}")
+        self._friction_generator = torch.Generator(device=dev).manual_seed(int(self._cmd_generator.initial_seed()) + 11)
         if cfg.history_length < 0:
             raise ValueError(f"history_length must be >= 0, got {cfg.history_length}")
         L = int(cfg.history_length)
@@ -195,6 +203,10 @@ class GaitTrotEnv(TrotEnv):
         self.command_sampler.resample(mask)
         self.clock.reset(mask)
         self._prev_contact.masked_fill_(mask[:, None], True)  # a reset robot stands: no touchdown at step 1
+        if self.cfg.friction_range is not None:
+            lo, hi = self.cfg.friction_range
+            u = torch.rand(self.num_envs, generator=self._friction_generator, device=self.device)
+            self.world.set_friction(torch.where(mask, lo + (hi - lo) * u, self.world.friction))
         self._push_history(rows=mask)
 
     def _step_state(self) -> list[torch.Tensor]:
@@ -205,6 +217,7 @@ class GaitTrotEnv(TrotEnv):
     def _rng_seeded(self, seed: int) -> None:
         self._cmd_generator.manual_seed(seed + 1)
         self._noise_generator.manual_seed(seed + 8)
+        self._friction_generator.manual_seed(seed + 11)
 
     def _draw_random(self) -> None:
         torch.rand(self._cmd_uniform.shape, generator=self._cmd_generator, device=self.device, out=self._cmd_uniform)
