@@ -70,3 +70,17 @@ def test_td3_slope_recipe(tmp_path):
     summary = json.loads((run / "summary.json").read_text())
     assert summary["env_steps"] == 96 and summary["eval"]["falls"] >= 0
     assert summary["hill"]["steps"] > 0
+
+
+def test_distill_student_recipe(tmp_path):
+    import json
+
+    import distill_student
+
+    run = distill_student.main(["--num-envs", "2", "--iterations", "2", "--steps-per-iteration", "12",
+                                "--estimator-steps", "24", "--estimator-epochs", "1", "--heldout-friction", "0.3",
+                                "--history-length", "6", "--run-dir", str(tmp_path)])
+    for name in ("policy.pt", "deploy.json", "estimator.pt", "estimator.json", "summary.json", "learning_curves.png"):
+        assert (run / name).is_file(), name
+    summary = json.loads((run / "summary.json").read_text())
+    assert "0.3" in summary["estimator"]["heldout"] and summary["eval"]["falls"] >= 0

@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-__all__ = ["export_policy", "export_trajectory_policy", "load_deployment", "DEPLOY_FORMAT"]
+__all__ = ["export_policy", "export_student", "export_trajectory_policy", "load_deployment", "DEPLOY_FORMAT"]
 
 DEPLOY_FORMAT = 2
 """Version of the ``deploy.json`` schema."""
@@ -134,6 +134,46 @@ def export_trajectory_policy(actor: nn.Module, env, out_dir: Path, *, source_che
         "observation": [{"key": "observation", "start": 0, "size": size, "fields": info["observation_fields"]["observation"]}],
         "control_rate_hz": 1.0 / env.world.control_dt,
         "trajectory": asdict(env.cfg.trajectory),
+        "policy_sha256": _sha256(out_dir / "policy.pt"),
+        "source_checkpoint_sha256": _sha256(Path(source_checkpoint)) if source_checkpoint else None,
+        "versions": {"torch": torch.__version__},
+    }
+    meta.update({k: v for k, v in info.items() if k != "observation_fields"})
+    (out_dir / "deploy.json").write_text(json.dumps(meta, indent=2))
+    return out_dir
+
+
+def export_student(student: nn.Module, env, out_dir: Path, *, source_checkpoint: Path | None = None) -> Path:
+    """Write a student bundle: ``policy.pt`` (scripted :class:`~wlocomotion.modules.student.StudentPolicy`
+    for one robot: MLP + history + estimator + centroid adapter, ``reset(mask)``, ``height_command()``)
+    reading the 57-dim ``"policy"`` observation, plus ``deploy.json``.
+
+    Args:
+        student: The trained student (any batch size; exported for one robot).
+        env: The :class:`~wlocomotion.envs.GaitTrotEnv` it was trained in.
+        out_dir: Target folder (created).
+        source_checkpoint: Checkpoint it came from (its hash is recorded).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    single = student.for_batch(1).cpu().eval()
+    torch.jit.script(single).save(str(out_dir / "policy.pt"))
+    info = env.deploy_info()
+    robot = env.robot
+    ad = single.adapter
+    meta = {
+        "format": DEPLOY_FORMAT, "robot": robot.name, "joint_names": list(robot.joint_names),
+        "default_joint_pos": list(robot.default_joint_pos), "kp": robot.kp, "kd": robot.kd,
+        "action_scale": env.cfg.action_scale, "action_clip": env.action_clip, "action_dim": robot.num_joints,
+        "output": {"kind": "action", "target": "default_joint_pos + action_scale * clip(action, ±action_clip) [rad]",
+                   "stateful": "history, estimates and height command inside; call reset(mask) at start",
+                   "height_command": "height_command() [m] is the h_com command the robot must run"
+                   if single.adaptive else None},
+        "observation": [{"key": "policy", "start": 0, "size": 57, "fields": info["observation_fields"]["policy"]}],
+        "estimator": {"history_length": int(single.history.shape[1]), "decision_every": single.decision_every,
+                      "adaptive": single.adaptive, "adapter": {"h_base": ad.h_base, "h_min": ad.h_min, "h_max": ad.h_max,
+                                                               "gain": ad.gain, "step_max": ad.step_max, "window": ad.window}},
+        "control_rate_hz": 1.0 / env.world.control_dt,
         "policy_sha256": _sha256(out_dir / "policy.pt"),
         "source_checkpoint_sha256": _sha256(Path(source_checkpoint)) if source_checkpoint else None,
         "versions": {"torch": torch.__version__},

@@ -56,13 +56,20 @@ class CentroidAdapter(nn.Module):
         self.count.masked_fill_(mask, 0)
         self.h_cmd.masked_fill_(mask, self.h_base)
 
-    def forward(self, slide: torch.Tensor) -> torch.Tensor:
-        """One decision step from ``d_slid`` ``(B,)`` [m]; returns ``h_cmd`` ``(B,)`` [m] (also kept in the buffer)."""
-        self.history.copy_(torch.cat([self.history[:, 1:], slide.unsqueeze(-1)], dim=-1))
-        self.count.copy_((self.count + 1).clamp(max=self.window))
-        n = self.count.clamp(min=1).to(slide.dtype)
-        avg = (self.history.sum(-1) / n).clamp(min=self.min_slide)  # zeros before the first entries are not counted
+    def forward(self, slide: torch.Tensor, update: torch.Tensor | None = None) -> torch.Tensor:
+        """One decision step from ``d_slid`` ``(B,)`` [m]; returns ``h_cmd`` ``(B,)`` [m] (also kept in the buffer).
+
+        ``update`` ``(B,)`` bool limits the step to some robots (the others keep their state).
+        """
+        rows = torch.ones_like(slide, dtype=torch.bool) if update is None else update
+        history = torch.cat([self.history[:, 1:], slide.unsqueeze(-1)], dim=-1)
+        count = (self.count + 1).clamp(max=self.window)
+        n = count.clamp(min=1).to(slide.dtype)
+        avg = (history.sum(-1) / n).clamp(min=self.min_slide)  # zeros before the first entries are not counted
         delta = (slide - avg).abs() / avg * self.gain
         h_des = (self.h_base - delta).clamp(self.h_min, self.h_max)
-        self.h_cmd.copy_(self.h_cmd + (h_des - self.h_cmd).clamp(-self.step_max, self.step_max))
+        h_cmd = self.h_cmd + (h_des - self.h_cmd).clamp(-self.step_max, self.step_max)
+        self.history.copy_(torch.where(rows.unsqueeze(-1), history, self.history))
+        self.count.copy_(torch.where(rows, count, self.count))
+        self.h_cmd.copy_(torch.where(rows, h_cmd, self.h_cmd))
         return self.h_cmd.clone()

@@ -1,0 +1,131 @@
+"""Distill an observable-only student (with the terrain estimator and centroid adapter) from a PPO teacher.
+
+Usage::
+
+    python recipes/distill_student.py                                   # CPU default: 32 envs, ~3-6 min
+    python recipes/distill_student.py --teacher runs/ppo_teacher --device cuda --num-envs 4096 --iterations 30
+    python recipes/distill_student.py --estimator runs/student/estimator.pt --no-adaptive   # fixed centroid
+
+Steps: (1) unless ``--estimator`` is given, collect decision-layer data with the teacher driving
+(friction drawn from ``--friction-range``; ``--friction-range 1 1`` is the paper's μ = 1 data), train
+the :class:`~wlocomotion.modules.estimator.TerrainEstimator` (α = 0.2, β = 0.8, Gaussian input noise)
+and measure it on a held-out collection with other friction values (``--heldout-friction``);
+(2) DAgger: the student acts, the teacher labels (:mod:`wlocomotion.training.distill`); (3) export
+the student bundle (policy + estimator + adapter, ``reset()``, ``height_command()``) and evaluate it.
+Writes to ``--run-dir``: ``config.json``, ``estimator.pt``, ``estimator.json``, ``distill/scalars/*.csv``,
+``learning_curves.png``, ``policy.pt`` + ``deploy.json``, ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def main(argv=None) -> Path:
+    from wlocomotion.training.config import add_dataclass_args, dataclass_from_args
+    from wlocomotion.training.distill import DistillConfig
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--teacher", type=Path, default=ROOT / "docs/results/models/trot_teacher", help="exported teacher bundle")
+    p.add_argument("--estimator", type=Path, default=None, help="a trained estimator.pt (skips step 1)")
+    p.add_argument("--num-envs", type=int, default=None, help="default: 4096 on CUDA, 32 on CPU")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--run-dir", type=Path, default=Path("runs/student"))
+    p.add_argument("--friction-range", type=float, nargs=2, default=(0.05, 1.0), help="training friction range")
+    p.add_argument("--heldout-friction", type=float, nargs="+", default=(0.1, 0.5, 0.9),
+                   help="friction values of the held-out estimator test")
+    p.add_argument("--estimator-steps", type=int, default=None, help="control steps of estimator data (default 300 CPU, 1000 CUDA)")
+    p.add_argument("--estimator-epochs", type=int, default=3)
+    p.add_argument("--vx-range", type=float, nargs=2, default=(0.5, 1.5), help="forward command range [m/s]")
+    p.add_argument("--no-adaptive", action="store_true", help="fixed centroid height (Table 4's baseline)")
+    p.add_argument("--history-length", type=int, default=50)
+    p.add_argument("--eval-vx", type=float, default=1.0)
+    add_dataclass_args(p, DistillConfig)
+    args = p.parse_args(argv)
+    cuda = args.device.startswith("cuda")
+    cfg = dataclass_from_args(DistillConfig, args, **({} if cuda else {"iterations": 8, "steps_per_iteration": 100}))
+    n = args.num_envs or (4096 if cuda else 32)
+    est_steps = args.estimator_steps or (1000 if cuda else 300)
+
+    import torch
+    import warp as wp
+
+    wp.config.quiet = True
+    from wlocomotion.envs import GaitTrotEnv, GaitTrotEnvConfig
+    from wlocomotion.envs.gait_trot import default_commands
+    from wlocomotion.export import export_student, load_deployment
+    from wlocomotion.modules.adapter import CentroidAdapter
+    from wlocomotion.modules.estimator import TerrainEstimator
+    from wlocomotion.modules.student import StudentPolicy
+    from wlocomotion.training.distill import StudentDistiller
+    from wlocomotion.training.estimation import (EstimatorTrainConfig, collect_estimator_data, evaluate_estimator,
+                                                 train_estimator)
+    from wlocomotion.training.evaluate import evaluate_tracking, make_tracking_env
+    from wlocomotion.training.logging import plot_history
+
+    args.run_dir.mkdir(parents=True, exist_ok=True)
+    teacher, meta = load_deployment(args.teacher)
+    teacher = teacher.to(args.device)
+    keys = [o["key"] for o in meta["observation"]]
+    commands = default_commands()
+    commands.ranges.update(vx=tuple(args.vx_range), vy=(0.0, 0.0), wz=(0.0, 0.0))
+    env = GaitTrotEnv(n, device=args.device, seed=cfg.seed, config=GaitTrotEnvConfig(
+        commands=commands, obs_noise=1.0, friction_range=tuple(args.friction_range), history_length=args.history_length))
+
+    # (1) the terrain estimator
+    estimator = TerrainEstimator()
+    summary: dict = {"teacher": str(args.teacher), "num_envs": n, "device": args.device}
+    if args.estimator is not None:
+        estimator.load_state_dict(torch.load(args.estimator, map_location="cpu"))
+    else:
+        data = collect_estimator_data(env, teacher, keys, est_steps, friction_range=tuple(args.friction_range), seed=cfg.seed)
+        curve = train_estimator(estimator, data, EstimatorTrainConfig(epochs=args.estimator_epochs, seed=cfg.seed),
+                                device=args.device)
+        held = {}
+        for mu in args.heldout_friction:
+            test = collect_estimator_data(env, teacher, keys, max(60, est_steps // 5), friction_range=(mu, mu),
+                                          seed=cfg.seed + 99, progress=False)
+            held[f"{mu:g}"] = evaluate_estimator(estimator, test, device=args.device)
+        summary["estimator"] = {"train_samples": int(data["mu"].shape[0]), "curve": curve, "heldout": held}
+        (args.run_dir / "estimator.json").write_text(json.dumps(summary["estimator"], indent=2))
+        torch.save(estimator.state_dict(), args.run_dir / "estimator.pt")
+        print("estimator held-out:", {k: f"mu RMSE {v['mu_rmse']:.3f}, slide RMSE {100 * v['slide_rmse_m']:.2f} cm"
+                                      for k, v in held.items()})
+
+    # (2) DAgger
+    lo_h = float(env.command_sampler.low[4].item()) if "h_com" in commands.active else -0.08
+    adapter = CentroidAdapter(n, h_min=min(lo_h, -0.01), h_max=0.0, dt=0.1)
+    student = StudentPolicy(estimator.to(args.device), adapter, history_length=args.history_length,
+                            adaptive=not args.no_adaptive).to(args.device)
+    distiller = StudentDistiller(env, teacher, keys, student, cfg, args.run_dir)
+    history = distiller.train()
+    plot_history([{**h, "env_steps": h["iteration"] * cfg.steps_per_iteration * n} for h in history],
+                 args.run_dir / "learning_curves.png", keys=("action_mse_online", "action_mse_fit", "lin_vel_error", "falls"))
+    ckpt = args.run_dir / "student.pt"
+    torch.save(student.state_dict(), ckpt)
+
+    # (3) export and evaluate
+    export_student(student, env, args.run_dir, source_checkpoint=ckpt)
+    eval_env = make_tracking_env(min(n, 16), args.eval_vx, device=args.device, seed=cfg.seed + 1000)
+    runner = student.for_batch(eval_env.num_envs).eval()
+    runner.reset(torch.ones(eval_env.num_envs, dtype=torch.bool, device=args.device))
+    with torch.no_grad():
+        result = evaluate_tracking(eval_env, runner, ["policy"], vx=args.eval_vx, seconds=10.0)
+    summary.update(distill=history[-1] if history else None, eval={"vx": args.eval_vx, **result})
+    (args.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(f"student at {args.eval_vx} m/s on mu = 1: speed error {result['speed_error']:.3f} m/s, "
+          f"mean speed {result['mean_speed']:.3f} m/s, falls {result['falls']}")
+    print(f"wrote {args.run_dir}/policy.pt, deploy.json, estimator.pt, summary.json")
+    return args.run_dir
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,61 @@
+"""Student distillation (DAgger) and the student bundle: export parity over a trace with a reset."""
+
+import torch
+
+from conftest import DEVICE
+from wlocomotion.envs import GaitTrotEnv
+from wlocomotion.modules.adapter import CentroidAdapter
+from wlocomotion.modules.estimator import TerrainEstimator
+from wlocomotion.modules.student import StudentPolicy
+from wlocomotion.training.distill import DistillConfig, StudentDistiller
+
+
+def _student(batch: int) -> StudentPolicy:
+    torch.manual_seed(0)
+    return StudentPolicy(TerrainEstimator(hidden=16, heads=2), CentroidAdapter(batch, h_min=-0.05), hidden=(32, 32),
+                         history_length=8).to(DEVICE)
+
+
+def test_dagger_fits_the_teacher(tmp_path):
+    env = GaitTrotEnv(4, device=DEVICE, seed=0)
+    torch.manual_seed(1)
+    w = torch.randn(57 + 22, 12, device=DEVICE) * 0.05
+
+    def teacher(x):  # a fixed, smooth "teacher" (a linear map of policy + privileged)
+        return torch.tanh(x @ w)
+
+    student = _student(4)
+    d = StudentDistiller(env, teacher, ["policy", "privileged"], student,
+                         DistillConfig(iterations=3, steps_per_iteration=20, epochs=20, batch_size=64, learning_rate=3e-3),
+                         tmp_path)
+    hist = d.train()
+    assert [h["beta"] for h in hist] == [1.0, 0.5, 0.25]
+    assert hist[-1]["samples"] == 3 * 20 * 4
+    assert hist[-1]["action_mse_online"] < hist[0]["action_mse_online"]  # the student learned to imitate
+    assert (tmp_path / "distill" / "scalars" / "action_mse_fit.csv").is_file()
+
+
+def test_student_bundle_matches_eager_over_a_trace_with_reset(tmp_path):
+    from wlocomotion.export import export_student, load_deployment
+
+    env = GaitTrotEnv(1, device=DEVICE, seed=0)
+    student = _student(1)
+    student.norm.update(torch.randn(100, 59, device=DEVICE))
+    export_student(student, env, tmp_path)
+    bundle, meta = load_deployment(tmp_path)
+    assert meta["estimator"]["history_length"] == 8 and meta["estimator"]["decision_every"] == 10
+    eager = student.for_batch(1).cpu().eval()
+    g = torch.Generator().manual_seed(2)
+    obs = torch.randn(100, 1, 57, generator=g) * 0.3
+    obs[:, :, 34] = 0.0
+    one = torch.ones(1, dtype=torch.bool)
+    eager.reset(one)
+    bundle.reset(one)
+    for k in range(100):
+        if k == 55:
+            eager.reset(one)
+            bundle.reset(one)
+        with torch.no_grad():
+            a, b = eager(obs[k]), bundle(obs[k])
+        assert torch.allclose(a, b, atol=1e-5), k
+        assert torch.allclose(eager.height_command(), bundle.height_command(), atol=1e-7)

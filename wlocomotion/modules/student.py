@@ -1,0 +1,129 @@
+"""The deployable student: execution-layer MLP + decision layer (estimator, centroid adapter) in one module.
+
+:class:`StudentPolicy` reads only what a robot senses — the 57-dim ``"policy"`` observation of
+:class:`~wlocomotion.envs.GaitTrotEnv` — and keeps everything else inside:
+
+* a rolling history of the last ``L`` paper states ``s_t = obs[:, 0:37]`` (oldest first) with its
+  validity mask, cleared by ``reset()``;
+* every ``decision_every`` calls (10 Hz at a 100 Hz control rate, the first call included), the
+  :class:`~wlocomotion.modules.estimator.TerrainEstimator` updates ``(μ_est, d_slid)``, which are
+  held in between, and (``adaptive``) the :class:`~wlocomotion.modules.adapter.CentroidAdapter`
+  turns ``d_slid`` into the height command ``h_cmd``;
+* with ``adaptive``, the h_com entry of the observation (``obs[:, 34]``) is replaced by ``h_cmd``
+  before the MLP sees it (the env / robot must then run that command: read :meth:`height_command`);
+* the MLP maps ``[obs, μ_est, d_slid / slide_unit]`` (normalised) to the action.
+
+The module is TorchScript-scriptable; ``policy(obs)`` advances the internal state by one control step.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .adapter import CentroidAdapter
+from .estimator import TerrainEstimator
+from .policies import RunningNorm
+
+__all__ = ["StudentPolicy", "H_COM_INDEX", "COMMAND_SLICE"]
+
+H_COM_INDEX = 34
+"""Index of the h_com command in ``"policy"`` (c_t = (f, h_com, h_foot, t) at 33..36)."""
+COMMAND_SLICE = (30, 33)
+"""(start, stop) of (v_x, v_y, ω_z) in ``"policy"``."""
+
+
+class StudentPolicy(nn.Module):
+    """Stateful observable-only policy (module docstring).
+
+    Args:
+        estimator: A trained terrain estimator (its weights are frozen here).
+        adapter: The centroid adapter (its batch size = the number of robots served).
+        obs_dim: Observation size (57).
+        action_dim: Action size (12).
+        hidden: MLP hidden sizes.
+        history_length: L (50).
+        decision_every: Control steps per decision step (10).
+        adaptive: Replace the observation's h_com by the adapter's command.
+        slide_unit: Scale of ``d_slid`` in the MLP input [m].
+    """
+
+    def __init__(self, estimator: TerrainEstimator, adapter: CentroidAdapter, *, obs_dim: int = 57, action_dim: int = 12,
+                 hidden: tuple[int, ...] = (512, 256, 128), history_length: int = 50, decision_every: int = 10,
+                 adaptive: bool = True, slide_unit: float = 0.01):
+        super().__init__()
+        self.estimator, self.adapter = estimator, adapter
+        for p in self.estimator.parameters():
+            p.requires_grad_(False)
+        batch = adapter.h_cmd.shape[0]
+        self.decision_every, self.adaptive, self.slide_unit = int(decision_every), bool(adaptive), float(slide_unit)
+        self.state_dim = 37
+        self.norm = RunningNorm(obs_dim + 2)
+        layers: list[nn.Module] = []
+        size = obs_dim + 2
+        for h in hidden:
+            layers += [nn.Linear(size, h), nn.ELU()]
+            size = h
+        layers.append(nn.Linear(size, action_dim))
+        self.mlp = nn.Sequential(*layers)
+        self.register_buffer("history", torch.zeros(batch, history_length, 37))
+        self.register_buffer("count", torch.zeros(batch, dtype=torch.long))
+        self.register_buffer("steps", torch.zeros(batch, dtype=torch.long))
+        self.register_buffer("estimate", torch.zeros(batch, 2))
+        self.register_buffer("index", torch.arange(history_length))
+
+    def for_batch(self, batch: int) -> "StudentPolicy":
+        """A copy serving ``batch`` robots (weights and normaliser shared by value, state cleared)."""
+        import copy
+
+        new = copy.deepcopy(self)
+        L = self.history.shape[1]
+        new.history = torch.zeros(batch, L, 37, device=self.history.device)
+        new.count = torch.zeros(batch, dtype=torch.long, device=self.history.device)
+        new.steps = torch.zeros(batch, dtype=torch.long, device=self.history.device)
+        new.estimate = torch.zeros(batch, 2, device=self.history.device)
+        new.adapter.history = torch.zeros(batch, new.adapter.window, device=self.history.device)
+        new.adapter.count = torch.zeros(batch, dtype=torch.long, device=self.history.device)
+        new.adapter.h_cmd = torch.full((batch,), new.adapter.h_base, device=self.history.device)
+        return new
+
+    @torch.jit.export
+    def reset(self, mask: torch.Tensor) -> None:
+        """Clear the history, estimates and height command of the robots in ``mask`` ``(B,)`` bool."""
+        self.history.masked_fill_(mask[:, None, None], 0.0)
+        self.count.masked_fill_(mask, 0)
+        self.steps.masked_fill_(mask, 0)
+        self.estimate.masked_fill_(mask[:, None], 0.0)
+        self.adapter.reset(mask)
+
+    @torch.jit.export
+    def height_command(self) -> torch.Tensor:
+        """``(B,)`` the adapter's current h_com command [m] (offset from the nominal height)."""
+        return self.adapter.h_cmd.clone()
+
+    @torch.jit.export
+    def observe(self, obs: torch.Tensor) -> torch.Tensor:
+        """Advance the internal state by one control step and return the MLP input ``(B, obs_dim + 2)``."""
+        s = obs[:, 0:37]
+        self.history.copy_(torch.cat([self.history[:, 1:], s.unsqueeze(1)], dim=1))
+        L = self.history.shape[1]
+        self.count.copy_((self.count + 1).clamp(max=L))
+        decide = torch.remainder(self.steps, self.decision_every) == 0
+        if bool(decide.any()):
+            mask = self.index.unsqueeze(0) >= (L - self.count).unsqueeze(1)
+            mu, slide = self.estimator(self.history, mask, obs[:, 30:33])
+            self.estimate.copy_(torch.where(decide.unsqueeze(-1), torch.cat([mu, slide], dim=-1), self.estimate))
+            if self.adaptive:
+                self.adapter(self.estimate[:, 1], decide)
+        self.steps.add_(1)
+        x = obs.clone()
+        if self.adaptive:
+            x[:, 34] = self.adapter.h_cmd
+        return torch.cat([x, self.estimate[:, 0:1], self.estimate[:, 1:2] / self.slide_unit], dim=-1)
+
+    def act(self, features: torch.Tensor) -> torch.Tensor:
+        """Action ``(B, action_dim)`` from the MLP input of :meth:`observe`."""
+        return self.mlp(self.norm(features))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.act(self.observe(obs))
