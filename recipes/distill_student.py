@@ -47,7 +47,8 @@ def main(argv=None) -> Path:
     p.add_argument("--vx-range", type=float, nargs=2, default=(0.5, 1.5), help="forward command range [m/s]")
     p.add_argument("--no-adaptive", action="store_true", help="fixed centroid height (Table 4's baseline)")
     p.add_argument("--history-length", type=int, default=50)
-    p.add_argument("--eval-vx", type=float, default=1.0)
+    p.add_argument("--eval-vx", type=float, default=1.0, help="forward command of the final evaluation [m/s]")
+    p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
     add_dataclass_args(p, DistillConfig)
     args = p.parse_args(argv)
     cuda = args.device.startswith("cuda")
@@ -91,7 +92,7 @@ def main(argv=None) -> Path:
                                 device=args.device)
         held = {}
         for mu in args.heldout_friction:
-            test = collect_estimator_data(env, teacher, keys, max(60, est_steps // 5), friction_range=(mu, mu),
+            test = collect_estimator_data(env, teacher, keys, max(20, est_steps // 5), friction_range=(mu, mu),
                                           seed=cfg.seed + 99, progress=False)
             held[f"{mu:g}"] = evaluate_estimator(estimator, test, device=args.device)
         summary["estimator"] = {"train_samples": int(data["mu"].shape[0]), "curve": curve, "heldout": held}
@@ -118,7 +119,7 @@ def main(argv=None) -> Path:
     runner = student.for_batch(eval_env.num_envs).eval()
     runner.reset(torch.ones(eval_env.num_envs, dtype=torch.bool, device=args.device))
     with torch.no_grad():
-        result = evaluate_tracking(eval_env, runner, ["policy"], vx=args.eval_vx, seconds=10.0)
+        result = evaluate_tracking(eval_env, runner, ["policy"], vx=args.eval_vx, seconds=args.eval_seconds)
     summary.update(distill=history[-1] if history else None, eval={"vx": args.eval_vx, **result})
     (args.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     print(f"student at {args.eval_vx} m/s on mu = 1: speed error {result['speed_error']:.3f} m/s, "

@@ -79,7 +79,7 @@ def test_distill_student_recipe(tmp_path):
 
     run = distill_student.main(["--num-envs", "2", "--iterations", "2", "--steps-per-iteration", "12",
                                 "--estimator-steps", "24", "--estimator-epochs", "1", "--heldout-friction", "0.3",
-                                "--history-length", "6", "--run-dir", str(tmp_path)])
+                                "--history-length", "6", "--eval-seconds", "1.5", "--run-dir", str(tmp_path)])
     for name in ("policy.pt", "deploy.json", "estimator.pt", "estimator.json", "summary.json", "learning_curves.png"):
         assert (run / name).is_file(), name
     summary = json.loads((run / "summary.json").read_text())
