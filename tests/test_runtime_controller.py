@@ -19,9 +19,18 @@ from torch import nn
 from wlocomotion.runtime import DriveMode
 from wlocomotion.runtime.controller import Controller, ControllerConfig, Phase
 from wlocomotion.runtime.cyclelog import load_log
-from wlocomotion.runtime.deployment import DEFAULT_IMU_SCALE, joint_limits, load_bundle, mid_travel_calibration
+from wlocomotion.runtime.deployment import (
+    DEFAULT_IMU_SCALE,
+    joint_limits,
+    load_bundle,
+    mid_travel_calibration,
+)
 from wlocomotion.runtime.loopback import LoopbackRobot
-from wlocomotion.runtime.observation import GaitPhaseClock, JointVelocityEstimator, ObservationBuilder
+from wlocomotion.runtime.observation import (
+    GaitPhaseClock,
+    JointVelocityEstimator,
+    ObservationBuilder,
+)
 from wlocomotion.runtime.safety import TargetLimiter, smoothstep
 
 REPO = Path(__file__).resolve().parent.parent

@@ -44,6 +44,7 @@ from dataclasses import asdict, dataclass, field
 from enum import IntEnum
 
 import numpy as np
+import serial
 import torch
 
 from .attitude import AttitudeFilterConfig, AttitudeKalmanFilter
@@ -192,6 +193,10 @@ class Controller:
         self.drivers_mode: DriveMode | None = None
         """Mode in the drivers' latest HEARTBEAT."""
         self.faults: list[Fault] = []
+        self.send_timeout_count = 0
+        """Commands whose write hit the link's ``write_timeout`` (counted, logged; the loop goes on)."""
+        self.events: list[dict] = []
+        """``{"t": s since start, "kind", "text"}`` of phase changes, stops, faults, calibration."""
         self.phase = Phase.WAITING
         self.stop_mode: DriveMode | None = None
         self.stop_reason: str | None = None
@@ -328,12 +333,20 @@ class Controller:
         return self.limiter.previous if self.limiter.previous is not None else self.default_joint_pos
 
     def _send(self, mode: DriveMode, targets) -> None:
-        self.link.send(JointCommand(mode, tuple(float(v) for v in targets)))
+        try:
+            self.link.send(JointCommand(mode, tuple(float(v) for v in targets)))
+        except serial.SerialTimeoutException:
+            # pyserial also raises this when the whole frame was written but the process was descheduled
+            # past write_timeout; either way the next cycle sends again and the drivers' watchdog covers gaps
+            self.send_timeout_count += 1
+            self._event(self._clock(), "send_timeout", f"JOINT_COMMAND {DriveMode(mode).name} (#{self.send_timeout_count})")
         self._sent_mode = int(mode)
 
     def _event(self, now: float, kind: str, text: str) -> None:
+        t = now - (self._t0 if self._t0 is not None else now)
+        self.events.append({"t": t, "kind": kind, "text": text})
         if self.log is not None:
-            self.log.event(now - (self._t0 if self._t0 is not None else now), kind, text)
+            self.log.event(t, kind, text)
 
     # --- one cycle -----------------------------------------------------------------------------------
     def step(self, now: float | None = None, *, scheduled: float | None = None) -> None:
@@ -479,7 +492,7 @@ class Controller:
         """Phase, stop reason, timing and link counters."""
         out = {"phase": self.phase.name, "stop_mode": None if self.stop_mode is None else self.stop_mode.name,
                "stop_reason": self.stop_reason, "cycles": self.cycle_count, "timing": self.timing(),
-               "faults": len(self.faults)}
+               "faults": len(self.faults), "send_timeouts": self.send_timeout_count}
         stats = getattr(self.link, "decoder_stats", None)
         if stats is not None:
             out["decoder"] = stats.as_dict()
