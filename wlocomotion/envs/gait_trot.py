@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from ..gait import GAIT_OFFSETS, GaitClock, contact_schedule
+from ..gait import GAIT_OFFSETS, GaitClock, contact_schedule, discrete_contact_schedule
 from ..gait.contact import DEFAULT_SIGMA
 from ..rewards import compose, foot_placement_error, squared_norm, touchdown, tracking_ang_vel, tracking_lin_vel
 from .commands import TABLE2_RANGES, CommandConfig, CommandSampler, robot_height_range
@@ -83,6 +83,9 @@ class GaitTrotEnvConfig(TrotEnvConfig):
 
     gait: str = "trot"
     """Gait of the clock, a key of :data:`~wlocomotion.gait.GAIT_OFFSETS`."""
+    schedule: str = "smooth"
+    """Desired-contact schedule of the gait reward: ``"smooth"`` (the paper's tanh C_foot) or
+    ``"discrete"`` (0/1, the baseline of the paper's gait-similarity comparison)."""
     sigma: float = DEFAULT_SIGMA
     """Transition width of the smooth contact schedule [cycles]."""
     commands: CommandConfig = field(default_factory=default_commands)
@@ -127,6 +130,8 @@ class GaitTrotEnv(TrotEnv):
 
     def _init_task(self) -> None:
         cfg, dev, n, robot = self.cfg, self.device, self.num_envs, self.robot
+        if cfg.schedule not in ("smooth", "discrete"):
+            raise ValueError(f"schedule must be 'smooth' or 'discrete', got {cfg.schedule!r}")
         if cfg.gait not in GAIT_OFFSETS:
             raise ValueError(f"unknown gait {cfg.gait!r}; expected one of {sorted(GAIT_OFFSETS)}")
         missing = set(DEFAULT_REWARD_WEIGHTS) - set(cfg.reward_weights)
@@ -247,6 +252,8 @@ class GaitTrotEnv(TrotEnv):
 
     def desired_contact(self) -> torch.Tensor:
         """``(N, 4)`` smooth desired contact state C_foot in [0, 1]."""
+        if self.cfg.schedule == "discrete":
+            return discrete_contact_schedule(self.leg_phases())
         return contact_schedule(self.leg_phases(), self.cfg.sigma)
 
     def _observations(self) -> dict[str, torch.Tensor]:

@@ -82,6 +82,22 @@ class StateViews:
         return bqd[..., 0:3] + torch.linalg.cross(bqd[..., 3:6], lever)
 
     @property
+    def foot_slip_speed(self) -> torch.Tensor:
+        """``(N, num_feet)`` slip speed of each foot [m/s]: the tangential speed of the foot's material point
+        at the contact (sphere centre − radius · ground normal) while in contact, 0 in the air.
+
+        Unlike the horizontal speed of the sphere centre, this excludes rolling: a foot that rolls
+        without slipping has slip speed 0. The ground normal is that of the world's plane (z for
+        heightfields).
+        """
+        bqd = self._body_qd[:, self._foot_body]
+        normal = quat_rotate(self.ground_quat[:, None, :].expand(-1, bqd.shape[1], -1),
+                             torch.tensor([0.0, 0.0, 1.0], device=bqd.device).expand(bqd.shape[0], bqd.shape[1], 3))
+        v = self.foot_vel - self.robot.foot_radius * torch.linalg.cross(bqd[..., 3:6], normal)
+        tangential = v - (v * normal).sum(-1, keepdim=True) * normal
+        return torch.linalg.vector_norm(tangential, dim=-1) * self.foot_contact
+
+    @property
     def foot_contact_force(self) -> torch.Tensor:
         """``(N, num_feet, 3)`` ground contact force on each foot [N], world frame (last substep)."""
         return self._foot_force

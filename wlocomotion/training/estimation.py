@@ -6,7 +6,9 @@ Labels, defined once and used by the training and by the metrics:
 * ``d_true(t)`` — **foot slide over the next decision interval**: the mean over the four feet of the
   horizontal distance each foot travels while in contact during the next ``window`` control steps
   (10 steps = 0.1 s, one 10 Hz decision period), ``Σ_{k=t}^{t+window−1} mean_feet(slip_k) · Δt`` [m],
-  with ``slip_k`` the horizontal foot speed while in contact after step k (``"privileged"[:, 17:21]``).
+  with ``slip_k`` the slip speed of each foot after step k (``BatchedWorld.foot_slip_speed``: the
+  tangential speed of the foot's contact point while in contact, so rolling of the spherical foot
+  does not count as sliding).
   Samples whose window crosses an episode end, or runs past the rollout, have no label.
 
 :func:`collect_estimator_data` rolls a driving policy (e.g. the exported teacher) out in a
@@ -26,11 +28,8 @@ from tqdm import tqdm
 
 from ..modules.estimator import TerrainEstimator, estimator_loss
 
-__all__ = ["future_slide", "collect_estimator_data", "train_estimator", "evaluate_estimator", "EstimatorTrainConfig",
-           "SLIP_SLICE"]
+__all__ = ["future_slide", "collect_estimator_data", "train_estimator", "evaluate_estimator", "EstimatorTrainConfig"]
 
-SLIP_SLICE = slice(17, 21)
-"""Foot slip speeds (4 feet) in ``"privileged"`` [m/s]."""
 
 
 def future_slide(slip: torch.Tensor, done: torch.Tensor, dt: float, window: int = 10) -> tuple[torch.Tensor, torch.Tensor]:
@@ -95,7 +94,7 @@ def collect_estimator_data(env, policy: Callable[[torch.Tensor], torch.Tensor], 
         rec["command"].append(td["command"].cpu())
         rec["mu"].append(env.world.friction.cpu().clone())
         stepped, td = env.step_and_maybe_reset(td.set("action", policy(torch.cat([td[k] for k in keys], dim=-1))))
-        rec["slip"].append(stepped["next", "privileged"][:, SLIP_SLICE].cpu())
+        rec["slip"].append(env.world.foot_slip_speed.cpu())
         rec["done"].append(stepped["next", "done"][:, 0].cpu())
     slide, valid = future_slide(torch.stack(rec["slip"]), torch.stack(rec["done"]), env.world.control_dt, window)
     v = valid.reshape(-1)

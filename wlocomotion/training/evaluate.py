@@ -17,7 +17,7 @@ from typing import Callable
 
 import torch
 
-__all__ = ["make_tracking_env", "evaluate_tracking", "evaluate_slope_walk"]
+__all__ = ["make_tracking_env", "evaluate_tracking", "evaluate_slope_walk", "evaluate_friction", "gait_similarity"]
 
 
 def make_tracking_env(num_envs: int, vx: float, *, device: str = "cpu", friction: float = 1.0,
@@ -110,3 +110,78 @@ def evaluate_slope_walk(env, actor: Callable[[torch.Tensor], torch.Tensor], *, s
         "pitch_error_max_deg": float(p.max()), "forward_speed": float(torch.stack(progress).sum(0).mean() / ((steps - settle) * dt)),
         "yaw_drift_deg": float(torch.stack(yaw)[-1].abs().mean()), "falls": int(falls),
     }
+
+
+@torch.no_grad()
+def evaluate_friction(env, controller: Callable, *, vx: float, seconds: float = 10.0, settle_s: float = 2.0) -> dict[str, float]:
+    """The paper's Table 4 metrics of one (friction, speed, controller) cell.
+
+    Args:
+        env: A :class:`~wlocomotion.envs.GaitTrotEnv` with a fixed command ``vx`` and the friction under test.
+        controller: ``f(td) -> (action (N, 12), h_cmd (N,) or None)``; a returned ``h_cmd`` [m] is written
+            into the env's h_com command before the step (the adaptive centroid).
+        vx: The commanded forward speed [m/s].
+        seconds: Evaluation length [s]; ``settle_s`` of start-up are excluded.
+
+    Returns:
+        ``height_change`` — mean base height above the ground minus the nominal standing height [m];
+        ``slide_mean_cm`` / ``slide_std_cm`` — foot sliding distance per stance: the distance the foot's
+        contact point slides (``BatchedWorld.foot_slip_speed`` integrated; rolling excluded), from
+        touchdown to lift-off, over all stances that start after the settling time [cm]; ``stances``; ``mean_speed`` [m/s] (base frame, forward); ``falls``.
+    """
+    dt = env.world.control_dt
+    steps, settle = round(seconds / dt), round(settle_s / dt)
+    td = env.reset()
+    n, feet = env.num_envs, env.robot.num_feet
+    acc = torch.zeros(n, feet, device=env.device)
+    started = torch.zeros(n, feet, dtype=torch.bool, device=env.device)  # stance began after settling
+    prev = env.world.foot_contact.clone()
+    slides, heights, speeds = [], [], []
+    falls = 0
+    for i in range(steps):
+        action, h_cmd = controller(td)
+        if h_cmd is not None:
+            env.commands[:, 4] = h_cmd
+        stepped, td = env.step_and_maybe_reset(td.set("action", action))
+        falls += int(stepped["next", "terminated"].sum())
+        contact = env.world.foot_contact
+        priv = stepped["next", "privileged"]
+        touchdown = contact & ~prev
+        liftoff = ~contact & prev
+        if bool(liftoff.any()):
+            done = liftoff & started
+            slides.append(acc[done].clone())
+        acc = torch.where(touchdown, 0.0, acc) + env.world.foot_slip_speed * dt
+        started = torch.where(touchdown, torch.full_like(started, i >= settle), started & contact)
+        prev = contact.clone()
+        if i >= settle:
+            heights.append(priv[:, 16] - env.robot.nominal_base_height)
+            speeds.append(priv[:, 13])
+    s = torch.cat(slides) * 100 if slides else torch.zeros(0)
+    return {"height_change": float(torch.stack(heights).mean()), "slide_mean_cm": float(s.mean()) if s.numel() else float("nan"),
+            "slide_std_cm": float(s.std()) if s.numel() > 1 else float("nan"), "stances": int(s.numel()),
+            "mean_speed": float(torch.stack(speeds).mean()), "falls": falls}
+
+
+@torch.no_grad()
+def gait_similarity(env, policy: Callable[[torch.Tensor], torch.Tensor], keys: list[str], *, seconds: float = 5.0,
+                    settle_s: float = 1.0) -> float:
+    """Fraction of (control step, foot) samples whose realised contact equals the commanded one.
+
+    The commanded contact is the discrete schedule of the env's gait clock (stance where the leg phase
+    is in [0, 0.5)), the realised one the simulator's contact flag; 1.0 is a perfect match. Compare
+    policies trained with the smooth and with the discrete schedule (``GaitTrotEnvConfig.schedule``).
+    """
+    from ..gait import discrete_contact_schedule
+
+    dt = env.world.control_dt
+    steps, settle = round(seconds / dt), round(settle_s / dt)
+    td = env.reset()
+    match, count = 0.0, 0
+    for i in range(steps):
+        stepped, td = env.step_and_maybe_reset(td.set("action", policy(torch.cat([td[k] for k in keys], dim=-1))))
+        if i >= settle:
+            desired = discrete_contact_schedule(env.leg_phases()) > 0.5
+            match += float((desired == env.world.foot_contact).float().mean())
+            count += 1
+    return match / max(count, 1)

@@ -1,0 +1,56 @@
+"""Evaluation metrics: contact-point slip, Table 4's per-stance sliding, gait similarity (with the committed teacher)."""
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from conftest import DEVICE
+from wlocomotion.export import load_deployment
+from wlocomotion.training.evaluate import evaluate_friction, gait_similarity, make_tracking_env
+
+TEACHER = Path(__file__).resolve().parent.parent / "docs" / "results" / "models" / "trot_teacher"
+
+
+@pytest.fixture(scope="module")
+def teacher():
+    policy, meta = load_deployment(TEACHER)
+    keys = [o["key"] for o in meta["observation"]]
+    policy = policy.to(DEVICE)
+    return (lambda td: (policy(torch.cat([td[k] for k in keys], dim=-1)), None)), policy, keys
+
+
+def test_slip_speed_is_zero_standing_and_the_sliding_speed_on_ice():
+    from wlocomotion.sim import BatchedWorld, Terrain
+    from wlocomotion.robots import load_robot
+
+    robot = load_robot("trot12")
+    w = BatchedWorld(robot, 2, device=DEVICE, terrain=Terrain.slope((0.0, 9.0)))  # world 0 flat, world 1 a 9° slope
+    w.set_friction(torch.tensor([1.0, 0.05], device=DEVICE))
+    w.reset()
+    hold = w.default_joint_pos.expand(2, -1)
+    for _ in range(60):
+        w.step(hold)
+    slip = w.foot_slip_speed
+    base_speed = torch.linalg.vector_norm(w.base_lin_vel, dim=-1)
+    assert float(slip[0].max()) < 0.005  # standing on flat ground, mu = 1: no slip
+    assert float(slip[1].mean()) == pytest.approx(float(base_speed[1]), rel=0.2)  # sliding down on ice
+    assert float(slip[1].mean()) > 0.2
+
+
+def test_low_friction_slides_more_per_stance(teacher):
+    controller, _, _ = teacher
+    out = {}
+    for mu in (1.0, 0.05):
+        env = make_tracking_env(4, 1.0, device=DEVICE, friction=mu)
+        out[mu] = evaluate_friction(env, controller, vx=1.0, seconds=3.0, settle_s=1.0)
+    assert out[1.0]["stances"] > 20 and out[0.05]["stances"] > 20
+    assert out[0.05]["slide_mean_cm"] > 2 * out[1.0]["slide_mean_cm"]
+    assert out[1.0]["falls"] == 0 and abs(out[1.0]["mean_speed"] - 1.0) < 0.15
+
+
+def test_gait_similarity_of_the_trotting_teacher(teacher):
+    _, policy, keys = teacher
+    env = make_tracking_env(4, 1.5, device=DEVICE)
+    sim = gait_similarity(env, policy, keys, seconds=2.0)
+    assert 0.85 < sim <= 1.0
