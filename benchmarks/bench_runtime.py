@@ -1,0 +1,237 @@
+"""Robot-runtime benchmark on the CPU: policy latency, control-loop jitter over a pty, frame coding cost.
+
+    python benchmarks/bench_runtime.py [--loop-seconds 10] [--calls 2000] [--write]
+
+1. **Policy inference** on one CPU thread (``torch.set_num_threads(1)``, ``torch.no_grad``), for every
+   committed bundle under ``docs/results/models/`` (median, p99 over ``--calls`` calls after a
+   warm-up), and for the robot-runnable ones the whole policy step of the controller (observation
+   build + policy + action bookkeeping).
+2. **Control loop** — the :class:`~wlocomotion.runtime.controller.Controller` at 100 Hz over a real
+   pty against the :class:`~wlocomotion.runtime.virtual_robot.VirtualRobot` (child process),
+   walking with the blind policy at v_x = 0.5 m/s: start error (actual − scheduled start) and period
+   error (|period − 10 ms|), p50 / p99 / max, compute time per cycle, skipped slots.
+   With ``--rt`` a second run uses SCHED_FIFO (if permitted).
+3. **Frames** — encode / decode cost per message (µs) and the streaming decoder's throughput.
+
+Prints a markdown table; ``--write`` also writes ``docs/results/bench_runtime_cpu.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+os.environ.setdefault("WARP_CACHE_PATH", str(REPO / ".warp_cache"))
+
+from wlocomotion.runtime import (
+    DriveMode,
+    FrameDecoder,
+    ImuSample,
+    JointCommand,
+    JointState,
+    Message,
+    ObservationBuilder,
+    SerialLink,
+)
+from wlocomotion.runtime.controller import Controller, ControllerConfig
+from wlocomotion.runtime.deployment import DEFAULT_IMU_SCALE, load_bundle
+
+MODELS = REPO / "docs/results/models"
+BLIND = MODELS / "trot_blind_cpu"
+
+
+def _percentiles(x_s) -> tuple[float, float, float]:
+    x = np.asarray(x_s) * 1e6
+    return float(np.median(x)), float(np.percentile(x, 99)), float(x.max())
+
+
+def bench_policies(calls: int) -> list[dict]:
+    rows = []
+    for folder in sorted(p for p in MODELS.iterdir() if (p / "deploy.json").is_file()):
+        policy, meta = load_bundle(folder, threads=1)
+        size = sum(int(g["size"]) for g in meta["observation"])
+        x = torch.randn(1, size)
+        with torch.no_grad():
+            for _ in range(50):
+                policy(x)
+            times = []
+            for _ in range(calls):
+                t0 = time.perf_counter()
+                policy(x)
+                times.append(time.perf_counter() - t0)
+        row = {"bundle": folder.name, "obs": size, "policy": _percentiles(times), "step": None}
+        try:
+            builder = ObservationBuilder(meta)
+        except ValueError:
+            row["runnable"] = False
+        else:
+            row["runnable"] = True
+            n = len(meta["joint_names"])
+            q, v, w, g = np.zeros(n), np.zeros(n), np.zeros(3), np.array([0.0, 0.0, -1.0])
+            steps = []
+            with torch.no_grad():
+                for _ in range(calls):
+                    t0 = time.perf_counter()
+                    builder.build(joint_pos=q, joint_vel=v, base_ang_vel=w, projected_gravity=g)
+                    a = policy(builder.tensor)[0].numpy()
+                    builder.advance(a)
+                    steps.append(time.perf_counter() - t0)
+            row["step"] = _percentiles(steps)
+        rows.append(row)
+    return rows
+
+
+def bench_loop(seconds: float, realtime: bool) -> dict:
+    from wlocomotion.runtime.virtual_process import VirtualRobotProcess
+
+    policy, meta = load_bundle(BLIND, threads=1)
+    robot = VirtualRobotProcess()
+    try:
+        robot.start()
+        if realtime:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+        with SerialLink(robot.port) as link:
+            ctl = Controller(link, policy, meta, config=ControllerConfig(), calibration=robot.calibration)
+            ctl.command = (0.5, 0.0, 0.0)
+            t0 = time.perf_counter()
+            ctl.run(seconds + 3.2)  # calibration, ramp and settle, then the walk
+            start = ctl.loop.start_errors()
+            periods = ctl.loop.periods()
+            computes = np.asarray(ctl.loop._computes)
+            snap = robot.snapshot()
+            out = {"cycles": len(start), "skipped": ctl.loop.skipped_cycles, "start": _percentiles(start),
+                   "period": _percentiles(np.abs(periods - ctl.period)), "compute": _percentiles(computes),
+                   "wall": time.perf_counter() - t0, "x": float(snap.base_pos[0]), "stop": ctl.stop_reason,
+                   "crc_errors": link.decoder_stats.crc_error_count}
+    finally:
+        if realtime:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        robot.close()
+    return out
+
+
+def _time_per_call(fn, n: int) -> float:
+    t0 = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t0) / n
+
+
+def bench_frames(n: int = 20000) -> list[tuple[str, float, float]]:
+    cmd = JointCommand(DriveMode.RUN, tuple(np.linspace(-1, 1, 12)))
+    state = JointState(123456, tuple(range(1000, 1012)))
+    imu = DEFAULT_IMU_SCALE.make_sample(123456, (0.1, -0.2, 9.8), (0.01, 0.02, -0.03))
+    rows = []
+    for name, msg in (("JOINT_COMMAND (12 joints)", cmd), ("JOINT_STATE (12 ADC)", state), ("IMU_SAMPLE", imu)):
+        frame = msg.encode()
+        rows.append((f"{name}, {len(frame)} B", _time_per_call(msg.encode, n) * 1e6,
+                     _time_per_call(lambda f=frame: Message.decode(f), n) * 1e6))
+    stream = b"".join(m.encode() for m in (state, imu) * 2000)
+    dec = FrameDecoder()
+    t0 = time.perf_counter()
+    for i in range(0, len(stream), 64):  # 64-byte reads, as a UART driver hands them over
+        dec.feed(stream[i:i + 64])
+    per_frame = (time.perf_counter() - t0) / dec.stats.message_count * 1e6
+    assert dec.stats.message_count == 4000 and isinstance(ImuSample, type)
+    rows.append(("FrameDecoder.feed, JOINT_STATE + IMU_SAMPLE stream in 64 B chunks", float("nan"), per_frame))
+    return rows
+
+
+def _machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    load = os.getloadavg()
+    return (f"{cpu}, {os.cpu_count()} cores (load average {load[0]:.2f} at start, shared with other jobs); "
+            f"Python {platform.python_version()}, torch {torch.__version__}")
+
+
+def _us(*values: float) -> str:
+    """Microseconds, one decimal below 10 µs."""
+    return " / ".join(f"{v:.1f}" if v < 10 else f"{v:.0f}" for v in values)
+
+
+def render(machine: str, policies, loops, frames, args) -> str:
+    us = _us
+    lines = ["# Runtime benchmark (CPU)", "", f"Machine: {machine}.", "",
+             (f"Command: `python benchmarks/bench_runtime.py --loop-seconds {args.loop_seconds:g} --calls "
+              f"{args.calls}{' --rt' if args.rt else ''} --write`"), "",
+             "## Policy inference, one CPU thread", "",
+             (f"Median / p99 over {args.calls} calls [µs]. *Step* = the controller's policy step: observation "
+              "build + policy + action bookkeeping (robot-runnable bundles only; the teacher bundles read "
+              "privileged inputs and are refused on the robot)."), "",
+             "| bundle | obs | policy [µs] | step [µs] | robot-runnable |", "|---|---:|---:|---:|:---:|"]
+    for r in policies:
+        step = us(*r["step"][:2]) if r["step"] else "—"
+        lines.append(f"| {r['bundle']} | {r['obs']} | {us(*r['policy'][:2])} | {step} | {'yes' if r['runnable'] else 'no'} |")
+    lines += ["", "## Control loop over a pty against the VirtualRobot", "",
+              (f"`Controller` at 100 Hz, blind policy walking at v_x = 0.5 m/s for {args.loop_seconds:g} s after "
+               "the start-up ramp; the VirtualRobot (1 world, 200 Hz physics, JOINT_STATE + IMU_SAMPLE at 200 Hz) "
+               "runs in a child process. Start error = actual − scheduled cycle start; period error = "
+               "|period − 10 ms|. p50 / p99 / max [µs]."), "",
+              "| scheduling | cycles | skipped | start error | period error | compute | walked [m] |",
+              "|---|---:|---:|---:|---:|---:|---:|"]
+    for name, r in loops:
+        if isinstance(r, str):
+            lines.append(f"| {name} | {r} | | | | | |")
+            continue
+        fmt = _us
+        lines.append(f"| {name} | {r['cycles']} | {r['skipped']} | {fmt(*r['start'])} | {fmt(*r['period'])} | "
+                     f"{fmt(*r['compute'])} | {r['x']:.2f} |")
+    lines += ["", ("Reading: the median start error is the scheduler itself (sleep/`select` until 0.5 ms before "
+                   "the start, then a spin): under 1 µs. With normal priority the p99 and max are other processes "
+                   "taking the CPU of this shared 2-core VM (load average above); SCHED_FIFO keeps them off the "
+                   "loop (p99 in µs), and what remains in the max is the host descheduling the vCPU. Compute = "
+                   "one cycle: draining 3–5 frames, attitude and velocity updates, observation, policy, clamps, "
+                   "one command frame. On the robot, run the loop with `--rt-priority` (and ideally its own core)."),
+              "", "## Frames", "", "Per message [µs] (pure Python + the C CRC of `binascii`).", "",
+              "| message | encode [µs] | decode [µs] |", "|---|---:|---:|"]
+    for name, enc, dec in frames:
+        lines.append(f"| {name} | {'—' if np.isnan(enc) else f'{enc:.1f}'} | {dec:.1f} |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--calls", type=int, default=2000)
+    p.add_argument("--loop-seconds", type=float, default=10.0)
+    p.add_argument("--rt", action="store_true", help="also run the loop with SCHED_FIFO priority 50")
+    p.add_argument("--write", action="store_true", help="write docs/results/bench_runtime_cpu.md")
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    machine = _machine()
+    policies = bench_policies(args.calls)
+    frames = bench_frames()
+    loops = [("normal (SCHED_OTHER)", bench_loop(args.loop_seconds, False))]
+    if args.rt:
+        try:
+            loops.append(("SCHED_FIFO 50", bench_loop(args.loop_seconds, True)))
+        except PermissionError as err:
+            loops.append(("SCHED_FIFO 50", f"not permitted ({err})"))
+    text = render(machine, policies, loops, frames, args)
+    print(text)
+    print(json.dumps({name: r for name, r in loops}, default=str))
+    if args.write:
+        out = REPO / "docs/results/bench_runtime_cpu.md"
+        out.write_text(text)
+        print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
