@@ -14,6 +14,7 @@ nav:
       - PPO teacher (H100): results/ppo_teacher_gpu.md
       - PPO teacher (CPU, interim): results/ppo_teacher_cpu.md
       - SpotDog TD3: results/spotdog.md
+      - Sim-to-sim (native MuJoCo): results/sim2sim.md
 markdown_extensions:
   - tables
   - admonition

@@ -84,3 +84,14 @@ def test_distill_student_recipe(tmp_path):
         assert (run / name).is_file(), name
     summary = json.loads((run / "summary.json").read_text())
     assert "0.3" in summary["estimator"]["heldout"] and summary["eval"]["falls"] >= 0
+
+
+def test_eval_friction_recipe_on_a_plain_bundle(tmp_path):
+    import eval_friction
+
+    rows = eval_friction.main(["--policy", str(ROOT / "docs/results/models/trot_teacher"), "--frictions", "1.0", "0.05",
+                               "--speeds", "1.5", "--num-envs", "2", "--seconds", "2.5", "--out", str(tmp_path)])
+    assert [r["mu"] for r in rows] == [1.0, 0.05] and all(r["adaptive"] == "fixed" for r in rows)
+    assert rows[1]["slide_mean_cm"] > rows[0]["slide_mean_cm"]
+    table = (tmp_path / "table4.md").read_text().splitlines()
+    assert sum(line.startswith("| no |") for line in table) == 2 and (tmp_path / "table4.png").is_file()

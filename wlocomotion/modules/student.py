@@ -25,7 +25,7 @@ from .adapter import CentroidAdapter
 from .estimator import TerrainEstimator
 from .policies import RunningNorm
 
-__all__ = ["StudentPolicy", "H_COM_INDEX", "COMMAND_SLICE"]
+__all__ = ["StudentPolicy", "load_student", "H_COM_INDEX", "COMMAND_SLICE"]
 
 H_COM_INDEX = 34
 """Index of the h_com command in ``"policy"`` (c_t = (f, h_com, h_foot, t) at 33..36)."""
@@ -127,3 +127,33 @@ class StudentPolicy(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.act(self.observe(obs))
+
+
+def load_student(run_dir, batch: int, device: str = "cpu") -> StudentPolicy:
+    """Rebuild an eager :class:`StudentPolicy` for ``batch`` robots from a distillation run folder
+    (``student.pt`` + ``deploy.json`` as written by ``recipes/distill_student.py``)."""
+    import json
+    from pathlib import Path
+
+    run_dir = Path(run_dir)
+    meta = json.loads((run_dir / "deploy.json").read_text())
+    state = torch.load(run_dir / "student.pt", map_location=device, weights_only=True)
+    est, ad = meta["estimator"], meta["estimator"]["adapter"]
+    hidden_lstm = state["estimator.lstm.weight_hh_l0"].shape[1]
+    estimator = TerrainEstimator(hidden=hidden_lstm)
+    linear = sorted(int(k.split(".")[1]) for k in state if k.startswith("mlp.") and k.endswith(".weight"))
+    hidden = tuple(state[f"mlp.{i}.weight"].shape[0] for i in linear[:-1])
+    adapter = CentroidAdapter(batch, h_base=ad["h_base"], h_min=ad["h_min"], h_max=ad["h_max"], gain=ad["gain"],
+                              rate_max=ad["step_max"] / 0.1, dt=0.1, window=ad["window"])
+    student = StudentPolicy(estimator, adapter, hidden=hidden, history_length=est["history_length"],
+                            decision_every=est["decision_every"], adaptive=est["adaptive"])
+    runtime_state = {"history", "count", "steps", "estimate", "index"}  # per-robot buffers: sized for `batch`
+
+    def is_state(key: str) -> bool:
+        return key in runtime_state or key.startswith("adapter.")
+
+    weights = {k: v for k, v in state.items() if not is_state(k)}
+    missing, unexpected = student.load_state_dict(weights, strict=False)
+    if unexpected or [k for k in missing if not is_state(k)]:
+        raise ValueError(f"{run_dir}/student.pt does not fit the student: missing {missing}, unexpected {unexpected}")
+    return student.to(device).eval()

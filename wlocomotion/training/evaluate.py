@@ -129,6 +129,8 @@ def evaluate_friction(env, controller: Callable, *, vx: float, seconds: float = 
         contact point slides (``BatchedWorld.foot_slip_speed`` integrated; rolling excluded), from
         touchdown to lift-off, over all stances that start after the settling time [cm]; ``stances``; ``mean_speed`` [m/s] (base frame, forward); ``falls``.
     """
+    if seconds <= settle_s:
+        raise ValueError(f"seconds={seconds} must exceed settle_s={settle_s}")
     dt = env.world.control_dt
     steps, settle = round(seconds / dt), round(settle_s / dt)
     td = env.reset()

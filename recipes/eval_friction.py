@@ -1,0 +1,126 @@
+"""The paper's Table 4: sliding, centroid height and speed over friction × speed × adaptive/fixed centroid.
+
+Usage::
+
+    python recipes/eval_friction.py --student runs/student                     # adaptive and fixed, one student
+    python recipes/eval_friction.py --policy docs/results/models/trot_teacher   # a plain bundle: fixed only
+
+For every μ in ``--frictions`` and commanded speed in ``--speeds``, ``--num-envs`` robots start
+standing and run the command for ``--seconds`` (metrics of
+:func:`wlocomotion.training.evaluate.evaluate_friction`: centroid height change [m], foot sliding
+distance per stance [cm, mean ± std over stances], actual speed [m/s], falls). A student is run
+twice: with its centroid adapter (adaptive) and with the adapter off (fixed height, the paper's
+baseline). Writes ``table4.md``, ``table4.csv`` and ``table4.png`` (bar plots) to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+PAPER = {  # Table 4 of 000_a0322c4443d2a7dd.txt, 1.5 m/s rows: (height change m, slide cm, speed m/s)
+    ("adaptive", 1.0): None, ("fixed", 1.0): (0.0, "0.316 ± 0.0500", 1.5039),
+    ("adaptive", 0.2): (-0.038, "0.312 ± 0.0040", 1.5020),
+    ("adaptive", 0.05): (-0.061, "0.308 ± 0.0050", 1.4284), ("fixed", 0.05): (0.0, "0.343 ± 0.0800", 1.4550),
+}
+
+
+def main(argv=None) -> list[dict]:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--student", type=Path, help="a distill_student run folder (student.pt + deploy.json)")
+    src.add_argument("--policy", type=Path, help="a plain exported bundle (evaluated with a fixed centroid)")
+    p.add_argument("--frictions", type=float, nargs="+", default=(0.05, 0.2, 1.0))
+    p.add_argument("--speeds", type=float, nargs="+", default=(1.5, 2.0))
+    p.add_argument("--num-envs", type=int, default=16)
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--out", type=Path, default=Path("runs/table4"))
+    args = p.parse_args(argv)
+
+    import torch
+    import warp as wp
+
+    wp.config.quiet = True
+    from wlocomotion.export import load_deployment
+    from wlocomotion.modules.student import load_student
+    from wlocomotion.training.evaluate import evaluate_friction, make_tracking_env
+
+    modes = ["adaptive", "fixed"] if args.student else ["fixed"]
+    rows = []
+    for mu in args.frictions:
+        for vx in args.speeds:
+            for mode in modes:
+                env = make_tracking_env(args.num_envs, vx, device=args.device, friction=mu)
+                if args.student:
+                    student = load_student(args.student, args.num_envs, args.device)
+                    student.adaptive = mode == "adaptive"
+                    student.reset(torch.ones(args.num_envs, dtype=torch.bool, device=args.device))
+
+                    def controller(td, s=student):
+                        action = s(td["policy"])
+                        return action, s.height_command() if s.adaptive else None
+                else:
+                    policy, meta = load_deployment(args.policy)
+                    policy = policy.to(args.device)
+                    keys = [o["key"] for o in meta["observation"]]
+
+                    def controller(td, pol=policy, keys=keys):
+                        return pol(torch.cat([td[k] for k in keys], dim=-1)), None
+
+                with torch.no_grad():
+                    r = evaluate_friction(env, controller, vx=vx, seconds=args.seconds)
+                rows.append({"adaptive": mode, "mu": mu, "vx_cmd": vx, **r})
+                print(f"mu {mu:<5g} v {vx:<4g} {mode:8s} height {r['height_change']:+.3f} m, slide "
+                      f"{r['slide_mean_cm']:.3f} ± {r['slide_std_cm']:.3f} cm, speed {r['mean_speed']:.3f} m/s, falls {r['falls']}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    _write(rows, args)
+    return rows
+
+
+def _write(rows: list[dict], args) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(args.out / "table4.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    src = f"--student {args.student}" if args.student else f"--policy {args.policy}"
+    lines = [f"Command: `python recipes/eval_friction.py {src} --num-envs {args.num_envs} --seconds {args.seconds:g}`", "",
+             "| adaptive | μ | v_cmd [m/s] | centroid height change [m] | foot sliding [cm] | actual speed [m/s] | falls "
+             "| paper (1.5 m/s): height, sliding, speed |", "|---|---:|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        paper = PAPER.get((r["adaptive"], r["mu"])) if r["vx_cmd"] == 1.5 else None
+        ref = f"{paper[0]:+.3f}, {paper[1]}, {paper[2]:.4f}" if paper else ""
+        lines.append(f"| {'yes' if r['adaptive'] == 'adaptive' else 'no'} | {r['mu']:g} | {r['vx_cmd']:g} | "
+                     f"{r['height_change']:+.4f} | {r['slide_mean_cm']:.3f} ± {r['slide_std_cm']:.3f} | "
+                     f"{r['mean_speed']:.4f} | {r['falls']} | {ref} |")
+    (args.out / "table4.md").write_text("\n".join(lines) + "\n")
+    fig, ax = plt.subplots(1, 3, figsize=(12, 3.5))
+    labels = [f"μ={r['mu']:g}\n{r['vx_cmd']:g} m/s\n{r['adaptive'][:5]}" for r in rows]
+    x = range(len(rows))
+    ax[0].bar(x, [r["slide_mean_cm"] for r in rows], yerr=[r["slide_std_cm"] for r in rows], color="C0")
+    ax[0].set_ylabel("foot sliding per stance [cm]")
+    ax[1].bar(x, [r["height_change"] for r in rows], color="C1")
+    ax[1].set_ylabel("centroid height change [m]")
+    ax[2].bar(x, [r["mean_speed"] for r in rows], color="C2")
+    ax[2].set_ylabel("actual speed [m/s]")
+    for a in ax:
+        a.set_xticks(list(x), labels, fontsize=6)
+        a.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    fig.savefig(args.out / "table4.png", dpi=100)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
