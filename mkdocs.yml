@@ -7,6 +7,7 @@ nav:
   - Tutorials:
       - 1 · First environment: tutorials/01_first_env.md
       - 2 · Train a PPO teacher: tutorials/02_train_teacher.md
+      - 3 · Estimator and student: tutorials/03_estimator_and_student.md
       - 4 · SpotDog on a slope with TD3: tutorials/04_spotdog_td3.md
   - Robots: robots.md
   - Performance: performance.md
