@@ -39,18 +39,17 @@ from __future__ import annotations
 import math
 import select
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
-from enum import IntEnum
+from collections.abc import Callable
+from dataclasses import asdict
 
 import numpy as np
 import serial
 import torch
 
-from .attitude import AttitudeFilterConfig, AttitudeKalmanFilter
+from .attitude import AttitudeKalmanFilter
+from .controller_config import ControllerConfig, EstimatorHook, EstimatorInput, Phase
 from .cyclelog import CycleLog
-from .deployment import DEFAULT_IMU_SCALE, joint_limits, mid_travel_calibration
-from .imu import Mpu6050Scale
+from .deployment import joint_limits, mid_travel_calibration
 from .messages import (
     DriveMode,
     Fault,
@@ -66,85 +65,7 @@ from .scheduler import FixedRateLoop
 from .sensing import SensorState
 from .sensors import EncoderCalibration
 
-__all__ = ["Controller", "ControllerConfig", "EstimatorInput", "Phase"]
-
-
-class Phase(IntEnum):
-    """Where the controller is (see the module docstring)."""
-
-    WAITING = 0
-    RAMP = 1
-    STAND = 2
-    POLICY = 3
-    STOPPED = 4
-
-
-@dataclass
-class ControllerConfig:
-    """Options of :class:`Controller` (SI units)."""
-
-    ramp_s: float = 2.0
-    """Start-up ramp from the measured pose to the default pose [s]."""
-    settle_s: float = 1.0
-    """Time the default pose is held after the ramp, before the policy starts [s] (the soft PD needs
-    about a second to bring the body to rest; the policy was trained from a robot at rest)."""
-    stand_only: bool = False
-    """After the ramp, keep standing at the default pose; the policy never runs (bring-up)."""
-    max_target_step: float = 0.2
-    """Largest joint-target change per cycle [rad] (0.2 rad at 100 Hz = 20 rad/s)."""
-    joint_lower: tuple[float, ...] | None = None
-    """Lowest joint targets [rad]; ``None``: deploy.json's, else ``robots/<robot>/constants.py``."""
-    joint_upper: tuple[float, ...] | None = None
-    """Highest joint targets [rad]; as ``joint_lower``."""
-    sensor_timeout_s: float = 0.03
-    """A sensor stream silent this long → HOLD [s]."""
-    limp_timeout_s: float = 0.5
-    """Still silent this long → LIMP [s]."""
-    startup_timeout_s: float = 2.0
-    """No sensor data this long after the start → LIMP (stopped) [s]."""
-    tilt_limit_rad: float = 0.7
-    """|roll| or |pitch| beyond this stops the robot [rad] (0.7 ≈ 40°)."""
-    tilt_action: DriveMode = DriveMode.LIMP
-    """Mode of a tilt stop."""
-    fault_action: DriveMode = DriveMode.LIMP
-    """Mode of a stop on a driver fault, an encoder out of range or a non-finite action."""
-    gyro_calibration_s: float = 0.2
-    """Still IMU samples collected before the ramp to calibrate the gyro bias and tilt [s] (0: none)."""
-    velocity_cutoff_hz: float | None = 25.0
-    """Cutoff of the joint-velocity low-pass [Hz] (:class:`JointVelocityEstimator`)."""
-    use_driver_angles: bool = False
-    """Use the angles the drivers send (if any) instead of converting the ADC counts."""
-    max_command: tuple[float, float, float] = (2.0, 0.5, 1.0)
-    """Largest |v_x| [m/s], |v_y| [m/s], |ω_z| [rad/s] the command setter accepts."""
-    spin_s: float = 0.0005
-    """Busy-wait before each cycle start (sleep/select until then) [s]."""
-    attitude: AttitudeFilterConfig = field(default_factory=lambda: AttitudeFilterConfig(r_measure=math.radians(2.0) ** 2))
-    """Attitude filter noise model (R raised to (2°)² for a walking body)."""
-    imu_scale: Mpu6050Scale = DEFAULT_IMU_SCALE
-    """IMU full-scale ranges (must match the IMU board)."""
-    log_path: str | None = None
-    """Per-cycle log (``.npz`` or ``.jsonl``), or ``None``."""
-
-
-@dataclass
-class EstimatorInput:
-    """What an estimator hook sees (arrays are copies)."""
-
-    time_s: float
-    """Seconds since the controller started."""
-    observation: np.ndarray
-    """``(obs_dim,)`` the policy input of this cycle."""
-    joint_pos: np.ndarray
-    joint_vel: np.ndarray
-    base_ang_vel: np.ndarray
-    projected_gravity: np.ndarray
-    command: np.ndarray
-    """``(3,)`` (v_x, v_y, ω_z)."""
-    gait_params: np.ndarray
-    """``(3,)`` (f, h_com, h_foot) in use."""
-
-
-EstimatorHook = Callable[[EstimatorInput], Mapping[str, float] | None]
+__all__ = ["Controller", "ControllerConfig", "EstimatorHook", "EstimatorInput", "Phase"]
 
 
 class Controller:
