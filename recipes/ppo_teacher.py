@@ -32,6 +32,8 @@ def main(argv=None) -> Path:
     p.add_argument("--device", default="cpu")
     p.add_argument("--run-dir", type=Path, default=Path("runs/ppo_teacher"))
     p.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
+    p.add_argument("--distributed", action="store_true",
+                   help="data-parallel over torchrun's processes (one GPU each; gloo on CPU); --num-envs is per rank")
     p.add_argument("--vx-range", type=float, nargs=2, default=None,
                    help="forward command range [m/s] (default: 0 1.5 on CPU, -1 2 on CUDA)")
     p.add_argument("--vy-range", type=float, nargs=2, default=None, help="(default: 0 0 on CPU, -0.5 0.5 on CUDA)")
@@ -69,6 +71,12 @@ def main(argv=None) -> Path:
     import warp as wp
 
     wp.config.quiet = True
+    rank = 0
+    if args.distributed:
+        from wlocomotion.training.distributed import init_from_env
+
+        args.device, rank, world = init_from_env(args.device)
+        print(f"rank {rank} of {world} on {args.device}")
     from wlocomotion.envs import GaitTrotEnv, GaitTrotEnvConfig
     from wlocomotion.envs.gait_trot import default_commands
     from wlocomotion.export import export_policy
@@ -81,7 +89,7 @@ def main(argv=None) -> Path:
     if args.active_commands:
         commands.active = tuple(args.active_commands)
     friction = tuple(args.friction_range) if args.friction_range else None
-    env = GaitTrotEnv(num_envs, device=args.device, seed=cfg.seed,
+    env = GaitTrotEnv(num_envs, device=args.device, seed=cfg.seed + 7919 * rank,  # each rank its own seed stream
                       config=GaitTrotEnvConfig(commands=commands, obs_noise=args.obs_noise, friction_range=friction))
     trainer = PPOTrainer(env, cfg, args.run_dir)
     ckpt = args.run_dir / "checkpoint.pt"
@@ -91,7 +99,7 @@ def main(argv=None) -> Path:
         trainer.load(ckpt)
         print(f"resumed from {ckpt} at iteration {trainer.iteration}")
     on_iteration = None
-    if eval_interval > 0:
+    if eval_interval > 0 and rank == 0:
         eval_env = make_tracking_env(args.eval_envs or (64 if cuda else 8), args.eval_vx, device=args.device,
                                      seed=cfg.seed + 1000)
         head = trainer.actor.module[0].module
@@ -106,6 +114,11 @@ def main(argv=None) -> Path:
             return {f"eval/{k}": v for k, v in result.items()}
 
     history = trainer.train(on_iteration=on_iteration)
+    if rank != 0:  # only rank 0 writes plots, the export and the summary
+        import torch.distributed as dist
+
+        dist.destroy_process_group()
+        return args.run_dir
     plot_history(history, args.run_dir / "learning_curves.png",
                  keys=("reward", "lin_vel_error", "eval/speed_error", "eval/falls", "done_fraction", "learning_rate"))
     _write_summary(args.run_dir / "summary.json", history, args, num_envs)
@@ -115,9 +128,13 @@ def main(argv=None) -> Path:
                   action_clip=env.action_clip, control_rate_hz=1.0 / env.world.control_dt, source_checkpoint=ckpt,
                   env_info=env.deploy_info())
     last = history[-1] if history else {}
-    print(f"done: {trainer.iteration} iterations, {trainer.env_steps:,} env steps, "
+    print(f"done: {trainer.iteration} iterations, {int(last.get('env_steps', trainer.env_steps)):,} env steps, "
           f"reward {last.get('reward', float('nan')):.3f}, tracking error {last.get('lin_vel_error', float('nan')):.3f} m/s")
     print(f"wrote {args.run_dir}/policy.pt, deploy.json, learning_curves.png, checkpoint.pt")
+    if args.distributed:
+        import torch.distributed as dist
+
+        dist.destroy_process_group()
     return args.run_dir
 
 

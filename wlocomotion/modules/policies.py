@@ -39,9 +39,9 @@ class RunningNorm(nn.Module):
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
         """Fold the samples ``x`` ``(..., size)`` into the running statistics (Chan et al. merge)."""
-        flat = x.reshape(-1, x.shape[-1])
-        n = float(flat.shape[0])
-        mean, var = flat.mean(0), flat.var(0, unbiased=False)
+        from ..training.distributed import merged_moments  # all ranks' samples when data-parallel
+
+        n, mean, var = merged_moments(x.reshape(-1, x.shape[-1]))
         total = self.count + n
         delta = mean - self.mean
         self.mean.add_(delta * n / total)

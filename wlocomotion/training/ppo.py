@@ -26,6 +26,7 @@ from torchrl.objectives.value import GAE
 from torchrl.record.loggers import CSVLogger
 
 from ..modules import make_actor_critic, update_normalizers
+from . import distributed as ddp
 
 __all__ = ["PPOConfig", "PPOTrainer"]
 
@@ -108,9 +109,16 @@ class PPOTrainer:
         self.lr = config.learning_rate
         self.iteration = 0
         self.env_steps = 0
-        self.logger = CSVLogger(exp_name="ppo", log_dir=str(self.run_dir))
+        self.is_main = ddp.rank() == 0
+        """Only rank 0 logs, draws the progress bar and writes files (data-parallel runs)."""
+        ddp.broadcast_module(self.actor)
+        ddp.broadcast_module(self.critic)
+        self.logger = CSVLogger(exp_name="ppo", log_dir=str(self.run_dir)) if self.is_main else None
         self.history: list[dict] = []
-        (self.run_dir / "config.json").write_text(json.dumps(asdict(config), indent=2, default=str))
+        self.local_history: list[dict] = []
+        """This rank's own batch metrics before averaging over ranks (equal to ``history`` on one process)."""
+        if self.is_main:
+            (self.run_dir / "config.json").write_text(json.dumps(asdict(config), indent=2, default=str))
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
@@ -123,7 +131,8 @@ class PPOTrainer:
     def save(self, path: Path | None = None) -> Path:
         """Write a checkpoint (default ``run_dir/checkpoint.pt``) and return its path."""
         path = Path(path or self.run_dir / "checkpoint.pt")
-        torch.save(self.state_dict(), path)
+        if self.is_main:
+            torch.save(self.state_dict(), path)
         return path
 
     def load(self, path: Path) -> None:
@@ -157,10 +166,12 @@ class PPOTrainer:
                     old = torch.distributions.Normal(sample["loc"], sample["scale"])
                     new = torch.distributions.Normal(dist.base_dist.loc, dist.base_dist.scale)
                     kl = float(torch.distributions.kl_divergence(old, new).sum(-1).mean())
+                kl = ddp.mean_scalars({"kl": kl}, flat.device)["kl"]  # one learning rate on every rank
                 out.set("kl", torch.tensor(kl))
                 total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
                 self.optim.zero_grad(set_to_none=True)
                 total.backward()
+                ddp.all_reduce_grads(self.loss.parameters())
                 torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
                 self.optim.step()
                 if kl > 2.0 * cfg.desired_kl:
@@ -194,7 +205,7 @@ class PPOTrainer:
         target = iterations or cfg.iterations
         frames = env.num_envs * cfg.steps_per_env
         collector = Collector(env, self.actor, frames_per_batch=frames, total_frames=-1, trust_policy=True)
-        bar = tqdm(total=target, initial=self.iteration, desc="PPO", unit="it")
+        bar = tqdm(total=target, initial=self.iteration, desc="PPO", unit="it", disable=not self.is_main)
         previous_sigterm = _sigterm_as_interrupt()
         t_start = t_prev = time.perf_counter()
         wall0 = self.history[-1]["wall_s"] if self.history else 0.0
@@ -211,23 +222,27 @@ class PPOTrainer:
                 metrics["done_fraction"] = float(batch["next", "done"].float().mean())
                 metrics["learning_rate"] = self.lr
                 metrics["action_std"] = float(self.actor.module[0].module.log_std.detach().exp().mean())
-                metrics["env_steps"] = self.env_steps
+                self.local_history.append({"iteration": self.iteration, **metrics})
+                metrics = ddp.mean_scalars(metrics, env.device)  # = the metrics of the aggregated batch
+                metrics["env_steps"] = self.env_steps * ddp.world_size()
                 now = time.perf_counter()
                 metrics["wall_s"] = wall0 + now - t_start - paused
-                metrics["steps_per_s"] = frames / max(now - t_prev, 1e-9)  # collection + update
-                if on_iteration is not None:
+                metrics["steps_per_s"] = frames * ddp.world_size() / max(now - t_prev, 1e-9)  # collection + update
+                if on_iteration is not None and self.is_main:
                     metrics.update(on_iteration(self, metrics) or {})
                     paused += time.perf_counter() - now
                 t_prev = time.perf_counter()
                 self.history.append({"iteration": self.iteration, **metrics})
-                for k, v in metrics.items():
-                    self.logger.log_scalar(k, v, step=self.iteration)
+                if self.logger is not None:
+                    for k, v in metrics.items():
+                        self.logger.log_scalar(k, v, step=self.iteration)
                 bar.update(1)
                 bar.set_postfix(reward=f"{metrics['reward']:.3f}", err=f"{metrics.get('lin_vel_error', math.nan):.2f}",
                                 sps=f"{metrics['steps_per_s']:,.0f}")
                 if self.iteration % cfg.save_interval == 0:
                     self.save()
-                if cfg.time_limit_min and time.perf_counter() - t_start > 60.0 * cfg.time_limit_min:
+                if ddp.any_flag(bool(cfg.time_limit_min) and time.perf_counter() - t_start > 60.0 * cfg.time_limit_min,
+                                env.device):
                     print(f"time limit of {cfg.time_limit_min} min reached at iteration {self.iteration}")
                     break
                 if self.iteration >= target:
