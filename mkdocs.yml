@@ -16,6 +16,7 @@ nav:
       - PPO teacher (CPU, interim): results/ppo_teacher_cpu.md
       - SpotDog TD3: results/spotdog.md
       - Sim-to-sim (native MuJoCo): results/sim2sim.md
+      - Runtime benchmarks (CPU): results/bench_runtime_cpu.md
 markdown_extensions:
   - tables
   - admonition

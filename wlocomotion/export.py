@@ -82,6 +82,7 @@ def export_policy(head: nn.Module, out_dir: Path, *, robot, observation: dict[st
         "robot": robot.name,
         "joint_names": list(robot.joint_names),
         "default_joint_pos": list(robot.default_joint_pos),
+        "joint_lower": list(robot.joint_lower), "joint_upper": list(robot.joint_upper),
         "kp": robot.kp,
         "kd": robot.kd,
         "action_scale": action_scale,
@@ -129,6 +130,7 @@ def export_trajectory_policy(actor: nn.Module, env, out_dir: Path, *, source_che
     meta = {
         "format": DEPLOY_FORMAT, "robot": robot.name, "joint_names": list(robot.joint_names),
         "default_joint_pos": list(robot.default_joint_pos), "kp": robot.kp, "kd": robot.kd,
+        "joint_lower": list(robot.joint_lower), "joint_upper": list(robot.joint_upper),
         "action_scale": None, "action_clip": None, "action_dim": robot.num_joints,
         "output": {"kind": "joint_targets", "unit": "rad", "stateful": "gait phase inside; call reset() at start"},
         "observation": [{"key": "observation", "start": 0, "size": size, "fields": info["observation_fields"]["observation"]}],
@@ -164,6 +166,7 @@ def export_student(student: nn.Module, env, out_dir: Path, *, source_checkpoint:
     meta = {
         "format": DEPLOY_FORMAT, "robot": robot.name, "joint_names": list(robot.joint_names),
         "default_joint_pos": list(robot.default_joint_pos), "kp": robot.kp, "kd": robot.kd,
+        "joint_lower": list(robot.joint_lower), "joint_upper": list(robot.joint_upper),
         "action_scale": env.cfg.action_scale, "action_clip": env.action_clip, "action_dim": robot.num_joints,
         "output": {"kind": "action", "target": "default_joint_pos + action_scale * clip(action, ±action_clip) [rad]",
                    "stateful": "history, estimates and height command inside; call reset(mask) at start",
