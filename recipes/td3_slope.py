@@ -39,6 +39,8 @@ def main(argv=None) -> Path:
     p.add_argument("--device", default="cpu")
     p.add_argument("--run-dir", type=Path, default=Path("runs/td3_slope"))
     p.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
+    p.add_argument("--distributed", action="store_true",
+                   help="data-parallel over torchrun's processes (one GPU each; gloo on CPU); --num-envs is per rank")
     p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
     p.add_argument("--no-hill", action="store_true", help="skip the hill-course roll/pitch trace")
     p.add_argument("--hill-seconds", type=float, default=60.0, help="time limit of the hill-course walk [s]")
@@ -59,8 +61,15 @@ def main(argv=None) -> Path:
     from wlocomotion.training.evaluate import evaluate_slope_walk
     from wlocomotion.training.td3 import TD3Trainer
 
+    rank = 0
+    if args.distributed:
+        from wlocomotion.training.distributed import init_from_env
+
+        args.device, rank, world = init_from_env(args.device)
+        print(f"rank {rank} of {world} on {args.device}")
     terrain = "slope" if args.slope_deg > 0 else "flat"
-    env = SpotDogSlopeEnv(num_envs, device=args.device, seed=cfg.seed, terrain=terrain, slope_deg=args.slope_deg)
+    env = SpotDogSlopeEnv(num_envs, device=args.device, seed=cfg.seed + 7919 * rank, terrain=terrain,
+                          slope_deg=args.slope_deg)
     trainer = TD3Trainer(env, cfg, args.run_dir)
     ckpt = args.run_dir / "checkpoint.pt"
     if args.resume:
@@ -69,6 +78,12 @@ def main(argv=None) -> Path:
         trainer.load(ckpt)
         print(f"resumed from {ckpt} at {trainer.env_steps} steps")
     history = trainer.train()
+    if args.distributed:
+        import torch.distributed as dist
+
+        dist.destroy_process_group()
+        if rank != 0:  # only rank 0 exports and evaluates
+            return args.run_dir
     actor = trainer.policy_module()
     export_trajectory_policy(actor, env, args.run_dir, source_checkpoint=ckpt)
     _write_episodes(args.run_dir, trainer.episodes)

@@ -64,3 +64,33 @@ def test_two_gloo_ranks_stay_identical_and_metrics_aggregate(tmp_path):
             assert r0["history"][it][key] == pytest.approx(expected, rel=1e-6, abs=1e-9)
     assert r0["history"][-1]["env_steps"] == 2 * 2 * 2 * 8  # ranks x iterations x envs x steps
     assert (tmp_path / "run" / "checkpoint.pt").is_file()  # written by rank 0 only
+
+
+def _td3_worker(rank: int, world: int, out: str, port: int) -> None:
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
+                      LOCAL_RANK=str(rank))
+    os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
+    import torch.distributed as dist
+    import warp as wp
+
+    wp.config.quiet = True
+    from wlocomotion.envs import SpotDogSlopeEnv
+    from wlocomotion.training.distributed import init_from_env
+    from wlocomotion.training.td3 import TD3Config, TD3Trainer
+
+    init_from_env("cpu")
+    env = SpotDogSlopeEnv(2, seed=10 + rank, slope_deg=5.0)
+    cfg = TD3Config(total_steps=64, steps_per_env=8, init_random_steps=16, batch_size=16, actor_hidden=(16,),
+                    critic_hidden=(16,), updates_per_step=0.5)
+    trainer = TD3Trainer(env, cfg, Path(out) / "td3")
+    trainer.train()
+    torch.save({k: v.clone() for k, v in trainer.loss.state_dict().items()}, Path(out) / f"td3_rank{rank}.pt")
+    dist.destroy_process_group()
+
+
+def test_two_gloo_ranks_td3_stay_identical(tmp_path):
+    mp.spawn(_td3_worker, args=(2, str(tmp_path), _free_port()), nprocs=2, join=True)
+    a, b = (torch.load(tmp_path / f"td3_rank{r}.pt", weights_only=False) for r in (0, 1))
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k  # actor, twin critics and their targets agree on both ranks

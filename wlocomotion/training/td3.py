@@ -32,6 +32,7 @@ from torchrl.record.loggers import CSVLogger
 from tqdm import tqdm
 
 from ..modules.td3 import make_td3_actor, make_td3_critic
+from . import distributed as ddp
 from .ppo import _sigterm_as_interrupt
 
 __all__ = ["TD3Config", "TD3Trainer"]
@@ -110,8 +111,12 @@ class TD3Trainer:
                             delay_actor=True, delay_qvalue=True)
         self.loss.make_value_estimator(gamma=config.gamma)
         self.target_update = SoftUpdate(self.loss, tau=config.tau)
-        self.optim_actor = torch.optim.Adam(self.loss.actor_network_params.flatten_keys().values(), lr=config.learning_rate)
-        self.optim_critic = torch.optim.Adam(self.loss.qvalue_network_params.flatten_keys().values(), lr=config.learning_rate)
+        ddp.broadcast_module(self.loss)  # data-parallel: every rank starts from rank 0's networks and targets
+        torch.manual_seed(config.seed + 1000 * ddp.rank())  # each rank its own exploration noise and sampling
+        self._actor_params = list(self.loss.actor_network_params.flatten_keys().values())
+        self._critic_params = list(self.loss.qvalue_network_params.flatten_keys().values())
+        self.optim_actor = torch.optim.Adam(self._actor_params, lr=config.learning_rate)
+        self.optim_critic = torch.optim.Adam(self._critic_params, lr=config.learning_rate)
         self.buffer = ReplayBuffer(storage=LazyTensorStorage(config.buffer_size, device=dev), batch_size=config.batch_size)
         self.env_steps = self.updates = self.batches = 0
         self.history: list[dict] = []
@@ -119,8 +124,11 @@ class TD3Trainer:
         self._ep_return = torch.zeros(env.num_envs, device=dev)
         self._ep_length = torch.zeros(env.num_envs, dtype=torch.long, device=dev)
         self._update_credit = 0.0
-        self.logger = CSVLogger(exp_name="td3", log_dir=str(self.run_dir))
-        (self.run_dir / "config.json").write_text(json.dumps(asdict(config), indent=2, default=str))
+        self.is_main = ddp.rank() == 0
+        """Only rank 0 logs, draws the progress bar and writes files (data-parallel runs)."""
+        self.logger = CSVLogger(exp_name="td3", log_dir=str(self.run_dir)) if self.is_main else None
+        if self.is_main:
+            (self.run_dir / "config.json").write_text(json.dumps(asdict(config), indent=2, default=str))
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
@@ -131,7 +139,8 @@ class TD3Trainer:
     def save(self, path: Path | None = None) -> Path:
         """Write a checkpoint (networks, targets, optimizers, counters, curves; not the replay buffer)."""
         path = Path(path or self.run_dir / "checkpoint.pt")
-        torch.save(self.state_dict(), path)
+        if self.is_main:
+            torch.save(self.state_dict(), path)
         return path
 
     def load(self, path: Path) -> None:
@@ -168,6 +177,7 @@ class TD3Trainer:
             q_loss, _ = self.loss.value_loss(sample)
             self.optim_critic.zero_grad(set_to_none=True)
             q_loss.backward()
+            ddp.all_reduce_grads(self._critic_params)
             self.optim_critic.step()
             sums["loss_qvalue"] += float(q_loss.detach())
             self.updates += 1
@@ -175,6 +185,7 @@ class TD3Trainer:
                 a_loss, _ = self.loss.actor_loss(sample)
                 self.optim_actor.zero_grad(set_to_none=True)
                 a_loss.backward()
+                ddp.all_reduce_grads(self._actor_params)
                 self.optim_actor.step()
                 self.target_update.step()
                 sums["loss_actor"] += float(a_loss.detach())
@@ -193,7 +204,7 @@ class TD3Trainer:
         random_left = max(0, cfg.init_random_steps - self.env_steps)
         collector = Collector(env, self.explore, frames_per_batch=frames, total_frames=-1, trust_policy=True,
                               init_random_frames=random_left)
-        bar = tqdm(total=target, initial=self.env_steps, desc="TD3", unit="step", unit_scale=True)
+        bar = tqdm(total=target, initial=self.env_steps, desc="TD3", unit="step", unit_scale=True, disable=not self.is_main)
         previous_sigterm = _sigterm_as_interrupt()
         t_start = t_prev = time.perf_counter()
         wall0 = self.history[-1]["wall_s"] if self.history else 0.0
@@ -211,6 +222,7 @@ class TD3Trainer:
                 metrics.update(env.batch_metrics(batch) if hasattr(env, "batch_metrics") else {})
                 metrics["reward"] = float(batch["next", "reward"].mean())
                 metrics["done_fraction"] = float(batch["next", "done"].float().mean())
+                metrics = ddp.mean_scalars(metrics, env.device)  # the aggregated batch over ranks
                 recent = [e["return"] for e in self.episodes[-20:]]
                 if recent:
                     metrics["episode_return_avg20"] = sum(recent) / len(recent)
@@ -221,14 +233,15 @@ class TD3Trainer:
                 metrics["steps_per_s"] = frames / max(now - t_prev, 1e-9)
                 t_prev = now
                 self.history.append({"batch": self.batches, **metrics})
-                for k, v in metrics.items():
-                    self.logger.log_scalar(k, v, step=self.env_steps)
+                if self.logger is not None:
+                    for k, v in metrics.items():
+                        self.logger.log_scalar(k, v, step=self.env_steps)
                 bar.update(frames)
                 bar.set_postfix(ret=f"{metrics.get('episode_return_avg20', math.nan):.0f}", r=f"{metrics['reward']:.2f}",
                                 sps=f"{metrics['steps_per_s']:,.0f}")
                 if self.batches % cfg.save_interval == 0:
                     self.save()
-                if cfg.time_limit_min and now - t_start > 60.0 * cfg.time_limit_min:
+                if ddp.any_flag(bool(cfg.time_limit_min) and now - t_start > 60.0 * cfg.time_limit_min, env.device):
                     print(f"time limit of {cfg.time_limit_min} min reached at {self.env_steps} steps")
                     break
                 if self.env_steps >= target:
