@@ -38,6 +38,26 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+_ACTION_TARGET = "default_joint_pos + action_scale * clip(action, ±action_clip) [rad]"
+
+
+def _write_meta(out_dir: Path, robot, *, control_rate_hz: float, source_checkpoint, env_info: dict | None, **fields) -> None:
+    """Write ``deploy.json``: the fields every bundle has (robot, joints, gains, limits, rate, hashes,
+    versions), then the bundle's own ``fields``, then the env's ``deploy_info()`` extras."""
+    meta = {
+        "format": DEPLOY_FORMAT, "robot": robot.name, "joint_names": list(robot.joint_names),
+        "default_joint_pos": list(robot.default_joint_pos), "kp": robot.kp, "kd": robot.kd,
+        "joint_lower": list(robot.joint_lower), "joint_upper": list(robot.joint_upper), "action_dim": robot.num_joints,
+        **fields,
+        "control_rate_hz": control_rate_hz,
+        "policy_sha256": _sha256(out_dir / "policy.pt"),
+        "source_checkpoint_sha256": _sha256(Path(source_checkpoint)) if source_checkpoint else None,
+        "versions": {"torch": torch.__version__},
+    }
+    meta.update({k: v for k, v in (env_info or {}).items() if k != "observation_fields"})
+    (out_dir / "deploy.json").write_text(json.dumps(meta, indent=2))
+
+
 def export_policy(head: nn.Module, out_dir: Path, *, robot, observation: dict[str, int], action_scale: float,
                   action_clip: float, control_rate_hz: float, source_checkpoint: Path | None = None,
                   env_info: dict | None = None) -> Path:
@@ -77,26 +97,9 @@ def export_policy(head: nn.Module, out_dir: Path, *, robot, observation: dict[st
     # A feed-forward network has no data-dependent control flow, so tracing is exact.
     traced = torch.jit.trace(module, torch.zeros(1, size), check_trace=True)
     traced.save(str(out_dir / "policy.pt"))
-    meta = {
-        "format": DEPLOY_FORMAT,
-        "robot": robot.name,
-        "joint_names": list(robot.joint_names),
-        "default_joint_pos": list(robot.default_joint_pos),
-        "joint_lower": list(robot.joint_lower), "joint_upper": list(robot.joint_upper),
-        "kp": robot.kp,
-        "kd": robot.kd,
-        "action_scale": action_scale,
-        "action_clip": action_clip,
-        "action_dim": robot.num_joints,
-        "output": {"kind": "action", "target": "default_joint_pos + action_scale * clip(action, ±action_clip) [rad]"},
-        "observation": layout,
-        "control_rate_hz": control_rate_hz,
-        "policy_sha256": _sha256(out_dir / "policy.pt"),
-        "source_checkpoint_sha256": _sha256(Path(source_checkpoint)) if source_checkpoint else None,
-        "versions": {"torch": torch.__version__},
-    }
-    meta.update({k: v for k, v in (env_info or {}).items() if k != "observation_fields"})
-    (out_dir / "deploy.json").write_text(json.dumps(meta, indent=2))
+    _write_meta(out_dir, robot, control_rate_hz=control_rate_hz, source_checkpoint=source_checkpoint, env_info=env_info,
+                action_scale=action_scale, action_clip=action_clip, output={"kind": "action", "target": _ACTION_TARGET},
+                observation=layout)
     return out_dir
 
 
@@ -125,23 +128,13 @@ def export_trajectory_policy(actor: nn.Module, env, out_dir: Path, *, source_che
     traced = torch.jit.trace(copy.deepcopy(actor).cpu().eval(), torch.zeros(1, obs_dim), check_trace=True)
     module = TrajectoryPolicy(traced, copy.deepcopy(env.trajectory).cpu(), env.world.control_dt, batch=1)
     torch.jit.script(module).save(str(out_dir / "policy.pt"))
-    robot, info = env.robot, env.deploy_info()
+    info = env.deploy_info()
     size = sum(f["size"] for f in info["observation_fields"]["observation"])
-    meta = {
-        "format": DEPLOY_FORMAT, "robot": robot.name, "joint_names": list(robot.joint_names),
-        "default_joint_pos": list(robot.default_joint_pos), "kp": robot.kp, "kd": robot.kd,
-        "joint_lower": list(robot.joint_lower), "joint_upper": list(robot.joint_upper),
-        "action_scale": None, "action_clip": None, "action_dim": robot.num_joints,
-        "output": {"kind": "joint_targets", "unit": "rad", "stateful": "gait phase inside; call reset() at start"},
-        "observation": [{"key": "observation", "start": 0, "size": size, "fields": info["observation_fields"]["observation"]}],
-        "control_rate_hz": 1.0 / env.world.control_dt,
-        "trajectory": asdict(env.cfg.trajectory),
-        "policy_sha256": _sha256(out_dir / "policy.pt"),
-        "source_checkpoint_sha256": _sha256(Path(source_checkpoint)) if source_checkpoint else None,
-        "versions": {"torch": torch.__version__},
-    }
-    meta.update({k: v for k, v in info.items() if k != "observation_fields"})
-    (out_dir / "deploy.json").write_text(json.dumps(meta, indent=2))
+    _write_meta(out_dir, env.robot, control_rate_hz=1.0 / env.world.control_dt, source_checkpoint=source_checkpoint,
+                env_info=info, action_scale=None, action_clip=None,
+                output={"kind": "joint_targets", "unit": "rad", "stateful": "gait phase inside; call reset() at start"},
+                observation=[{"key": "observation", "start": 0, "size": size, "fields": info["observation_fields"]["observation"]}],
+                trajectory=asdict(env.cfg.trajectory))
     return out_dir
 
 
@@ -161,28 +154,18 @@ def export_student(student: nn.Module, env, out_dir: Path, *, source_checkpoint:
     single = student.for_batch(1).cpu().eval()
     torch.jit.script(single).save(str(out_dir / "policy.pt"))
     info = env.deploy_info()
-    robot = env.robot
     ad = single.adapter
-    meta = {
-        "format": DEPLOY_FORMAT, "robot": robot.name, "joint_names": list(robot.joint_names),
-        "default_joint_pos": list(robot.default_joint_pos), "kp": robot.kp, "kd": robot.kd,
-        "joint_lower": list(robot.joint_lower), "joint_upper": list(robot.joint_upper),
-        "action_scale": env.cfg.action_scale, "action_clip": env.action_clip, "action_dim": robot.num_joints,
-        "output": {"kind": "action", "target": "default_joint_pos + action_scale * clip(action, ±action_clip) [rad]",
-                   "stateful": "history, estimates and height command inside; call reset(mask) at start",
-                   "height_command": "height_command() [m] is the h_com command the robot must run"
-                   if single.adaptive else None},
-        "observation": [{"key": "policy", "start": 0, "size": 57, "fields": info["observation_fields"]["policy"]}],
-        "estimator": {"history_length": int(single.history.shape[1]), "decision_every": single.decision_every,
-                      "adaptive": single.adaptive, "adapter": {"h_base": ad.h_base, "h_min": ad.h_min, "h_max": ad.h_max,
-                                                               "gain": ad.gain, "step_max": ad.step_max, "window": ad.window}},
-        "control_rate_hz": 1.0 / env.world.control_dt,
-        "policy_sha256": _sha256(out_dir / "policy.pt"),
-        "source_checkpoint_sha256": _sha256(Path(source_checkpoint)) if source_checkpoint else None,
-        "versions": {"torch": torch.__version__},
-    }
-    meta.update({k: v for k, v in info.items() if k != "observation_fields"})
-    (out_dir / "deploy.json").write_text(json.dumps(meta, indent=2))
+    _write_meta(out_dir, env.robot, control_rate_hz=1.0 / env.world.control_dt, source_checkpoint=source_checkpoint,
+                env_info=info, action_scale=env.cfg.action_scale, action_clip=env.action_clip,
+                output={"kind": "action", "target": _ACTION_TARGET,
+                        "stateful": "history, estimates and height command inside; call reset(mask) at start",
+                        "height_command": "height_command() [m] is the h_com command the robot must run"
+                        if single.adaptive else None},
+                observation=[{"key": "policy", "start": 0, "size": 57, "fields": info["observation_fields"]["policy"]}],
+                estimator={"history_length": int(single.history.shape[1]), "decision_every": single.decision_every,
+                           "adaptive": single.adaptive,
+                           "adapter": {"h_base": ad.h_base, "h_min": ad.h_min, "h_max": ad.h_max, "gain": ad.gain,
+                                       "step_max": ad.step_max, "window": ad.window}})
     return out_dir
 
 
