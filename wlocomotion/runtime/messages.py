@@ -8,6 +8,7 @@ infinite angle, wrong count). Float fields are stored rounded to float32, what t
 
 from __future__ import annotations
 
+import abc
 import struct
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -111,7 +112,7 @@ def _mode(name: str, value) -> DriveMode:
 
 
 @dataclass(frozen=True)
-class Message:
+class Message(abc.ABC):
     """Base of all messages: ``encode()`` gives the whole frame, ``Message.decode(frame)`` parses one.
 
     Float fields are stored rounded to float32, so ``Message.decode(m.encode()) == m`` exactly.
@@ -125,13 +126,13 @@ class Message:
         object.__setattr__(self, "seq", check_uint("seq", self.seq, 8))
 
     @staticmethod
+    @abc.abstractmethod
     def valid_length(length: int) -> bool:
         """Whether a payload of ``length`` bytes can be this type (checked on the header alone)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def encode_payload(self) -> bytes:
         """The payload bytes."""
-        raise NotImplementedError
 
     @classmethod
     def decode_payload(cls, payload: bytes, *, seq: int = 0) -> Message:
@@ -146,8 +147,9 @@ class Message:
         return cls._parse(payload, seq)
 
     @classmethod
+    @abc.abstractmethod
     def _parse(cls, payload: bytes, seq: int) -> Message:
-        raise NotImplementedError
+        """Build the message from a payload of valid length (each message type implements it)."""
 
     def encode(self) -> bytes:
         """The complete frame, start bytes to CRC."""
