@@ -91,6 +91,35 @@ def bench_policies(calls: int) -> list[dict]:
     return rows
 
 
+def bench_student(calls: int) -> dict:
+    """Latency of a paper-sized student bundle (LSTM 128 + attention over 50 states every 10th call,
+    MLP 512-256-128 every call), exported to a temporary folder; latency does not depend on the weights."""
+    import tempfile
+
+    from wlocomotion.envs import GaitTrotEnv
+    from wlocomotion.export import export_student
+    from wlocomotion.modules.adapter import CentroidAdapter
+    from wlocomotion.modules.estimator import TerrainEstimator
+    from wlocomotion.modules.student import StudentPolicy
+
+    folder = Path(tempfile.mkdtemp())
+    export_student(StudentPolicy(TerrainEstimator(), CentroidAdapter(1)), GaitTrotEnv(1), folder)
+    policy, _ = load_bundle(folder, threads=1)
+    policy.reset(torch.ones(1, dtype=torch.bool))
+    x = torch.randn(1, 57) * 0.2
+    every, plain, decision = [], [], []
+    with torch.no_grad():
+        for _ in range(100):
+            policy(x)
+        for i in range(calls):
+            t0 = time.perf_counter()
+            policy(x)
+            dt = time.perf_counter() - t0
+            every.append(dt)
+            (decision if i % 10 == 0 else plain).append(dt)
+    return {"all": _percentiles(every), "policy": _percentiles(plain), "decision": _percentiles(decision)}
+
+
 def bench_loop(seconds: float, realtime: bool) -> dict:
     from wlocomotion.runtime.virtual_process import VirtualRobotProcess
 
@@ -166,7 +195,7 @@ def _us(*values: float) -> str:
     return " / ".join(f"{v:.1f}" if v < 10 else f"{v:.0f}" for v in values)
 
 
-def render(machine: str, policies, loops, frames, args) -> str:
+def render(machine: str, policies, loops, frames, args, student=None) -> str:
     us = _us
     lines = ["# Runtime benchmark (CPU)", "", f"Machine: {machine}.", "",
              (f"Command: `python benchmarks/bench_runtime.py --loop-seconds {args.loop_seconds:g} --calls "
@@ -179,6 +208,13 @@ def render(machine: str, policies, loops, frames, args) -> str:
     for r in policies:
         step = us(*r["step"][:2]) if r["step"] else "—"
         lines.append(f"| {r['bundle']} | {r['obs']} | {us(*r['policy'][:2])} | {step} | {'yes' if r['runnable'] else 'no'} |")
+    if student:
+        lines += ["", "## Student bundle (policy + estimator + adapter)", "",
+                  ("A paper-sized student (`StudentPolicy`: LSTM 128 + self-attention over 50 states, run every 10th "
+                   "call; MLP 512-256-128 every call), scripted and exported like a trained one. p50 / p99 [µs]."), "",
+                  "| calls | p50 / p99 [µs] |", "|---|---:|",
+                  f"| all | {us(*student['all'][:2])} |", f"| policy-only (9 of 10) | {us(*student['policy'][:2])} |",
+                  f"| decision steps (estimator, 1 of 10) | {us(*student['decision'][:2])} |"]
     lines += ["", "## Control loop over a pty against the VirtualRobot", "",
               (f"`Controller` at 100 Hz, blind policy walking at v_x = 0.5 m/s for {args.loop_seconds:g} s after "
                "the start-up ramp; the VirtualRobot (1 world, 200 Hz physics, JOINT_STATE + IMU_SAMPLE at 200 Hz) "
@@ -217,6 +253,7 @@ def main() -> None:
     torch.set_num_threads(1)
     machine = _machine()
     policies = bench_policies(args.calls)
+    student = bench_student(args.calls)
     frames = bench_frames()
     loops = [("normal (SCHED_OTHER)", bench_loop(args.loop_seconds, False))]
     if args.rt:
@@ -224,7 +261,7 @@ def main() -> None:
             loops.append(("SCHED_FIFO 50", bench_loop(args.loop_seconds, True)))
         except PermissionError as err:
             loops.append(("SCHED_FIFO 50", f"not permitted ({err})"))
-    text = render(machine, policies, loops, frames, args)
+    text = render(machine, policies, loops, frames, args, student)
     print(text)
     print(json.dumps({name: r for name, r in loops}, default=str))
     if args.write:
