@@ -120,6 +120,8 @@ class TwinTap:
             self._twin.feed([message], arrival=self._twin.clock())
 
     def __getattr__(self, name):
+        if name in ("_link", "_twin"):  # not set yet (copy, unpickling): no recursion
+            raise AttributeError(name)
         return getattr(self._link, name)
 
 
