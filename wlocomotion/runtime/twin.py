@@ -422,10 +422,10 @@ class DigitalTwin:
             for k, (name, color) in enumerate((("roll", "C0"), ("pitch", "C1"))):
                 axes[1].plot(t, np.degrees([r[4][k] for r in self.tracking]), color=color, label=f"{name} mirror")
                 axes[1].plot(t, np.degrees([r[5][k] for r in self.tracking]), color=color, ls="--", label="shadow")
+            for ax in axes[:2]:
+                ax.legend(fontsize=7, ncol=3)
         axes[0].set(xlabel="t [s]", ylabel="joint angle [rad]", title="joints: mirror (robot) vs shadow (simulated commands)")
         axes[1].set(xlabel="t [s]", ylabel="[deg]", title="base attitude")
-        for ax in axes[:2]:
-            ax.legend(fontsize=7, ncol=3)
         lat = summary["latency_ms"]
         axes[2].hist(np.asarray(self.latency) * 1e3, bins=60, color="C2")
         axes[2].set(xlabel="arrival → mirror updated [ms]", ylabel="samples", yscale="log",
