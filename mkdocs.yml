@@ -9,6 +9,7 @@ nav:
       - 2 · Train a PPO teacher: tutorials/02_train_teacher.md
       - 3 · Estimator and student: tutorials/03_estimator_and_student.md
       - 4 · SpotDog on a slope with TD3: tutorials/04_spotdog_td3.md
+      - 5 · Deploy on the Jetson (digital twin): tutorials/05_deploy_jetson.md
   - Robots: robots.md
   - Performance: performance.md
   - Results:
@@ -17,6 +18,7 @@ nav:
       - SpotDog TD3: results/spotdog.md
       - Sim-to-sim (native MuJoCo): results/sim2sim.md
       - Runtime benchmarks (CPU): results/bench_runtime_cpu.md
+      - Digital-twin benchmark (CPU): results/bench_twin_cpu.md
 markdown_extensions:
   - tables
   - admonition

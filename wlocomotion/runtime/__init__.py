@@ -21,6 +21,8 @@ Nothing here imports Newton, Warp, MuJoCo, TorchRL or TensorDict (a test checks 
 - :mod:`~wlocomotion.runtime.cli` — ``python -m wlocomotion.runtime --deploy DIR --port /dev/ttyTHS1``
 - :mod:`~wlocomotion.runtime.virtual_robot`, :mod:`~wlocomotion.runtime.virtual_process` — the simulator
   behind a pty (import them explicitly: they need Newton, which this package never imports)
+- :mod:`~wlocomotion.runtime.twin` — :class:`DigitalTwin`, mirrors the sensor stream (live or a log) into a
+  simulated model and runs a shadow robot on the same commands (imported explicitly, like the VirtualRobot)
 """
 
 from .attitude import Attitude, AttitudeFilterConfig, AttitudeKalmanFilter
