@@ -4,7 +4,7 @@ Usage::
 
     python recipes/td3_slope.py                                  # CPU default: 9° slope, 16 envs, 100k steps, ~6-10 min
     python recipes/td3_slope.py --slope-deg 5 --run-dir runs/td3_5deg
-    python recipes/td3_slope.py --device cuda --num-envs 1024 --steps 3000000
+    python recipes/td3_slope.py --device cuda                     # 256 envs, 600k steps = 150k updates (thesis scale)
     python recipes/td3_slope.py --run-dir runs/td3_slope --steps 300000 --resume   # continue a run
 
 Every TD3 field is a flag too (``--updates-per-step 0.5``, ``--actor-hidden 600 400``). Writes to
@@ -34,8 +34,9 @@ def main(argv=None) -> Path:
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--slope-deg", type=float, default=9.0, help="slope of the training terrain [deg] (0 = flat)")
-    p.add_argument("--num-envs", type=int, default=None, help="default: 1024 on CUDA, 16 on CPU")
-    p.add_argument("--steps", type=int, default=None, help="env transitions in all (default: 100k CPU, 3M CUDA)")
+    p.add_argument("--num-envs", type=int, default=None, help="default: 256 on CUDA, 16 on CPU")
+    p.add_argument("--steps", type=int, default=None, help="env transitions in all (default: 100k CPU, 600k CUDA: with 0.25 updates per transition, the "
+                        "thesis' ~150k updates; the updates, not the worlds, bound TD3's speed)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--run-dir", type=Path, default=Path("runs/td3_slope"))
     p.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
@@ -47,10 +48,10 @@ def main(argv=None) -> Path:
     add_dataclass_args(p, TD3Config)
     args = p.parse_args(argv)
     cuda = args.device.startswith("cuda")
-    cfg = dataclass_from_args(TD3Config, args, total_steps=3_000_000 if cuda else 100_000)
+    cfg = dataclass_from_args(TD3Config, args, total_steps=600_000 if cuda else 100_000)
     if args.steps is not None:
         cfg.total_steps = args.steps
-    num_envs = args.num_envs or (1024 if cuda else 16)
+    num_envs = args.num_envs or (256 if cuda else 16)
 
     import torch
     import warp as wp
