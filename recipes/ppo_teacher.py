@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 def main(argv=None) -> Path:
     from wlocomotion.training import PPOConfig
+    from wlocomotion.training.checkpoint import resume
     from wlocomotion.training.config import add_dataclass_args, dataclass_from_args
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -94,9 +95,7 @@ def main(argv=None) -> Path:
     trainer = PPOTrainer(env, cfg, args.run_dir)
     ckpt = args.run_dir / "checkpoint.pt"
     if args.resume:
-        if not ckpt.is_file():
-            raise SystemExit(f"--resume: no checkpoint at {ckpt}")
-        trainer.load(ckpt)
+        resume(trainer, args.run_dir)
         print(f"resumed from {ckpt} at iteration {trainer.iteration}")
     on_iteration = None
     if eval_interval > 0 and rank == 0:

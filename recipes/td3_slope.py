@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
 def main(argv=None) -> Path:
+    from wlocomotion.training.checkpoint import resume
     from wlocomotion.training.config import add_dataclass_args, dataclass_from_args
     from wlocomotion.training.td3 import TD3Config
 
@@ -74,9 +75,7 @@ def main(argv=None) -> Path:
     trainer = TD3Trainer(env, cfg, args.run_dir)
     ckpt = args.run_dir / "checkpoint.pt"
     if args.resume:
-        if not ckpt.is_file():
-            raise SystemExit(f"--resume: no checkpoint at {ckpt}")
-        trainer.load(ckpt)
+        resume(trainer, args.run_dir)
         print(f"resumed from {ckpt} at {trainer.env_steps} steps")
     history = trainer.train()
     if args.distributed:

@@ -27,6 +27,7 @@ from torchrl.record.loggers import CSVLogger
 
 from ..modules import make_actor_critic, update_normalizers
 from . import distributed as ddp
+from .checkpoint import Checkpointing
 
 __all__ = ["PPOConfig", "PPOTrainer"]
 
@@ -77,7 +78,7 @@ class PPOConfig:
     """Seed of torch and of the env."""
 
 
-class PPOTrainer:
+class PPOTrainer(Checkpointing):
     """Train a Gaussian MLP policy on a batched TorchRL env with PPO.
 
     Args:
@@ -127,13 +128,6 @@ class PPOTrainer:
             "lr": self.lr, "iteration": self.iteration, "env_steps": self.env_steps, "history": self.history,
             "config": asdict(self.cfg),
         }
-
-    def save(self, path: Path | None = None) -> Path:
-        """Write a checkpoint (default ``run_dir/checkpoint.pt``) and return its path."""
-        path = Path(path or self.run_dir / "checkpoint.pt")
-        if self.is_main:
-            torch.save(self.state_dict(), path)
-        return path
 
     def load(self, path: Path) -> None:
         """Resume from a checkpoint written by :meth:`save`."""

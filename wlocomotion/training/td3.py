@@ -33,6 +33,7 @@ from tqdm import tqdm
 
 from ..modules.td3 import make_td3_actor, make_td3_critic
 from . import distributed as ddp
+from .checkpoint import Checkpointing
 from .ppo import _sigterm_as_interrupt
 
 __all__ = ["TD3Config", "TD3Trainer"]
@@ -86,7 +87,7 @@ class TD3Config:
     """Seed of torch and of the env."""
 
 
-class TD3Trainer:
+class TD3Trainer(Checkpointing):
     """Train a deterministic tanh policy with TD3 on a batched TorchRL env (``"observation"`` → ``"action"``).
 
     Args:
@@ -135,13 +136,6 @@ class TD3Trainer:
         return {"loss": self.loss.state_dict(), "optim_actor": self.optim_actor.state_dict(),
                 "optim_critic": self.optim_critic.state_dict(), "env_steps": self.env_steps, "updates": self.updates,
                 "batches": self.batches, "history": self.history, "episodes": self.episodes, "config": asdict(self.cfg)}
-
-    def save(self, path: Path | None = None) -> Path:
-        """Write a checkpoint (networks, targets, optimizers, counters, curves; not the replay buffer)."""
-        path = Path(path or self.run_dir / "checkpoint.pt")
-        if self.is_main:
-            torch.save(self.state_dict(), path)
-        return path
 
     def load(self, path: Path) -> None:
         """Resume from :meth:`save`'s checkpoint; the replay buffer refills from fresh collection."""
