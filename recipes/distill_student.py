@@ -45,6 +45,8 @@ def main(argv=None) -> Path:
     p.add_argument("--estimator-steps", type=int, default=None, help="control steps of estimator data (default 300 CPU, 1000 CUDA)")
     p.add_argument("--estimator-epochs", type=int, default=3)
     p.add_argument("--vx-range", type=float, nargs=2, default=(0.5, 1.5), help="forward command range [m/s]")
+    p.add_argument("--estimator-only", action="store_true",
+                   help="stop after step 1 (train and test the estimator; e.g. with --friction-range 1 1, the paper's data)")
     p.add_argument("--no-adaptive", action="store_true", help="fixed centroid height (Table 4's baseline)")
     p.add_argument("--history-length", type=int, default=50)
     p.add_argument("--eval-vx", type=float, default=1.0, help="forward command of the final evaluation [m/s]")
@@ -100,6 +102,9 @@ def main(argv=None) -> Path:
         torch.save(estimator.state_dict(), args.run_dir / "estimator.pt")
         print("estimator held-out:", {k: f"mu RMSE {v['mu_rmse']:.3f}, slide RMSE {100 * v['slide_rmse_m']:.2f} cm"
                                       for k, v in held.items()})
+        if args.estimator_only:
+            (args.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+            return args.run_dir
 
     # (2) DAgger
     lo_h = float(env.command_sampler.low[4].item()) if "h_com" in commands.active else -0.08

@@ -48,6 +48,8 @@ def main(argv=None) -> Path:
     p.add_argument("--hill-seconds", type=float, default=60.0, help="time limit of the hill-course walk [s]")
     add_dataclass_args(p, TD3Config)
     args = p.parse_args(argv)
+    if args.eval_seconds <= 1.0:
+        p.error(f"--eval-seconds {args.eval_seconds} must exceed the 1 s settling time of the evaluation")
     cuda = args.device.startswith("cuda")
     cfg = dataclass_from_args(TD3Config, args, total_steps=600_000 if cuda else 100_000)
     if args.steps is not None:

@@ -90,6 +90,8 @@ def evaluate_slope_walk(env, actor: Callable[[torch.Tensor], torch.Tensor], *, s
     the errors over time and envs, the mean forward speed [m/s], the yaw drift [deg] and the falls.
     """
     dt = env.world.control_dt
+    if seconds <= settle_s:
+        raise ValueError(f"seconds={seconds} must exceed settle_s={settle_s}")
     steps, settle = round(seconds / dt), round(settle_s / dt)
     td = env.reset()
     roll, pitch, yaw, progress = [], [], [], []
