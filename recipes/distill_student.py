@@ -43,6 +43,8 @@ def main(argv=None) -> Path:
     p.add_argument("--heldout-friction", type=float, nargs="+", default=(0.1, 0.5, 0.9),
                    help="friction values of the held-out estimator test")
     p.add_argument("--estimator-steps", type=int, default=None, help="control steps of estimator data (default 300 CPU, 1000 CUDA)")
+    p.add_argument("--estimator-record-every", type=int, default=None,
+                   help="keep the estimator samples of every n-th step (default 10 on CUDA: memory; 1 on CPU)")
     p.add_argument("--estimator-epochs", type=int, default=3)
     p.add_argument("--vx-range", type=float, nargs=2, default=(0.5, 1.5), help="forward command range [m/s]")
     p.add_argument("--estimator-only", action="store_true",
@@ -57,6 +59,7 @@ def main(argv=None) -> Path:
     cfg = dataclass_from_args(DistillConfig, args, **({} if cuda else {"iterations": 8, "steps_per_iteration": 100}))
     n = args.num_envs or (4096 if cuda else 32)
     est_steps = args.estimator_steps or (1000 if cuda else 300)
+    record_every = args.estimator_record_every or (10 if cuda else 1)
 
     import torch
     import warp as wp
@@ -89,13 +92,14 @@ def main(argv=None) -> Path:
     if args.estimator is not None:
         estimator.load_state_dict(torch.load(args.estimator, map_location="cpu"))
     else:
-        data = collect_estimator_data(env, teacher, keys, est_steps, friction_range=tuple(args.friction_range), seed=cfg.seed)
+        data = collect_estimator_data(env, teacher, keys, est_steps, friction_range=tuple(args.friction_range),
+                                      seed=cfg.seed, record_every=record_every)
         curve = train_estimator(estimator, data, EstimatorTrainConfig(epochs=args.estimator_epochs, seed=cfg.seed),
                                 device=args.device)
         held = {}
         for mu in args.heldout_friction:
             test = collect_estimator_data(env, teacher, keys, max(20, est_steps // 5), friction_range=(mu, mu),
-                                          seed=cfg.seed + 99, progress=False)
+                                          seed=cfg.seed + 99, record_every=record_every, progress=False)
             held[f"{mu:g}"] = evaluate_estimator(estimator, test, device=args.device)
         summary["estimator"] = {"train_samples": int(data["mu"].shape[0]), "curve": curve, "heldout": held}
         (args.run_dir / "estimator.json").write_text(json.dumps(summary["estimator"], indent=2))

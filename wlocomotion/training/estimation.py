@@ -62,7 +62,8 @@ def future_slide(slip: torch.Tensor, done: torch.Tensor, dt: float, window: int 
 @torch.no_grad()
 def collect_estimator_data(env, policy: Callable[[torch.Tensor], torch.Tensor], keys: list[str], steps: int, *,
                            friction_range: tuple[float, float] = (1.0, 1.0), friction_interval: int = 200,
-                           window: int = 10, seed: int = 0, progress: bool = True) -> dict[str, torch.Tensor]:
+                           window: int = 10, seed: int = 0, record_every: int = 1,
+                           progress: bool = True) -> dict[str, torch.Tensor]:
     """Roll ``policy`` out for ``steps`` control steps and return the labelled estimator samples.
 
     Args:
@@ -73,6 +74,8 @@ def collect_estimator_data(env, policy: Callable[[torch.Tensor], torch.Tensor], 
         friction_range: Uniform range of the per-env friction, resampled every ``friction_interval`` steps.
         window: Steps of the slide label (10 = 0.1 s at 100 Hz).
         seed: Seed of the friction draws.
+        record_every: Keep the samples of every n-th step only (10 = the 10 Hz decision rate; a
+            (50, 37) history is 7.4 kB, so thousands of worlds need this to fit in memory).
 
     Returns:
         ``{"history" (M, L, 37), "history_mask" (M, L), "command" (M, 3), "mu" (M, 1), "slide" (M, 1)}`` on the CPU.
@@ -82,6 +85,8 @@ def collect_estimator_data(env, policy: Callable[[torch.Tensor], torch.Tensor], 
     lo, hi = friction_range
     if not 0.0 <= lo <= hi:
         raise ValueError(f"friction_range must satisfy 0 <= low <= high, got {friction_range}")
+    if record_every < 1:
+        raise ValueError(f"record_every must be >= 1, got {record_every}")
     g = torch.Generator(device="cpu").manual_seed(seed)
     n = env.num_envs
     td = env.reset()
@@ -89,17 +94,19 @@ def collect_estimator_data(env, policy: Callable[[torch.Tensor], torch.Tensor], 
     for i in tqdm(range(steps), desc="estimator data", unit="step", disable=not progress):
         if i % friction_interval == 0:
             env.world.set_friction((lo + (hi - lo) * torch.rand(n, generator=g)).to(env.device))
-        rec["history"].append(td["history"].cpu())
-        rec["history_mask"].append(td["history_mask"].cpu())
-        rec["command"].append(td["command"].cpu())
-        rec["mu"].append(env.world.friction.cpu().clone())
+        if i % record_every == 0:
+            rec["history"].append(td["history"].cpu())
+            rec["history_mask"].append(td["history_mask"].cpu())
+            rec["command"].append(td["command"].cpu())
+            rec["mu"].append(env.world.friction.cpu().clone())
         stepped, td = env.step_and_maybe_reset(td.set("action", policy(torch.cat([td[k] for k in keys], dim=-1))))
         rec["slip"].append(env.world.foot_slip_speed.cpu())
         rec["done"].append(stepped["next", "done"][:, 0].cpu())
     slide, valid = future_slide(torch.stack(rec["slip"]), torch.stack(rec["done"]), env.world.control_dt, window)
+    slide, valid = slide[::record_every], valid[::record_every]
     v = valid.reshape(-1)
-    out = {k: torch.stack(rec[k]).flatten(0, 1)[v] for k in ("history", "history_mask", "command")}
-    out["mu"] = torch.stack(rec["mu"]).reshape(-1, 1)[v]
+    out = {k: torch.cat(rec[k])[v] for k in ("history", "history_mask", "command")}
+    out["mu"] = torch.cat(rec["mu"]).reshape(-1, 1)[v]
     out["slide"] = slide.reshape(-1, 1)[v]
     return out
 
