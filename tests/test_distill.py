@@ -1,5 +1,6 @@
 """Student distillation (DAgger) and the student bundle: export parity over a trace with a reset."""
 
+import pytest
 import torch
 
 from conftest import DEVICE
@@ -10,10 +11,10 @@ from wlocomotion.modules.student import StudentPolicy
 from wlocomotion.training.distill import DistillConfig, StudentDistiller
 
 
-def _student(batch: int) -> StudentPolicy:
+def _student(batch: int, history_length: int = 8) -> StudentPolicy:
     torch.manual_seed(0)
     return StudentPolicy(TerrainEstimator(hidden=16, heads=2), CentroidAdapter(batch, h_min=-0.05), hidden=(32, 32),
-                         history_length=8).to(DEVICE)
+                         history_length=history_length).to(DEVICE)
 
 
 def test_dagger_fits_the_teacher(tmp_path):
@@ -35,15 +36,16 @@ def test_dagger_fits_the_teacher(tmp_path):
     assert (tmp_path / "distill" / "scalars" / "action_mse_fit.csv").is_file()
 
 
-def test_student_bundle_matches_eager_over_a_trace_with_reset(tmp_path):
+@pytest.mark.parametrize("history_length", [8, 50])  # full-window estimator; LSTM pipelined over the steps
+def test_student_bundle_matches_eager_over_a_trace_with_reset(tmp_path, history_length):
     from wlocomotion.export import export_student, load_deployment
 
     env = GaitTrotEnv(1, device=DEVICE, seed=0)
-    student = _student(1)
+    student = _student(1, history_length)
     student.norm.update(torch.randn(100, 59, device=DEVICE))
     export_student(student, env, tmp_path)
     bundle, meta = load_deployment(tmp_path)
-    assert meta["estimator"]["history_length"] == 8 and meta["estimator"]["decision_every"] == 10
+    assert meta["estimator"]["history_length"] == history_length and meta["estimator"]["decision_every"] == 10
     eager = student.for_batch(1).cpu().eval()
     g = torch.Generator().manual_seed(2)
     obs = torch.randn(100, 1, 57, generator=g) * 0.3

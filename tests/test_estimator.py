@@ -138,3 +138,46 @@ def test_collect_and_train_estimator_tiny(tmp_path):
     hist = train_estimator(est, data, EstimatorTrainConfig(epochs=15, batch_size=16, learning_rate=3e-3), progress=False)
     assert hist[-1]["loss"] < hist[0]["loss"]
     assert evaluate_estimator(est, data)["mu_rmse"] < before
+
+
+@pytest.mark.parametrize("history_length", [50, 20])
+def test_pipelined_student_lstm_equals_the_full_window_estimator(estimator, history_length):
+    """The student runs the LSTM 5 entries per control step; every 10 Hz estimate must equal the estimator
+    run on the whole window, including rows reset mid-window and a partial reset."""
+    from wlocomotion.modules.student import StudentPolicy
+
+    b, L = 3, history_length
+    student = StudentPolicy(estimator, CentroidAdapter(b), history_length=L).eval()
+    assert student.pipelined and student.chunk == L // 10
+    g = torch.Generator().manual_seed(5)
+    history = torch.zeros(b, L, 37)
+    count = torch.zeros(b, dtype=torch.long)
+    steps = torch.zeros(b, dtype=torch.long)
+    checked = 0
+    for k in range(130):
+        if k in (37, 81):  # partial resets: row 1, then rows 0 and 2
+            mask = torch.tensor([False, True, False]) if k == 37 else torch.tensor([True, False, True])
+            student.reset(mask)
+            history[mask] = 0.0
+            count[mask] = 0
+            steps[mask] = 0
+        obs = torch.randn(b, 57, generator=g) * 0.5
+        history = torch.cat([history[:, 1:], obs[:, None, :37]], dim=1)
+        count = (count + 1).clamp(max=L)
+        decide = steps % 10 == 0
+        with torch.no_grad():
+            student.observe(obs)
+            valid = torch.arange(L)[None] >= (L - count)[:, None]
+            mu, slide = estimator(history, valid, obs[:, 30:33])
+        steps += 1
+        for r in torch.nonzero(decide).flatten().tolist():
+            assert torch.allclose(student.estimate[r, 0], mu[r, 0], atol=1e-5), (k, r)
+            assert torch.allclose(student.estimate[r, 1], slide[r, 0], atol=1e-7), (k, r)
+            checked += 1
+    assert checked >= 35
+
+
+def test_student_falls_back_to_the_full_window_when_not_divisible(estimator):
+    from wlocomotion.modules.student import StudentPolicy
+
+    assert not StudentPolicy(estimator, CentroidAdapter(1), history_length=8).pipelined

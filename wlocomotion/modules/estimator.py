@@ -53,6 +53,13 @@ class TerrainEstimator(nn.Module):
         # from the pooling, so they cannot change the estimate.
         valid = mask.unsqueeze(-1).to(history.dtype)
         out, _ = self.lstm(history * valid)
+        return self.head(out, mask, command)
+
+    @torch.jit.export
+    def head(self, out: torch.Tensor, mask: torch.Tensor, command: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Attention, pooling and heads over LSTM outputs ``out (B, L, hidden)`` (the part after the LSTM;
+        :class:`~wlocomotion.modules.student.StudentPolicy` runs the LSTM itself, spread over the control steps)."""
+        valid = mask.unsqueeze(-1).to(out.dtype)
         attended, _ = self.attention(out, out, out, key_padding_mask=~mask, need_weights=False)
         h = self.norm(out + attended)
         pooled = (h * valid).sum(1) / valid.sum(1).clamp_min(1.0)

@@ -9,6 +9,15 @@
   :class:`~wlocomotion.modules.estimator.TerrainEstimator` updates ``(μ_est, d_slid)``, which are
   held in between, and (``adaptive``) the :class:`~wlocomotion.modules.adapter.CentroidAdapter`
   turns ``d_slid`` into the height command ``h_cmd``;
+* the estimator's LSTM is *pipelined* over the control steps (when ``L`` is a multiple of
+  ``decision_every``): each call advances the LSTM of the next decision's window by
+  ``L / decision_every`` entries (5 of 50), so a decision step runs only attention and heads. The
+  result equals the estimator run on the whole window (to float rounding) and no call pays for
+  the 50-step LSTM — on one CPU thread that is what kept the 10 Hz steps above 1 ms. Why it is
+  exact: the window of the decision at call T is ``s_{T−49} … s_T``; chunk ``j`` (entries
+  ``5j … 5j+4``, i.e. ``s_{T−49+5j} … s_{T−45+5j}``) is run at call ``T−9+j``, when its newest
+  state (``T−45+5j ≤ T−9+j``) is already in the history. Rows that were just reset start the
+  window from the LSTM's state after the zero (pre-episode) entries, as the full run would;
 * with ``adaptive``, the h_com entry of the observation (``obs[:, 34]``) is replaced by ``h_cmd``
   before the MLP sees it (the env / robot must then run that command: read :meth:`height_command`);
 * the MLP maps ``[obs, μ_est, d_slid / slide_unit]`` (normalised) to the action.
@@ -71,6 +80,12 @@ class StudentPolicy(nn.Module):
         self.register_buffer("steps", torch.zeros(batch, dtype=torch.long))
         self.register_buffer("estimate", torch.zeros(batch, 2))
         self.register_buffer("index", torch.arange(history_length))
+        hidden_lstm = estimator.lstm.hidden_size
+        self.pipelined = history_length % self.decision_every == 0
+        self.chunk = history_length // self.decision_every if self.pipelined else history_length
+        self.register_buffer("lstm_h", torch.zeros(1, batch, hidden_lstm))
+        self.register_buffer("lstm_c", torch.zeros(1, batch, hidden_lstm))
+        self.register_buffer("lstm_out", torch.zeros(batch, history_length, hidden_lstm))
 
     def for_batch(self, batch: int) -> "StudentPolicy":
         """A copy serving ``batch`` robots (weights and normaliser shared by value, state cleared)."""
@@ -82,6 +97,9 @@ class StudentPolicy(nn.Module):
         new.count = torch.zeros(batch, dtype=torch.long, device=self.history.device)
         new.steps = torch.zeros(batch, dtype=torch.long, device=self.history.device)
         new.estimate = torch.zeros(batch, 2, device=self.history.device)
+        new.lstm_h = torch.zeros(1, batch, self.lstm_h.shape[2], device=self.history.device)
+        new.lstm_c = torch.zeros_like(new.lstm_h)
+        new.lstm_out = torch.zeros(batch, L, self.lstm_h.shape[2], device=self.history.device)
         new.adapter.history = torch.zeros(batch, new.adapter.window, device=self.history.device)
         new.adapter.count = torch.zeros(batch, dtype=torch.long, device=self.history.device)
         new.adapter.h_cmd = torch.full((batch,), new.adapter.h_base, device=self.history.device)
@@ -108,10 +126,16 @@ class StudentPolicy(nn.Module):
         self.history.copy_(torch.cat([self.history[:, 1:], s.unsqueeze(1)], dim=1))
         L = self.history.shape[1]
         self.count.copy_((self.count + 1).clamp(max=L))
-        decide = torch.remainder(self.steps, self.decision_every) == 0
+        phase = torch.remainder(self.steps, self.decision_every)
+        decide = phase == 0
+        if self.pipelined:
+            self._advance_lstm(phase)
         if bool(decide.any()):
             mask = self.index.unsqueeze(0) >= (L - self.count).unsqueeze(1)
-            mu, slide = self.estimator(self.history, mask, obs[:, 30:33])
+            if self.pipelined:
+                mu, slide = self.estimator.head(self.lstm_out, mask, obs[:, 30:33])
+            else:
+                mu, slide = self.estimator(self.history, mask, obs[:, 30:33])
             self.estimate.copy_(torch.where(decide.unsqueeze(-1), torch.cat([mu, slide], dim=-1), self.estimate))
             if self.adaptive:
                 self.adapter(self.estimate[:, 1], decide)
@@ -120,6 +144,30 @@ class StudentPolicy(nn.Module):
         if self.adaptive:
             x[:, 34] = self.adapter.h_cmd
         return torch.cat([x, self.estimate[:, 0:1], self.estimate[:, 1:2] / self.slide_unit], dim=-1)
+
+    def _advance_lstm(self, phase: torch.Tensor) -> None:
+        """Run chunk ``j = (phase − 1) mod d`` of the in-flight window through the LSTM (class docstring)."""
+        d, c = self.decision_every, self.chunk
+        L, width = self.history.shape[1], self.history.shape[2]
+        j = torch.remainder(phase + d - 1, d)
+        fresh = self.steps == 0
+        if bool(fresh.any()):  # just reset: the window's first (d − 1)·c entries are zeros
+            zeros = torch.zeros(1, (d - 1) * c, width, device=self.history.device, dtype=self.history.dtype)
+            z_out, (z_h, z_c) = self.estimator.lstm(zeros)
+            self.lstm_h.copy_(torch.where(fresh[None, :, None], z_h, self.lstm_h))
+            self.lstm_c.copy_(torch.where(fresh[None, :, None], z_c, self.lstm_c))
+            self.lstm_out[:, : (d - 1) * c].copy_(torch.where(fresh[:, None, None], z_out, self.lstm_out[:, : (d - 1) * c]))
+        start = (j == 0)[None, :, None]
+        h0 = torch.where(start, torch.zeros_like(self.lstm_h), self.lstm_h)
+        c0 = torch.where(start, torch.zeros_like(self.lstm_c), self.lstm_c)
+        offsets = torch.arange(c, device=self.history.device).unsqueeze(0)
+        pos = (d - 1 + j * (c - 1)).unsqueeze(1) + offsets  # history positions of the chunk (B, c)
+        chunk = self.history.gather(1, pos.unsqueeze(-1).expand(-1, -1, width))
+        out, (h, cc) = self.estimator.lstm(chunk, (h0, c0))
+        self.lstm_h.copy_(h)
+        self.lstm_c.copy_(cc)
+        where = (j * c).unsqueeze(1) + offsets  # window entries of the chunk (B, c)
+        self.lstm_out.scatter_(1, where.unsqueeze(-1).expand(-1, -1, out.shape[2]), out)
 
     def act(self, features: torch.Tensor) -> torch.Tensor:
         """Action ``(B, action_dim)`` from the MLP input of :meth:`observe`."""
@@ -147,7 +195,7 @@ def load_student(run_dir, batch: int, device: str = "cpu") -> StudentPolicy:
                               rate_max=ad["step_max"] / 0.1, dt=0.1, window=ad["window"])
     student = StudentPolicy(estimator, adapter, hidden=hidden, history_length=est["history_length"],
                             decision_every=est["decision_every"], adaptive=est["adaptive"])
-    runtime_state = {"history", "count", "steps", "estimate", "index"}  # per-robot buffers: sized for `batch`
+    runtime_state = {"history", "count", "steps", "estimate", "index", "lstm_h", "lstm_c", "lstm_out"}  # per-robot buffers: sized for `batch`
 
     def is_state(key: str) -> bool:
         return key in runtime_state or key.startswith("adapter.")
