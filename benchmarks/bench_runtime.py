@@ -92,7 +92,7 @@ def bench_policies(calls: int) -> list[dict]:
 
 
 def bench_student(calls: int) -> dict:
-    """Latency of a paper-sized student bundle (LSTM 128 + attention over 50 states every 10th call,
+    """Latency of a paper-sized student bundle (LSTM 128 pipelined over the calls + attention over 50 states every 10th call,
     MLP 512-256-128 every call), exported to a temporary folder; latency does not depend on the weights."""
     import tempfile
 
@@ -210,8 +210,9 @@ def render(machine: str, policies, loops, frames, args, student=None) -> str:
         lines.append(f"| {r['bundle']} | {r['obs']} | {us(*r['policy'][:2])} | {step} | {'yes' if r['runnable'] else 'no'} |")
     if student:
         lines += ["", "## Student bundle (policy + estimator + adapter)", "",
-                  ("A paper-sized student (`StudentPolicy`: LSTM 128 + self-attention over 50 states, run every 10th "
-                   "call; MLP 512-256-128 every call), scripted and exported like a trained one. p50 / p99 [µs]."), "",
+                  ("A paper-sized student (`StudentPolicy`: LSTM 128 + self-attention over 50 states for a 10 Hz "
+                   "estimate, the LSTM pipelined 5 states per call; MLP 512-256-128 every call), scripted and exported "
+                   "like a trained one. p50 / p99 [µs]."), "",
                   "| calls | p50 / p99 [µs] |", "|---|---:|",
                   f"| all | {us(*student['all'][:2])} |", f"| policy-only (9 of 10) | {us(*student['policy'][:2])} |",
                   f"| decision steps (estimator, 1 of 10) | {us(*student['decision'][:2])} |"]
