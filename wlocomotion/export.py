@@ -158,12 +158,14 @@ def export_student(student: nn.Module, env, out_dir: Path, *, source_checkpoint:
     _write_meta(out_dir, env.robot, control_rate_hz=1.0 / env.world.control_dt, source_checkpoint=source_checkpoint,
                 env_info=info, action_scale=env.cfg.action_scale, action_clip=env.action_clip,
                 output={"kind": "action", "target": _ACTION_TARGET,
-                        "stateful": "history, estimates and height command inside; call reset(mask) at start",
+                        "stateful": "history, estimates, in-flight LSTM state and height command inside; call "
+                                    "reset(mask) at start",
                         "height_command": "height_command() [m] is the h_com command the robot must run"
                         if single.adaptive else None},
                 observation=[{"key": "policy", "start": 0, "size": 57, "fields": info["observation_fields"]["policy"]}],
                 estimator={"history_length": int(single.history.shape[1]), "decision_every": single.decision_every,
                            "adaptive": single.adaptive,
+                           "lstm_steps_per_call": single.chunk if single.pipelined else 0,
                            "adapter": {"h_base": ad.h_base, "h_min": ad.h_min, "h_max": ad.h_max, "gain": ad.gain,
                                        "step_max": ad.step_max, "window": ad.window}})
     return out_dir
