@@ -140,6 +140,25 @@ def test_collect_and_train_estimator_tiny(tmp_path):
     assert evaluate_estimator(est, data)["mu_rmse"] < before
 
 
+def test_estimator_data_record_every_keeps_every_nth_step():
+    from wlocomotion.envs import GaitTrotEnv
+    from wlocomotion.training.estimation import collect_estimator_data
+
+    def zero(obs):
+        return torch.zeros(obs.shape[0], 12, device=obs.device)
+
+    full, sub = ({k: v for k, v in collect_estimator_data(GaitTrotEnv(2, device=DEVICE, history_length=8, seed=3), zero,
+                                                          ["policy"], 30, friction_range=(0.3, 0.3), record_every=r,
+                                                          progress=False).items()} for r in (1, 5))
+    rows = torch.arange(30 - 10 + 1).reshape(-1, 1) * 2 + torch.arange(2)  # (step, env) rows of the full data
+    keep = rows[::5].flatten()
+    assert sub["history"].shape[0] == keep.numel() == 2 * 5
+    for k in ("history", "slide", "mu"):
+        assert torch.allclose(sub[k], full[k][keep]), k
+    with pytest.raises(ValueError, match="record_every"):
+        collect_estimator_data(GaitTrotEnv(1, device=DEVICE, history_length=8), zero, ["policy"], 5, record_every=0)
+
+
 @pytest.mark.parametrize("history_length", [50, 20])
 def test_pipelined_student_lstm_equals_the_full_window_estimator(estimator, history_length):
     """The student runs the LSTM 5 entries per control step; every 10 Hz estimate must equal the estimator
