@@ -44,6 +44,9 @@ def main(argv=None) -> Path:
                    help="draw each env's friction uniformly from [LO, HI] at its resets (default: mu = 1)")
     p.add_argument("--active-commands", nargs="+", default=None,
                    help="commands sampled from their ranges (default: vx vy wz; add h_com f h_foot for Table 2's others)")
+    p.add_argument("--gait", default="trot", help="gait of the clock (trot, pronk, pace, bound, ...; wlocomotion.gait.GAIT_OFFSETS)")
+    p.add_argument("--schedule", default="smooth", choices=("smooth", "discrete"),
+                   help="desired-contact schedule of the gait reward (the paper's smooth C_foot or a 0/1 step)")
     p.add_argument("--eval-interval", type=int, default=None,
                    help="evaluate the mean action at --eval-vx every n iterations and at the end (default: 25 on "
                         "CUDA, 0 = off on CPU); its time is excluded from wall_s")
@@ -91,7 +94,8 @@ def main(argv=None) -> Path:
         commands.active = tuple(args.active_commands)
     friction = tuple(args.friction_range) if args.friction_range else None
     env = GaitTrotEnv(num_envs, device=args.device, seed=cfg.seed + 7919 * rank,  # each rank its own seed stream
-                      config=GaitTrotEnvConfig(commands=commands, obs_noise=args.obs_noise, friction_range=friction))
+                      config=GaitTrotEnvConfig(commands=commands, obs_noise=args.obs_noise, friction_range=friction,
+                                               gait=args.gait, schedule=args.schedule))
     trainer = PPOTrainer(env, cfg, args.run_dir)
     ckpt = args.run_dir / "checkpoint.pt"
     if args.resume:
