@@ -157,7 +157,8 @@ def _write_summary(path: Path, history: list[dict], args, num_envs: int) -> None
     hit = next((h for h in evals if h["eval/speed_error"] <= args.target_error and h["eval/falls"] == 0), None)
     last = history[-1]
     summary = {
-        "device": args.device, "num_envs": num_envs, "iterations": last["iteration"], "env_steps": last["env_steps"],
+        "device": args.device, "num_envs": num_envs, "gait": args.gait, "schedule": args.schedule,
+        "friction_range": args.friction_range, "iterations": last["iteration"], "env_steps": last["env_steps"],
         "wall_s": last["wall_s"], "env_steps_per_s": last["env_steps"] / max(last["wall_s"], 1e-9),
         "eval": {"vx": args.eval_vx, "seconds": args.eval_seconds, "target_error": args.target_error,
                  "last": {k[5:]: v for k, v in evals[-1].items() if k.startswith("eval/")} if evals else None},

@@ -21,7 +21,7 @@ __all__ = ["make_tracking_env", "evaluate_tracking", "evaluate_slope_walk", "eva
 
 
 def make_tracking_env(num_envs: int, vx: float, *, device: str = "cpu", friction: float = 1.0,
-                      robot: str = "trot12", seed: int = 0):
+                      robot: str = "trot12", gait: str = "trot", seed: int = 0):
     """A :class:`~wlocomotion.envs.GaitTrotEnv` with a fixed forward command and no reset noise.
 
     Args:
@@ -30,6 +30,7 @@ def make_tracking_env(num_envs: int, vx: float, *, device: str = "cpu", friction
         device: ``"cpu"`` or ``"cuda[:N]"``.
         friction: Ground friction coefficient.
         robot: Robot name.
+        gait: Gait of the clock (a key of :data:`wlocomotion.gait.GAIT_OFFSETS`).
         seed: Env seed.
     """
     from ..envs import GaitTrotEnv, GaitTrotEnvConfig
@@ -39,7 +40,7 @@ def make_tracking_env(num_envs: int, vx: float, *, device: str = "cpu", friction
     commands.ranges.update(vx=(vx, vx), vy=(0.0, 0.0), wz=(0.0, 0.0))
     commands.resample_interval_s = 1e9
     cfg = GaitTrotEnvConfig(robot=robot, commands=commands, friction=friction, reset_yaw_range=0.0,
-                            reset_joint_noise=0.0)
+                            reset_joint_noise=0.0, gait=gait)
     return GaitTrotEnv(num_envs, device=device, seed=seed, config=cfg)
 
 
