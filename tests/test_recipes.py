@@ -95,3 +95,12 @@ def test_eval_friction_recipe_on_a_plain_bundle(tmp_path):
     assert rows[1]["slide_mean_cm"] > rows[0]["slide_mean_cm"]
     table = (tmp_path / "table4.md").read_text().splitlines()
     assert sum(line.startswith("| no |") for line in table) == 2 and (tmp_path / "table4.png").is_file()
+
+
+def test_eval_gait_recipe_on_the_committed_teacher(tmp_path):
+    import eval_gait
+
+    rows = eval_gait.main(["--runs", str(ROOT / "docs/results/models/trot_teacher"), "--vx", "1.5", "--seconds", "2",
+                           "--num-envs", "2", "--out", str(tmp_path)])
+    assert rows[0]["gait"] == "trot" and 0.85 < rows[0]["similarity"] <= 1.0
+    assert "gait similarity" in (tmp_path / "gait_similarity.md").read_text()
