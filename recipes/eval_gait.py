@@ -65,11 +65,20 @@ def main(argv=None) -> list[dict]:
              f"--seconds {args.seconds:g} --num-envs {args.num_envs}`", "",
              "| run | gait | schedule | gait similarity [%] |", "|---|---|---|---:|"]
     lines += [f"| {r['run']} | {r['gait']} | {r['schedule']} | {100 * r['similarity']:.2f} |" for r in rows]
-    by = {(r["gait"], r["schedule"]): r["similarity"] for r in rows}
-    for gait in sorted({r["gait"] for r in rows}):
-        if (gait, "smooth") in by and (gait, "discrete") in by:
-            lines.append(f"\n{gait}: smooth − discrete = {100 * (by[(gait, 'smooth')] - by[(gait, 'discrete')]):+.2f} "
-                         "percentage points (the paper: +3.96 % trot, +8.93 % pronk for its continuous schedule)")
+    groups: dict[tuple[str, str], list[float]] = {}
+    for r in rows:
+        groups.setdefault((r["gait"], r["schedule"]), []).append(r["similarity"])
+    lines += ["", "| gait | schedule | runs | gait similarity [%], mean ± std over runs |", "|---|---|---:|---:|"]
+    for (gait, schedule), v in sorted(groups.items()):
+        t = torch.tensor(v) * 100
+        std = float(t.std()) if len(v) > 1 else 0.0
+        lines.append(f"| {gait} | {schedule} | {len(v)} | {float(t.mean()):.2f} ± {std:.2f} |")
+    for gait in sorted({g for g, _ in groups}):
+        if (gait, "smooth") in groups and (gait, "discrete") in groups:
+            diff = 100 * (sum(groups[(gait, "smooth")]) / len(groups[(gait, "smooth")])
+                          - sum(groups[(gait, "discrete")]) / len(groups[(gait, "discrete")]))
+            lines.append(f"\n{gait}: smooth − discrete = {diff:+.2f} percentage points (the paper reports +3.96 % for "
+                         "trot and +8.93 % for pronk with its continuous schedule)")
     (args.out / "gait_similarity.md").write_text("\n".join(lines) + "\n")
     return rows
 

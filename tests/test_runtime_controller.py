@@ -303,3 +303,38 @@ def test_cli_dry_run(tmp_path, capsys):
     log = load_log(tmp_path / "dry.jsonl")
     assert (log["phase"] == int(Phase.POLICY)).sum() > 100
     np.testing.assert_allclose(log["command"][-1], [0.3, 0.0, 0.0])
+
+
+class StatefulPolicy(ConstantPolicy):
+    """A stand-in for the student bundle: counts calls since reset() and reports a height command."""
+
+    def __init__(self):
+        super().__init__(0.0)
+        self.calls, self.resets = 0, 0
+
+    def reset(self, mask: torch.Tensor) -> None:
+        self.calls = 0
+        self.resets += 1
+
+    def height_command(self) -> torch.Tensor:
+        return torch.tensor([-0.001 * self.calls])
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        self.calls += 1
+        return super().forward(obs)
+
+
+def test_stateful_bundle_is_reset_at_policy_start_and_its_height_command_logged(bundle, tmp_path):
+    _, meta = bundle
+    clock, policy = FakeClock(), StatefulPolicy()
+    policy.calls = 37  # state left over from before the run: must be cleared when the policy phase starts
+    ctl, _ = _controller(meta, policy, clock, log_path=str(tmp_path / "log.npz"))
+    _advance(ctl, clock, 1.7)
+    assert ctl.phase is Phase.POLICY and policy.resets == 1
+    n_policy = policy.calls
+    assert n_policy > 10 and ctl.height_command == pytest.approx(-0.001 * n_policy)
+    ctl.close()
+    log = load_log(tmp_path / "log.npz")
+    h = log["h_cmd"][log["phase"] == int(Phase.POLICY)]
+    np.testing.assert_allclose(h, -0.001 * np.arange(1, n_policy + 1), atol=1e-7)
+    assert np.isnan(log["h_cmd"][log["phase"] == int(Phase.RAMP)]).all()

@@ -93,6 +93,12 @@ class Controller:
             raise ValueError(f"deploy.json output kind {kind!r}: this controller runs policies whose output is an "
                              f"action (target = default_joint_pos + action_scale * clip(action))")
         self.builder = ObservationBuilder(meta)
+        # a stateful bundle (the student: history, estimator, centroid adapter inside) is reset when the
+        # policy phase starts; its height command is logged
+        self._stateful = hasattr(policy, "reset")
+        self._has_height = hasattr(policy, "height_command")
+        self.height_command = math.nan
+        """The stateful bundle's latest h_com command [m] (NaN for other bundles)."""
         self.joint_names = list(meta["joint_names"])
         n = len(self.joint_names)
         self.calibration = calibration or mid_travel_calibration(self.joint_names)
@@ -140,7 +146,7 @@ class Controller:
             schema = {"t": (), "scheduled": (), "period_error": (), "compute": (), "phase": (), "mode": (),
                       "target": (n,), "action": (n,), "obs": (self.builder.obs_dim,), "joint_pos": (n,),
                       "joint_vel": (n,), "rpy": (3,), "gyro": (3,), "age_joint": (), "age_imu": (),
-                      "rate_clamped": (), "limit_clamped": (), "command": (3,)}
+                      "rate_clamped": (), "limit_clamped": (), "command": (3,), "h_cmd": ()}
             header = {"robot": meta.get("robot"), "policy_sha256": meta.get("policy_sha256"),
                       "control_rate_hz": self.rate_hz, "config": _config_dict(cfg)}
             self.log = CycleLog(cfg.log_path, schema, header)
@@ -301,6 +307,8 @@ class Controller:
                 if self.phase is Phase.POLICY:
                     self.builder.reset()
                     self._policy_cycles = 0
+                    if self._stateful:
+                        self.policy.reset(torch.ones(1, dtype=torch.bool))
         if self.phase is Phase.STAND:
             target = self.default_joint_pos
         if self.phase is Phase.POLICY:
@@ -334,6 +342,8 @@ class Controller:
                                  base_ang_vel=self.attitude.angular_velocity, projected_gravity=rpy_gravity)
         with torch.no_grad():
             action = self.policy(self.builder.tensor)[0].numpy()
+            if self._has_height:
+                self.height_command = float(self.policy.height_command()[0])
         self._policy_cycles += 1
         return obs, action
 
@@ -360,7 +370,7 @@ class Controller:
             "joint_pos": self.joint_pos, "joint_vel": self.velocity.velocity, "rpy": np.array(self.attitude.attitude),
             "gyro": self.attitude.angular_velocity, "age_joint": min(ages["joint_state"], 1e9),
             "age_imu": min(ages["imu"], 1e9), "rate_clamped": rate_n, "limit_clamped": limit_n,
-            "command": self.builder.command})
+            "command": self.builder.command, "h_cmd": self.height_command})
 
     # --- the real-time loop ----------------------------------------------------------------------------
     def _wait_until(self, deadline: float) -> None:
