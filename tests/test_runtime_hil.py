@@ -15,6 +15,7 @@ import pytest
 
 from wlocomotion.runtime import DriveMode, SerialLink
 from wlocomotion.runtime.controller import Controller, ControllerConfig, Phase
+from wlocomotion.runtime.cyclelog import load_log
 from wlocomotion.runtime.deployment import load_bundle
 from wlocomotion.runtime.virtual_process import VirtualRobotProcess
 from wlocomotion.runtime.virtual_robot import VirtualRobot, VirtualRobotConfig
@@ -23,6 +24,7 @@ pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a POSI
 
 REPO = Path(__file__).resolve().parent.parent
 BLIND = REPO / "docs/results/models/trot_blind_cpu"
+STUDENT = REPO / "docs/results/models/trot_student_cpu"
 NOMINAL_HEIGHT = 0.2746  # robots/trot12/constants.py NOMINAL_BASE_HEIGHT [m]
 
 
@@ -108,14 +110,15 @@ def test_watchdog_holds_within_50_ms_over_the_pty(robot, blind):
     assert 0.45 < limp_latency < 0.56  # limp_timeout_s = 0.5
 
 
-def test_blind_policy_walks_forward_over_the_pty(robot, blind):
+def _walk(robot, bundle, **config):
+    """8.2 s over the pty at v_x = 0.5 m/s on a realistic line; returns (controller, trace after POLICY, distance, speed)."""
     # a realistic line: 1 ms latency each way, encoder/IMU noise, rare lost and corrupted bytes
     faults = {"latency_s": 0.001, "joint_noise_counts": 1.0, "gyro_noise_std": 0.01, "accel_noise_std": 0.1,
               "drop_byte_prob": 1e-4, "corrupt_byte_prob": 1e-4}
     robot.stop()
     robot.configure(**faults)
     try:
-        ctl, trace, offset = _run(robot, blind, 8.2, command=(0.5, 0.0, 0.0), ramp_s=2.0, settle_s=1.0)
+        ctl, trace, offset = _run(robot, bundle, 8.2, command=(0.5, 0.0, 0.0), ramp_s=2.0, settle_s=1.0, **config)
     finally:
         robot.stop()
         robot.configure(**dict.fromkeys(faults, 0.0))
@@ -130,9 +133,26 @@ def test_blind_policy_walks_forward_over_the_pty(robot, blind):
           f"{speed:.2f} m/s), lateral {walk[-1, 2] - walk[0, 2]:+.2f} m, height {walk[:, 3].min():.3f}.."
           f"{walk[:, 3].max():.3f} m, max |roll|, |pitch| {np.abs(walk[:, 4:6]).max(0).round(3).tolist()} rad; "
           f"decoder {ctl.link.decoder_stats.crc_error_count} CRC errors; loop {ctl.timing()}; robot {robot.stats}")
-    assert distance > 1.2 and speed > 0.25
     assert walk[:, 3].min() > 0.15 and np.abs(walk[:, 4:6]).max() < 0.5  # no fall
+    return ctl, walk, distance, speed
+
+
+def test_blind_policy_walks_forward_over_the_pty(robot, blind):
+    _, walk, distance, speed = _walk(robot, blind)
+    assert distance > 1.2 and speed > 0.25
     assert abs(walk[-1, 2] - walk[0, 2]) < 0.5
+
+
+def test_student_bundle_walks_forward_over_the_pty(robot, tmp_path):
+    """The stateful student (history, pipelined estimator, centroid adapter inside) on the robot runtime."""
+    if not (STUDENT / "policy.pt").is_file():
+        pytest.skip(f"{STUDENT} not committed yet")
+    ctl, walk, distance, speed = _walk(robot, load_bundle(STUDENT), log_path=str(tmp_path / "student.npz"))
+    assert distance > 1.0 and speed > 0.2
+    ctl.close()
+    log = load_log(tmp_path / "student.npz")
+    h = log["h_cmd"][log["phase"] == int(Phase.POLICY)]
+    assert h.size > 400 and np.isfinite(h).all() and -0.08 - 1e-6 <= h.min() <= h.max() <= 1e-6  # adapter bounds
 
 
 def test_virtual_robot_rejects_rates_that_do_not_divide_the_physics_rate():
