@@ -195,7 +195,8 @@ def load_student(run_dir, batch: int, device: str = "cpu") -> StudentPolicy:
                               rate_max=ad["step_max"] / 0.1, dt=0.1, window=ad["window"])
     student = StudentPolicy(estimator, adapter, hidden=hidden, history_length=est["history_length"],
                             decision_every=est["decision_every"], adaptive=est["adaptive"])
-    runtime_state = {"history", "count", "steps", "estimate", "index", "lstm_h", "lstm_c", "lstm_out"}  # per-robot buffers: sized for `batch`
+    # per-robot buffers: sized for `batch`
+    runtime_state = {"history", "count", "steps", "estimate", "index", "lstm_h", "lstm_c", "lstm_out"}
 
     def is_state(key: str) -> bool:
         return key in runtime_state or key.startswith("adapter.")
