@@ -55,6 +55,8 @@ def main(argv=None) -> Path:
     p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
     add_dataclass_args(p, DistillConfig)
     args = p.parse_args(argv)
+    if args.estimator_only and args.estimator is not None:
+        p.error("--estimator-only trains an estimator; it cannot be combined with --estimator (a trained one)")
     cuda = args.device.startswith("cuda")
     cfg = dataclass_from_args(DistillConfig, args, **({} if cuda else {"iterations": 8, "steps_per_iteration": 100}))
     n = args.num_envs or (4096 if cuda else 32)
