@@ -15,6 +15,8 @@ nav:
   - Results:
       - PPO teacher (H100): results/ppo_teacher_gpu.md
       - PPO teacher (CPU, interim): results/ppo_teacher_cpu.md
+      - Table 4 and the student (CPU, interim): results/table4.md
+      - Gait similarity (CPU): results/gait_similarity.md
       - SpotDog TD3: results/spotdog.md
       - Sim-to-sim (native MuJoCo): results/sim2sim.md
       - Runtime benchmarks (CPU): results/bench_runtime_cpu.md
