@@ -147,9 +147,8 @@ def test_estimator_data_record_every_keeps_every_nth_step():
     def zero(obs):
         return torch.zeros(obs.shape[0], 12, device=obs.device)
 
-    full, sub = ({k: v for k, v in collect_estimator_data(GaitTrotEnv(2, device=DEVICE, history_length=8, seed=3), zero,
-                                                          ["policy"], 30, friction_range=(0.3, 0.3), record_every=r,
-                                                          progress=False).items()} for r in (1, 5))
+    full, sub = (collect_estimator_data(GaitTrotEnv(2, device=DEVICE, history_length=8, seed=3), zero, ["policy"], 30,
+                                        friction_range=(0.3, 0.3), record_every=r, progress=False) for r in (1, 5))
     rows = torch.arange(30 - 10 + 1).reshape(-1, 1) * 2 + torch.arange(2)  # (step, env) rows of the full data
     keep = rows[::5].flatten()
     assert sub["history"].shape[0] == keep.numel() == 2 * 5
