@@ -11,7 +11,7 @@ Every TD3 field is a flag too (``--updates-per-step 0.5``, ``--actor-hidden 600 
 ``--run-dir``: ``config.json``, ``td3/scalars/*.csv`` (torchrl CSVLogger), ``episodes.csv`` and
 ``rewards.png`` (episode reward and its moving average, like the thesis' Figures 20–22),
 ``checkpoint.pt``, the exported ``policy.pt`` (observation → 8 crank angles, trajectory generator and
-IK inside) + ``deploy.json``, ``summary.json`` (evaluation on the training slope) and, unless
+IK inside; the best actor of the periodic evaluations if there were any, else the final one) + ``deploy.json``, ``summary.json`` (evaluation on the training slope) and, unless
 ``--no-hill``, ``hill.png``/``hill.csv``: roll and pitch over the hill course (Figure 24).
 """
 
@@ -44,14 +44,19 @@ def main(argv=None) -> Path:
     p.add_argument("--distributed", action="store_true",
                    help="data-parallel over torchrun's processes (one GPU each; gloo on CPU); --num-envs is per rank")
     p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
+    p.add_argument("--periodic-eval-seconds", type=float, default=5.0,
+                   help="length of the evaluations every --eval-interval batches (CUDA default 20, CPU 0 = off) [s]; "
+                        "the best evaluated actor is the one exported")
     p.add_argument("--no-hill", action="store_true", help="skip the hill-course roll/pitch trace")
     p.add_argument("--hill-seconds", type=float, default=60.0, help="time limit of the hill-course walk [s]")
     add_dataclass_args(p, TD3Config)
     args = p.parse_args(argv)
     if args.eval_seconds <= 1.0:
         p.error(f"--eval-seconds {args.eval_seconds} must exceed the 1 s settling time of the evaluation")
+    if args.periodic_eval_seconds <= 1.0:
+        p.error(f"--periodic-eval-seconds {args.periodic_eval_seconds} must exceed the 1 s settling time of the evaluation")
     cuda = args.device.startswith("cuda")
-    cfg = dataclass_from_args(TD3Config, args, total_steps=600_000 if cuda else 100_000)
+    cfg = dataclass_from_args(TD3Config, args, total_steps=600_000 if cuda else 100_000, eval_interval=20 if cuda else 0)
     if args.steps is not None:
         cfg.total_steps = args.steps
     num_envs = args.num_envs or (256 if cuda else 16)
@@ -74,7 +79,13 @@ def main(argv=None) -> Path:
     terrain = "slope" if args.slope_deg > 0 else "flat"
     env = SpotDogSlopeEnv(num_envs, device=args.device, seed=cfg.seed + 7919 * rank, terrain=terrain,
                           slope_deg=args.slope_deg)
-    trainer = TD3Trainer(env, cfg, args.run_dir)
+    eval_env = SpotDogSlopeEnv(min(num_envs, 16), device=args.device, seed=cfg.seed + 1000, terrain=terrain,
+                               slope_deg=args.slope_deg, reset_joint_noise=0.0)
+
+    def periodic_eval(actor):
+        return evaluate_slope_walk(eval_env, actor, seconds=args.periodic_eval_seconds)
+
+    trainer = TD3Trainer(env, cfg, args.run_dir, eval_fn=periodic_eval)
     ckpt = args.run_dir / "checkpoint.pt"
     if args.resume:
         resume(trainer, args.run_dir)
@@ -86,17 +97,24 @@ def main(argv=None) -> Path:
         dist.destroy_process_group()
         if rank != 0:  # only rank 0 exports and evaluates
             return args.run_dir
-    actor = trainer.policy_module()
+    with torch.no_grad():
+        final = evaluate_slope_walk(eval_env, trainer.policy_module(), seconds=args.eval_seconds)
+        open_loop = evaluate_slope_walk(eval_env, lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device),
+                                        seconds=args.eval_seconds)  # the baseline: the trajectory generator alone
+    if trainer.best is not None:  # the exported policy is the best evaluated actor, re-evaluated at full length
+        actor = trainer.best_policy_module()
+        with torch.no_grad():
+            result = evaluate_slope_walk(eval_env, actor, seconds=args.eval_seconds)
+    else:
+        actor, result = trainer.policy_module(), final
     export_trajectory_policy(actor, env, args.run_dir, source_checkpoint=ckpt)
     _write_episodes(args.run_dir, trainer.episodes)
-
-    eval_env = SpotDogSlopeEnv(min(num_envs, 16), device=args.device, seed=cfg.seed + 1000, terrain=terrain,
-                               slope_deg=args.slope_deg, reset_joint_noise=0.0)
-    with torch.no_grad():
-        result = evaluate_slope_walk(eval_env, actor, seconds=args.eval_seconds)
     summary = {"slope_deg": args.slope_deg, "device": args.device, "num_envs": num_envs, "env_steps": trainer.env_steps,
                "updates": trainer.updates, "episodes": len(trainer.episodes),
-               "wall_s": history[-1]["wall_s"] if history else 0.0, "eval": result}
+               "wall_s": history[-1]["wall_s"] if history else 0.0, "eval": result, "eval_final_actor": final,
+               "eval_open_loop": open_loop,
+               "exported": ("best evaluated actor, at env step {env_steps} / update {updates}".format(**trainer.best)
+                            if trainer.best is not None else "final actor")}
     if not args.no_hill:
         summary["hill"] = _hill_trace(actor, args.run_dir, device=args.device, slope_deg=max(args.slope_deg, 5.0),
                                        max_seconds=args.hill_seconds)

@@ -63,13 +63,17 @@ def test_td3_slope_recipe(tmp_path):
 
     run = td3_slope.main(["--num-envs", "2", "--steps", "96", "--init-random-steps", "32", "--batch-size", "16",
                           "--actor-hidden", "16", "--critic-hidden", "16", "--run-dir", str(tmp_path),
-                          "--eval-seconds", "1.5", "--slope-deg", "5", "--hill-seconds", "0.5"])
+                          "--eval-seconds", "1.5", "--slope-deg", "5", "--hill-seconds", "0.5",
+                          "--eval-interval", "4", "--periodic-eval-seconds", "1.2"])
     for name in ("policy.pt", "deploy.json", "checkpoint.pt", "rewards.png", "episodes.csv", "summary.json",
                  "hill.png", "hill.csv", "config.json"):
         assert (run / name).is_file(), name
     summary = json.loads((run / "summary.json").read_text())
     assert summary["env_steps"] == 96 and summary["eval"]["falls"] >= 0
     assert summary["hill"]["steps"] > 0
+    # batches of 16 steps; learning (4 updates a batch) starts at 32 steps; only batch 4 (64 steps) was evaluated
+    assert summary["exported"] == "best evaluated actor, at env step 64 / update 12"
+    assert summary["eval_open_loop"]["falls"] >= 0 and "reward_per_step" in summary["eval"]
 
 
 def test_distill_student_recipe(tmp_path):

@@ -139,3 +139,31 @@ def test_tiny_td3_run_and_resume(tmp_path):
     t = b.loss.target_actor_network_params.flatten_keys()
     p = b.loss.actor_network_params.flatten_keys()
     assert any(not torch.equal(t[k], p[k]) for k in p.keys())
+
+
+def test_periodic_eval_keeps_the_best_actor(tmp_path):
+    from wlocomotion.training.td3 import TD3Config, TD3Trainer
+
+    env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
+    cfg = TD3Config(total_steps=80, steps_per_env=8, init_random_steps=16, batch_size=16, actor_hidden=(16,),
+                    critic_hidden=(16,), updates_per_step=0.5, eval_interval=1)
+    scores = iter([(1.0, 0), (3.0, 0), (5.0, 2), (2.0, 0), (2.5, 0)])  # the third has the highest reward but falls
+    seen = []
+
+    def fake_eval(actor):
+        reward, falls = next(scores)
+        seen.append({k: v.clone() for k, v in actor.state_dict().items()})
+        return {"reward_per_step": reward, "falls": falls}
+
+    trainer = TD3Trainer(env, cfg, tmp_path, eval_fn=fake_eval)
+    trainer.train()
+    assert len(seen) == 5  # after the batches ending at 16, 32, 48, 64, 80 steps (learning starts at 16)
+    assert trainer.best["eval"] == {"reward_per_step": 3.0, "falls": 0} and trainer.best["env_steps"] == 32
+    best = trainer.best_policy_module().state_dict()
+    assert all(torch.equal(best[k], seen[1][k]) for k in best)
+    assert any(not torch.equal(best[k], v) for k, v in trainer.policy_module().state_dict().items())
+    metrics = trainer.history[-1]
+    assert metrics["eval/reward_per_step"] == 2.5 and metrics["eval/falls"] == 0.0
+    resumed = TD3Trainer(env, cfg, tmp_path)
+    resumed.load(tmp_path / "checkpoint.pt")
+    assert resumed.best["env_steps"] == 32 and all(torch.equal(resumed.best["actor"][k], seen[1][k]) for k in best)

@@ -88,14 +88,15 @@ def evaluate_slope_walk(env, actor: Callable[[torch.Tensor], torch.Tensor], *, s
     After ``settle_s`` of start-up, at every control step: roll error |roll − γ| and pitch error
     |pitch − σ| [deg] against the terrain's roll γ and pitch σ (on a uniform slope: |roll| and
     |pitch − slope|), forward progress along the course. Returns means, 95th percentiles and maxima of
-    the errors over time and envs, the mean forward speed [m/s], the yaw drift [deg] and the falls.
+    the errors over time and envs, the mean forward speed [m/s], the yaw drift [deg], the falls and
+    ``reward_per_step``: the env's own reward (eq 26) averaged over the same steps and envs.
     """
     dt = env.world.control_dt
     if seconds <= settle_s:
         raise ValueError(f"seconds={seconds} must exceed settle_s={settle_s}")
     steps, settle = round(seconds / dt), round(settle_s / dt)
     td = env.reset()
-    roll, pitch, yaw, progress = [], [], [], []
+    roll, pitch, yaw, progress, reward = [], [], [], [], []
     falls = torch.zeros((), dtype=torch.long, device=env.device)
     for i in range(steps):
         stepped, td = env.step_and_maybe_reset(td.set("action", actor(td["observation"])))
@@ -106,12 +107,14 @@ def evaluate_slope_walk(env, actor: Callable[[torch.Tensor], torch.Tensor], *, s
             pitch.append(torch.rad2deg(obs[:, 7] - obs[:, 10]).abs())
             yaw.append(torch.rad2deg(obs[:, 8]))
             progress.append(env._progress.clone())
+            reward.append(stepped["next", "reward"].reshape(-1))
     r, p = torch.stack(roll), torch.stack(pitch)
     return {
         "roll_error_mean_deg": float(r.mean()), "roll_error_p95_deg": float(r.quantile(0.95)), "roll_error_max_deg": float(r.max()),
         "pitch_error_mean_deg": float(p.mean()), "pitch_error_p95_deg": float(p.quantile(0.95)),
         "pitch_error_max_deg": float(p.max()), "forward_speed": float(torch.stack(progress).sum(0).mean() / ((steps - settle) * dt)),
         "yaw_drift_deg": float(torch.stack(yaw)[-1].abs().mean()), "falls": int(falls),
+        "reward_per_step": float(torch.stack(reward).mean()),
     }
 
 

@@ -81,6 +81,11 @@ class TD3Config:
     many steps to fit; scaling changes no optimum. (The thesis does not say what it did.)"""
     save_interval: int = 100
     """Write a checkpoint every this many batches (and at the end)."""
+    eval_interval: int = 0
+    """Evaluate the deterministic actor every this many batches once learning has started (0: never;
+    needs an ``eval_fn``). The best evaluated actor is kept (:attr:`TD3Trainer.best`): TD3's actor is
+    known to oscillate, and keeping the best evaluated policy is the field's usual remedy (SB3's
+    ``EvalCallback``, the TD3 paper's evaluation protocol)."""
     time_limit_min: float = 0.0
     """Stop after this many minutes in this call (0: no limit); a checkpoint is written."""
     seed: int = 0
@@ -94,10 +99,15 @@ class TD3Trainer(Checkpointing):
         env: Batched env (``batch_size=[num_envs]``) with an ``"observation"`` entry and actions in [−1, 1].
         config: Hyper-parameters.
         run_dir: Where the config, metrics CSV, plots and checkpoints go.
+        eval_fn: Optional ``f(actor) -> dict`` with at least ``"reward_per_step"`` and ``"falls"``
+            (e.g. :func:`~wlocomotion.training.evaluate.evaluate_slope_walk` on a separate env), called
+            every ``config.eval_interval`` batches on rank 0 with the deterministic actor; its results
+            are logged as ``eval/<key>``. An actor ranks above another if it has no falls and the other
+            has, else by ``reward_per_step``.
     """
 
-    def __init__(self, env, config: TD3Config, run_dir: Path):
-        self.env, self.cfg, self.run_dir = env, config, Path(run_dir)
+    def __init__(self, env, config: TD3Config, run_dir: Path, eval_fn=None):
+        self.env, self.cfg, self.run_dir, self.eval_fn = env, config, Path(run_dir), eval_fn
         self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.manual_seed(config.seed)
         obs_dim, act_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
@@ -125,6 +135,8 @@ class TD3Trainer(Checkpointing):
         self._ep_return = torch.zeros(env.num_envs, device=dev)
         self._ep_length = torch.zeros(env.num_envs, dtype=torch.long, device=dev)
         self._update_credit = 0.0
+        self.best: dict | None = None
+        """``{"env_steps", "updates", "eval", "actor"}`` of the best evaluated actor (its state dict), or None."""
         self.is_main = ddp.rank() == 0
         """Only rank 0 logs, draws the progress bar and writes files (data-parallel runs)."""
         self.logger = CSVLogger(exp_name="td3", log_dir=str(self.run_dir)) if self.is_main else None
@@ -135,7 +147,8 @@ class TD3Trainer(Checkpointing):
     def state_dict(self) -> dict:
         return {"loss": self.loss.state_dict(), "optim_actor": self.optim_actor.state_dict(),
                 "optim_critic": self.optim_critic.state_dict(), "env_steps": self.env_steps, "updates": self.updates,
-                "batches": self.batches, "history": self.history, "episodes": self.episodes, "config": asdict(self.cfg)}
+                "batches": self.batches, "history": self.history, "episodes": self.episodes, "config": asdict(self.cfg),
+                "best": self.best}
 
     def load(self, path: Path) -> None:
         """Resume from :meth:`save`'s checkpoint; the replay buffer refills from fresh collection."""
@@ -145,6 +158,7 @@ class TD3Trainer(Checkpointing):
         self.optim_critic.load_state_dict(ckpt["optim_critic"])
         self.env_steps, self.updates, self.batches = ckpt["env_steps"], ckpt["updates"], ckpt["batches"]
         self.history, self.episodes = ckpt["history"], ckpt["episodes"]
+        self.best = ckpt.get("best")
 
     # ------------------------------------------------------------------ training
     def _track_episodes(self, batch) -> None:
@@ -164,7 +178,10 @@ class TD3Trainer(Checkpointing):
         self._update_credit += cfg.updates_per_step * self.env.num_envs * cfg.steps_per_env
         n = int(self._update_credit)
         self._update_credit -= n
-        sums = {"loss_qvalue": 0.0, "loss_actor": 0.0}
+        # losses are summed on the device and read once per batch: a float() per update would stall
+        # the GPU queue hundreds of times per batch
+        q_sum = torch.zeros((), device=self.env.device)
+        a_sum = torch.zeros((), device=self.env.device)
         actor_updates = 0
         for _ in range(n):
             sample = self.buffer.sample()
@@ -173,7 +190,7 @@ class TD3Trainer(Checkpointing):
             q_loss.backward()
             ddp.all_reduce_grads(self._critic_params)
             self.optim_critic.step()
-            sums["loss_qvalue"] += float(q_loss.detach())
+            q_sum += q_loss.detach()
             self.updates += 1
             if self.updates % cfg.policy_delay == 0:
                 a_loss, _ = self.loss.actor_loss(sample)
@@ -182,10 +199,31 @@ class TD3Trainer(Checkpointing):
                 ddp.all_reduce_grads(self._actor_params)
                 self.optim_actor.step()
                 self.target_update.step()
-                sums["loss_actor"] += float(a_loss.detach())
+                a_sum += a_loss.detach()
                 actor_updates += 1
-        return {"loss_qvalue": sums["loss_qvalue"] / max(n, 1), "loss_actor": sums["loss_actor"] / max(actor_updates, 1),
+        return {"loss_qvalue": float(q_sum) / max(n, 1), "loss_actor": float(a_sum) / max(actor_updates, 1),
                 "updates": self.updates}
+
+    def _evaluate(self) -> dict[str, float]:
+        """Run ``eval_fn`` on the current actor; keep it as :attr:`best` if it ranks above the best so far."""
+        self.actor.eval()
+        with torch.no_grad():
+            result = self.eval_fn(self.policy_module())
+        self.actor.train()
+        rank = (result["falls"] == 0, result["reward_per_step"])
+        if self.best is None or rank > (self.best["eval"]["falls"] == 0, self.best["eval"]["reward_per_step"]):
+            state = {k: v.detach().clone() for k, v in self.policy_module().state_dict().items()}
+            self.best = {"env_steps": self.env_steps, "updates": self.updates, "eval": dict(result), "actor": state}
+        return result
+
+    def best_policy_module(self) -> torch.nn.Module:
+        """A copy of the actor with the best evaluated weights (the current actor if none was evaluated)."""
+        import copy
+
+        module = copy.deepcopy(self.policy_module())
+        if self.best is not None:
+            module.load_state_dict(self.best["actor"])
+        return module
 
     def train(self, total_steps: int | None = None) -> list[dict]:
         """Collect and learn until ``total_steps`` transitions (default ``config.total_steps``); returns the history.
@@ -201,6 +239,7 @@ class TD3Trainer(Checkpointing):
         bar = tqdm(total=target, initial=self.env_steps, desc="TD3", unit="step", unit_scale=True, disable=not self.is_main)
         previous_sigterm = _sigterm_as_interrupt()
         t_start = t_prev = time.perf_counter()
+        eval_s = 0.0  # evaluation time, excluded from the training wall-clock
         wall0 = self.history[-1]["wall_s"] if self.history else 0.0
         try:
             for batch in collector:
@@ -222,8 +261,14 @@ class TD3Trainer(Checkpointing):
                     metrics["episode_return_avg20"] = sum(recent) / len(recent)
                 metrics["episodes"] = len(self.episodes)
                 metrics["env_steps"] = self.env_steps
+                if (self.eval_fn is not None and self.is_main and cfg.eval_interval > 0
+                        and self.batches % cfg.eval_interval == 0 and self.env_steps >= cfg.init_random_steps):
+                    t_eval = time.perf_counter()
+                    metrics.update({f"eval/{k}": float(v) for k, v in self._evaluate().items()})
+                    eval_s += time.perf_counter() - t_eval
+                    t_prev += time.perf_counter() - t_eval
                 now = time.perf_counter()
-                metrics["wall_s"] = wall0 + now - t_start
+                metrics["wall_s"] = wall0 + now - t_start - eval_s
                 metrics["steps_per_s"] = frames / max(now - t_prev, 1e-9)
                 t_prev = now
                 self.history.append({"batch": self.batches, **metrics})
