@@ -128,9 +128,11 @@ class StudentPolicy(nn.Module):
         self.count.copy_((self.count + 1).clamp(max=L))
         phase = torch.remainder(self.steps, self.decision_every)
         decide = phase == 0
+        fresh = self.steps == 0
+        flags = torch.stack([decide.any(), fresh.any()]).cpu()  # one host sync per call for both branches
         if self.pipelined:
-            self._advance_lstm(phase)
-        if bool(decide.any()):
+            self._advance_lstm(phase, fresh, bool(flags[1]))
+        if bool(flags[0]):
             mask = self.index.unsqueeze(0) >= (L - self.count).unsqueeze(1)
             if self.pipelined:
                 mu, slide = self.estimator.head(self.lstm_out, mask, obs[:, 30:33])
@@ -145,13 +147,15 @@ class StudentPolicy(nn.Module):
             x[:, 34] = self.adapter.h_cmd
         return torch.cat([x, self.estimate[:, 0:1], self.estimate[:, 1:2] / self.slide_unit], dim=-1)
 
-    def _advance_lstm(self, phase: torch.Tensor) -> None:
-        """Run chunk ``j = (phase − 1) mod d`` of the in-flight window through the LSTM (class docstring)."""
+    def _advance_lstm(self, phase: torch.Tensor, fresh: torch.Tensor, any_fresh: bool) -> None:
+        """Run chunk ``j = (phase − 1) mod d`` of the in-flight window through the LSTM (class docstring).
+
+        ``fresh`` ``(B,)`` marks rows at their first step since a reset; ``any_fresh`` is ``fresh.any()``.
+        """
         d, c = self.decision_every, self.chunk
         L, width = self.history.shape[1], self.history.shape[2]
         j = torch.remainder(phase + d - 1, d)
-        fresh = self.steps == 0
-        if bool(fresh.any()):  # just reset: the window's first (d − 1)·c entries are zeros
+        if any_fresh:  # just reset: the window's first (d − 1)·c entries are zeros
             zeros = torch.zeros(1, (d - 1) * c, width, device=self.history.device, dtype=self.history.dtype)
             z_out, (z_h, z_c) = self.estimator.lstm(zeros)
             self.lstm_h.copy_(torch.where(fresh[None, :, None], z_h, self.lstm_h))
