@@ -167,3 +167,16 @@ def test_periodic_eval_keeps_the_best_actor(tmp_path):
     resumed = TD3Trainer(env, cfg, tmp_path)
     resumed.load(tmp_path / "checkpoint.pt")
     assert resumed.best["env_steps"] == 32 and all(torch.equal(resumed.best["actor"][k], seen[1][k]) for k in best)
+
+
+def test_td3_actor_starts_at_the_nominal_gait():
+    from tensordict import TensorDict
+
+    from wlocomotion.modules.td3 import make_td3_actor
+
+    obs = TensorDict({"observation": 0.3 * torch.randn(64, 11)}, [64])
+    torch.manual_seed(0)
+    near_zero = make_td3_actor(11, 12, (600, 400), output_init=0.01)(obs.clone())["action"]
+    torch.manual_seed(0)
+    default = make_td3_actor(11, 12, (600, 400))(obs.clone())["action"]
+    assert near_zero.abs().max() < 0.01 < default.abs().max()

@@ -19,20 +19,36 @@ __all__ = ["make_td3_actor", "make_td3_critic", "TrajectoryPolicy"]
 
 
 class TanhActor(nn.Module):
-    """MLP with ReLU hidden layers and a tanh output (the deterministic TD3 policy)."""
+    """MLP with ReLU hidden layers and a tanh output (the deterministic TD3 policy).
 
-    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...]):
+    Args:
+        obs_dim: Observation size.
+        action_dim: Action size.
+        hidden: Hidden layer widths.
+        output_init: If given, the output layer's weights are scaled by this and its bias zeroed, so
+            the initial policy outputs ≈ 0: with a trajectory generator underneath that is the nominal
+            gait, and learning starts from it instead of from a random constant action (the
+            residual-policy initialisation of Silver et al. 2018, also used for policies modulating
+            trajectory generators, Iscen et al. 2018). None keeps PyTorch's default initialisation.
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...], output_init: float | None = None):
         super().__init__()
         self.mlp = MLP(in_features=obs_dim, out_features=action_dim, num_cells=list(hidden), activation_class=nn.ReLU)
+        if output_init is not None:
+            last = [m for m in self.mlp.modules() if isinstance(m, nn.Linear)][-1]
+            with torch.no_grad():
+                last.weight.mul_(float(output_init))
+                last.bias.zero_()
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return torch.tanh(self.mlp(obs))
 
 
 def make_td3_actor(obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (600, 400),
-                   obs_key: str = "observation") -> TensorDictSequential:
-    """The TD3 actor as a TensorDict module reading ``obs_key`` and writing ``"action"``."""
-    return TensorDictSequential(TensorDictModule(TanhActor(obs_dim, action_dim, hidden), in_keys=[obs_key],
+                   obs_key: str = "observation", output_init: float | None = None) -> TensorDictSequential:
+    """The TD3 actor as a TensorDict module reading ``obs_key`` and writing ``"action"`` (see :class:`TanhActor`)."""
+    return TensorDictSequential(TensorDictModule(TanhActor(obs_dim, action_dim, hidden, output_init), in_keys=[obs_key],
                                                  out_keys=["action"]))
 
 

@@ -73,6 +73,12 @@ class TD3Config:
     """Actor hidden layers (Table 2)."""
     critic_hidden: tuple[int, ...] = (600, 400)
     """Critic hidden layers (Table 2)."""
+    actor_output_init: float = 0.01
+    """Scale of the actor's initial output-layer weights (bias zeroed), so that the untrained actor
+    outputs ≈ 0 — the trajectory generator's nominal gait — and exploration starts around it; 0 ≤ x
+    ≤ 1, or a negative value for PyTorch's default initialisation (the thesis does not say which it
+    used). With the default initialisation the untrained actor is a random constant action (some legs
+    stepping backwards), which the critic's early, still meaningless gradients then push around."""
     learning_rate: float = 1e-4
     """Adam learning rate of actor and critic (Table 2)."""
     reward_scale: float = 0.02
@@ -112,7 +118,8 @@ class TD3Trainer(Checkpointing):
         torch.manual_seed(config.seed)
         obs_dim, act_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
         dev = env.device
-        self.actor = make_td3_actor(obs_dim, act_dim, config.actor_hidden).to(dev)
+        self.actor = make_td3_actor(obs_dim, act_dim, config.actor_hidden,
+                                    output_init=config.actor_output_init if config.actor_output_init >= 0 else None).to(dev)
         self.critic = make_td3_critic(obs_dim, act_dim, config.critic_hidden).to(dev)
         self.explore = TensorDictSequential(self.actor, AdditiveGaussianModule(
             env.action_spec_unbatched.to(dev), sigma_init=float(config.exploration_noise),
