@@ -15,7 +15,7 @@ from torchrl.modules import MLP, ValueOperator
 
 from ..gait.trajectory import TrajectoryGenerator
 
-__all__ = ["make_td3_actor", "make_td3_critic", "TrajectoryPolicy"]
+__all__ = ["make_td3_actor", "make_td3_critic", "TanhActor", "Critic", "TrajectoryPolicy"]
 
 
 class TanhActor(nn.Module):
@@ -30,10 +30,14 @@ class TanhActor(nn.Module):
             gait, and learning starts from it instead of from a random constant action (the
             residual-policy initialisation of Silver et al. 2018, also used for policies modulating
             trajectory generators, Iscen et al. 2018). None keeps PyTorch's default initialisation.
+        obs_scale: The observation is multiplied by this before the first layer (a fixed input
+            normalisation, part of the exported actor).
     """
 
-    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...], output_init: float | None = None):
+    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...], output_init: float | None = None,
+                 obs_scale: float = 1.0):
         super().__init__()
+        self.obs_scale = float(obs_scale)
         self.mlp = MLP(in_features=obs_dim, out_features=action_dim, num_cells=list(hidden), activation_class=nn.ReLU)
         if output_init is not None:
             last = [m for m in self.mlp.modules() if isinstance(m, nn.Linear)][-1]
@@ -42,21 +46,33 @@ class TanhActor(nn.Module):
                 last.bias.zero_()
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.mlp(obs))
+        return torch.tanh(self.mlp(obs * self.obs_scale))
+
+
+class Critic(nn.Module):
+    """``Q(s, a)``: an MLP with ReLU hidden layers on ``[obs_scale · s, a]``."""
+
+    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...], obs_scale: float = 1.0):
+        super().__init__()
+        self.obs_scale = float(obs_scale)
+        self.mlp = MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=list(hidden), activation_class=nn.ReLU)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.mlp(torch.cat([obs * self.obs_scale, action], dim=-1))
 
 
 def make_td3_actor(obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (600, 400),
-                   obs_key: str = "observation", output_init: float | None = None) -> TensorDictSequential:
+                   obs_key: str = "observation", output_init: float | None = None,
+                   obs_scale: float = 1.0) -> TensorDictSequential:
     """The TD3 actor as a TensorDict module reading ``obs_key`` and writing ``"action"`` (see :class:`TanhActor`)."""
-    return TensorDictSequential(TensorDictModule(TanhActor(obs_dim, action_dim, hidden, output_init), in_keys=[obs_key],
-                                                 out_keys=["action"]))
+    actor = TanhActor(obs_dim, action_dim, hidden, output_init, obs_scale)
+    return TensorDictSequential(TensorDictModule(actor, in_keys=[obs_key], out_keys=["action"]))
 
 
 def make_td3_critic(obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (600, 400),
-                    obs_key: str = "observation") -> ValueOperator:
+                    obs_key: str = "observation", obs_scale: float = 1.0) -> ValueOperator:
     """A Q-network ``Q(s, a)`` writing ``"state_action_value"`` (TD3Loss makes the twin copies)."""
-    mlp = MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=list(hidden), activation_class=nn.ReLU)
-    return ValueOperator(mlp, in_keys=[obs_key, "action"])
+    return ValueOperator(Critic(obs_dim, action_dim, hidden, obs_scale), in_keys=[obs_key, "action"])
 
 
 class TrajectoryPolicy(nn.Module):

@@ -79,6 +79,11 @@ class TD3Config:
     ≤ 1, or a negative value for PyTorch's default initialisation (the thesis does not say which it
     used). With the default initialisation the untrained actor is a random constant action (some legs
     stepping backwards), which the critic's early, still meaningless gradients then push around."""
+    obs_scale: float = 10.0
+    """Actor and critic multiply the observation by this first (a fixed input normalisation, inside
+    the exported actor). SpotDog's observation is angles in radians, ~0.01–0.2; unscaled, next to
+    actions in [−1, 1] and biases of ±1/√fan_in, it barely moves the first layer, and the networks
+    learn a near-constant action that saturates the tanh (measured: docs/results/spotdog.md)."""
     learning_rate: float = 1e-4
     """Adam learning rate of actor and critic (Table 2)."""
     reward_scale: float = 0.02
@@ -119,8 +124,9 @@ class TD3Trainer(Checkpointing):
         obs_dim, act_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
         dev = env.device
         self.actor = make_td3_actor(obs_dim, act_dim, config.actor_hidden,
-                                    output_init=config.actor_output_init if config.actor_output_init >= 0 else None).to(dev)
-        self.critic = make_td3_critic(obs_dim, act_dim, config.critic_hidden).to(dev)
+                                    output_init=config.actor_output_init if config.actor_output_init >= 0 else None,
+                                    obs_scale=config.obs_scale).to(dev)
+        self.critic = make_td3_critic(obs_dim, act_dim, config.critic_hidden, obs_scale=config.obs_scale).to(dev)
         self.explore = TensorDictSequential(self.actor, AdditiveGaussianModule(
             env.action_spec_unbatched.to(dev), sigma_init=float(config.exploration_noise),
             sigma_end=float(config.exploration_noise), annealing_num_steps=1, device=dev))
