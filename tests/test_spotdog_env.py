@@ -180,3 +180,27 @@ def test_td3_actor_starts_at_the_nominal_gait():
     torch.manual_seed(0)
     default = make_td3_actor(11, 12, (600, 400))(obs.clone())["action"]
     assert near_zero.abs().max() < 0.01 < default.abs().max()
+
+
+def test_ou_exploration_is_correlated_over_a_stride(tmp_path):
+    from torchrl.collectors import Collector
+    from torchrl.envs import InitTracker, TransformedEnv
+
+    from wlocomotion.training.td3 import TD3Config, TD3Trainer
+
+    env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=9.0)
+    cfg = TD3Config(init_random_steps=0, actor_hidden=(16,), critic_hidden=(16,), exploration="ou",
+                    exploration_noise=0.3, ou_theta=0.04)
+    trainer = TD3Trainer(env, cfg, tmp_path)
+    collector = Collector(TransformedEnv(env, InitTracker()), trainer.explore, frames_per_batch=4 * 300,
+                          total_frames=-1, trust_policy=True)
+    a = next(iter(collector))["action"]  # (4, 300, 12); the untrained actor outputs ~0
+    collector.shutdown()
+
+    def lag_corr(k):
+        return float(torch.corrcoef(torch.stack([a[:, :-k].reshape(-1), a[:, k:].reshape(-1)]))[0, 1])
+
+    assert 0.2 < float(a.std()) < 0.4  # stationary std 0.3
+    assert lag_corr(1) > 0.9 and 0.2 < lag_corr(25) < 0.55  # e^{-0.04 k}: 0.96 and 0.37
+    with pytest.raises(ValueError, match="exploration='brownian'"):
+        TD3Trainer(env, TD3Config(exploration="brownian"), tmp_path)

@@ -26,7 +26,8 @@ import torch
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
-from torchrl.modules import AdditiveGaussianModule
+from torchrl.envs import InitTracker, TransformedEnv
+from torchrl.modules import AdditiveGaussianModule, OrnsteinUhlenbeckProcessModule
 from torchrl.objectives import SoftUpdate, TD3Loss
 from torchrl.record.loggers import CSVLogger
 from tqdm import tqdm
@@ -68,7 +69,15 @@ class TD3Config:
     policy_delay: int = 2
     """Critic updates per actor (and target) update (Table 2)."""
     exploration_noise: float = 0.1
-    """Std of the Gaussian exploration noise added to the actor's action while collecting."""
+    """Std of the exploration noise added to the actor's action while collecting (for ``"ou"``: its
+    stationary std)."""
+    exploration: str = "gaussian"
+    """``"gaussian"``: white noise, independent at every step (TD3's default). ``"ou"``: TorchRL's
+    Ornstein-Uhlenbeck noise (DDPG's), correlated over ~1/``ou_theta`` control steps. Through a
+    trajectory generator, an action only shows its effect when held for a stride: with white noise
+    the step length is uncorrelated with progress (measured: docs/results/spotdog.md)."""
+    ou_theta: float = 0.04
+    """Mean reversion of the OU noise per control step (0.04: ~25 steps, one 2 Hz stride at 50 Hz)."""
     actor_hidden: tuple[int, ...] = (600, 400)
     """Actor hidden layers (Table 2)."""
     critic_hidden: tuple[int, ...] = (600, 400)
@@ -127,9 +136,19 @@ class TD3Trainer(Checkpointing):
                                     output_init=config.actor_output_init if config.actor_output_init >= 0 else None,
                                     obs_scale=config.obs_scale).to(dev)
         self.critic = make_td3_critic(obs_dim, act_dim, config.critic_hidden, obs_scale=config.obs_scale).to(dev)
-        self.explore = TensorDictSequential(self.actor, AdditiveGaussianModule(
-            env.action_spec_unbatched.to(dev), sigma_init=float(config.exploration_noise),
-            sigma_end=float(config.exploration_noise), annealing_num_steps=1, device=dev))
+        if config.exploration == "gaussian":
+            noise = AdditiveGaussianModule(env.action_spec_unbatched.to(dev), sigma_init=float(config.exploration_noise),
+                                           sigma_end=float(config.exploration_noise), annealing_num_steps=1, device=dev)
+        elif config.exploration == "ou":
+            if not 0.0 < config.ou_theta < 1.0:
+                raise ValueError(f"ou_theta={config.ou_theta} must lie in (0, 1)")
+            theta = float(config.ou_theta)  # with dt = 1: stationary std = sigma / sqrt(2 theta - theta^2)
+            sigma = float(config.exploration_noise) * math.sqrt(2 * theta - theta**2)
+            noise = OrnsteinUhlenbeckProcessModule(env.action_spec_unbatched.to(dev), eps_init=1.0, eps_end=1.0,
+                                                   annealing_num_steps=1, theta=theta, sigma=sigma, dt=1.0, device=dev)
+        else:
+            raise ValueError(f"exploration={config.exploration!r}: expected 'gaussian' or 'ou'")
+        self.explore = TensorDictSequential(self.actor, noise)
         self.loss = TD3Loss(self.actor, self.critic, action_spec=env.action_spec_unbatched.to(dev), num_qvalue_nets=2,
                             policy_noise=config.policy_noise, noise_clip=config.noise_clip, loss_function="l2",
                             delay_actor=True, delay_qvalue=True)
@@ -247,7 +266,9 @@ class TD3Trainer(Checkpointing):
         target = total_steps or cfg.total_steps
         frames = env.num_envs * cfg.steps_per_env
         random_left = max(0, cfg.init_random_steps - self.env_steps)
-        collector = Collector(env, self.explore, frames_per_batch=frames, total_frames=-1, trust_policy=True,
+        # the OU noise keeps its state per env and restarts it where "is_init" is set (InitTracker)
+        source = TransformedEnv(env, InitTracker()) if cfg.exploration == "ou" else env
+        collector = Collector(source, self.explore, frames_per_batch=frames, total_frames=-1, trust_policy=True,
                               init_random_frames=random_left)
         bar = tqdm(total=target, initial=self.env_steps, desc="TD3", unit="step", unit_scale=True, disable=not self.is_main)
         previous_sigterm = _sigterm_as_interrupt()
