@@ -1,6 +1,7 @@
 """SpotDogSlopeEnv (eqs 24-26), the exported TD3 actor with the generator inside, and a tiny TD3 run."""
 
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -9,6 +10,8 @@ from conftest import DEVICE
 from wlocomotion.envs import SpotDogSlopeEnv
 from wlocomotion.sim import Terrain
 from wlocomotion.sim.kinematics import quat_rotate
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
@@ -204,3 +207,19 @@ def test_ou_exploration_is_correlated_over_a_stride(tmp_path):
     assert lag_corr(1) > 0.9 and 0.2 < lag_corr(25) < 0.55  # e^{-0.04 k}: 0.96 and 0.37
     with pytest.raises(ValueError, match="exploration='brownian'"):
         TD3Trainer(env, TD3Config(exploration="brownian"), tmp_path)
+
+
+def test_committed_td3_policy_climbs_the_9_degree_slope_faster_than_the_open_loop_gait():
+    from wlocomotion.export import load_deployment
+    from wlocomotion.training.evaluate import evaluate_slope_walk
+
+    bundle = ROOT / "docs/results/models/spotdog_td3_9deg_cpu"
+    policy, meta = load_deployment(bundle)
+    assert meta["output"]["kind"] == "joint_targets"
+    env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=9.0, reset_joint_noise=0.0, seed=3)
+    actor = policy.actor.to(DEVICE)  # the TorchScript actor inside the bundle (generator and IK run in the env)
+    with torch.no_grad():
+        learned = evaluate_slope_walk(env, actor, seconds=4.0)
+        nominal = evaluate_slope_walk(env, lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device), seconds=4.0)
+    assert learned["falls"] == 0 and learned["forward_speed"] > 1.5 * nominal["forward_speed"] > 0.05
+    assert learned["roll_error_mean_deg"] < 5.0 and learned["pitch_error_mean_deg"] < 5.0
