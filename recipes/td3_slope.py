@@ -6,6 +6,9 @@ Usage::
     python recipes/td3_slope.py --slope-deg 5 --run-dir runs/td3_5deg
     python recipes/td3_slope.py --device cuda                     # 256 envs, 600k steps = 150k updates (thesis scale)
     python recipes/td3_slope.py --run-dir runs/td3_slope --steps 300000 --resume   # continue a run
+    # what learned the committed 9° policy on the CPU (docs/results/spotdog.md): correlated noise, γ 0.99
+    python recipes/td3_slope.py --gamma 0.99 --exploration ou --exploration-noise 0.3 --updates-per-step 1.0 \
+        --init-random-steps 0 --time-limit-min 42 --eval-interval 50 --periodic-eval-seconds 5
 
 Every TD3 field is a flag too (``--updates-per-step 0.5``, ``--actor-hidden 600 400``). Writes to
 ``--run-dir``: ``config.json``, ``td3/scalars/*.csv`` (torchrl CSVLogger), ``episodes.csv`` and
