@@ -153,7 +153,7 @@ class StudentPolicy(nn.Module):
         ``fresh`` ``(B,)`` marks rows at their first step since a reset; ``any_fresh`` is ``fresh.any()``.
         """
         d, c = self.decision_every, self.chunk
-        L, width = self.history.shape[1], self.history.shape[2]
+        width = self.history.shape[2]
         j = torch.remainder(phase + d - 1, d)
         if any_fresh:  # just reset: the window's first (d − 1)·c entries are zeros
             zeros = torch.zeros(1, (d - 1) * c, width, device=self.history.device, dtype=self.history.dtype)

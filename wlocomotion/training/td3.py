@@ -299,8 +299,9 @@ class TD3Trainer(Checkpointing):
                         and self.batches % cfg.eval_interval == 0 and self.env_steps >= cfg.init_random_steps):
                     t_eval = time.perf_counter()
                     metrics.update({f"eval/{k}": float(v) for k, v in self._evaluate().items()})
-                    eval_s += time.perf_counter() - t_eval
-                    t_prev += time.perf_counter() - t_eval
+                    spent = time.perf_counter() - t_eval
+                    eval_s += spent  # excluded from the wall-clock and from this batch's steps/s
+                    t_prev += spent
                 now = time.perf_counter()
                 metrics["wall_s"] = wall0 + now - t_start - eval_s
                 metrics["steps_per_s"] = frames / max(now - t_prev, 1e-9)
