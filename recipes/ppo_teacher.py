@@ -5,6 +5,7 @@ Usage::
     python recipes/ppo_teacher.py                                  # CPU default: 64 envs, forward-only, ~7-10 min
     python recipes/ppo_teacher.py --device cuda                    # paper scale: 4096 envs x 24 steps
     python recipes/ppo_teacher.py --iterations 50 --run-dir runs/t --resume   # continue a run
+    python recipes/ppo_teacher.py --init-from docs/results/models/trot_teacher --friction-range 0.05 1.0  # fine-tune
 
 Every PPO field is a flag too (``--entropy-coeff 0.005``, ``--actor-hidden 256 128``).
 Writes to ``--run-dir``: ``config.json``, ``ppo/scalars/*.csv`` (torchrl CSVLogger),
@@ -33,6 +34,9 @@ def main(argv=None) -> Path:
     p.add_argument("--device", default="cpu")
     p.add_argument("--run-dir", type=Path, default=Path("runs/ppo_teacher"))
     p.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
+    p.add_argument("--init-from", type=Path, default=None,
+                   help="warm start: load the actor and critic of this checkpoint.pt (or run folder holding one) "
+                        "and train them afresh on this run's task, e.g. a mu = 1 teacher on randomized friction")
     p.add_argument("--distributed", action="store_true",
                    help="data-parallel over torchrun's processes (one GPU each; gloo on CPU); --num-envs is per rank")
     p.add_argument("--vx-range", type=float, nargs=2, default=None,
@@ -63,6 +67,15 @@ def main(argv=None) -> Path:
     # (docs/results/ppo_teacher_cpu.md); CUDA: the paper's scale with the full command ranges.
     base = {"iterations": 1500} if cuda else {"iterations": 450, "actor_hidden": (256, 128, 64),
                                               "critic_hidden": (256, 128, 64)}
+    init_from = None
+    if args.init_from is not None:  # the warm start's networks have the checkpoint's sizes
+        init_from = args.init_from / "checkpoint.pt" if args.init_from.is_dir() else args.init_from
+        if not init_from.is_file():
+            raise SystemExit(f"--init-from: no checkpoint at {init_from}")
+        import torch
+
+        source_cfg = torch.load(init_from, map_location="cpu", weights_only=False)["config"]
+        base.update({k: tuple(source_cfg[k]) for k in ("actor_hidden", "critic_hidden", "actor_keys", "critic_keys")})
     ranges = {"vx": (-1.0, 2.0), "vy": (-0.5, 0.5), "wz": (-1.0, 1.0)} if cuda else {"vx": (0.0, 1.5), "vy": (0.0, 0.0), "wz": (0.0, 0.0)}
     for k in ranges:
         given = getattr(args, f"{k}_range")
@@ -101,6 +114,9 @@ def main(argv=None) -> Path:
     if args.resume:
         resume(trainer, args.run_dir)
         print(f"resumed from {ckpt} at iteration {trainer.iteration}")
+    elif init_from is not None:
+        trainer.load(init_from, networks_only=True)
+        print(f"initialised the actor and critic from {init_from}")
     on_iteration = None
     if eval_interval > 0 and rank == 0:
         eval_env = make_tracking_env(args.eval_envs or (64 if cuda else 8), args.eval_vx, device=args.device,

@@ -40,6 +40,19 @@ def test_resume_continues_from_the_checkpoint(forward_env, tmp_path):
     assert [h["iteration"] for h in history] == [1, 2, 3, 4]
 
 
+def test_warm_start_loads_the_networks_but_not_the_counters(forward_env, tmp_path):
+    a = PPOTrainer(forward_env, PPOConfig(iterations=2, **SMALL), tmp_path / "a")
+    a.train()
+    b = PPOTrainer(forward_env, PPOConfig(iterations=1, learning_rate=3e-4, **SMALL), tmp_path / "b")
+    b.load(tmp_path / "a" / "checkpoint.pt", networks_only=True)
+    assert b.iteration == 0 and b.env_steps == 0 and b.lr == 3e-4 and b.history == []
+    for (k, v), w in zip(a.actor.state_dict().items(), b.actor.state_dict().values()):
+        assert torch.equal(v, w), k
+    for (k, v), w in zip(a.critic.state_dict().items(), b.critic.state_dict().values()):
+        assert torch.equal(v, w), k
+    assert not b.optim.state  # a fresh optimizer: no Adam moments carried over
+
+
 def test_exported_policy_equals_eager_actor(forward_env, tmp_path):
     trainer = PPOTrainer(forward_env, PPOConfig(iterations=1, **SMALL), tmp_path)
     trainer.train()

@@ -1,5 +1,6 @@
 """Smoke tests of the recipes with tiny budgets (CleanRL style): they run end to end and write their files."""
 
+import json
 import sys
 from pathlib import Path
 
@@ -42,6 +43,12 @@ def test_ppo_teacher_then_play(tmp_path):
     resumed = ppo_teacher.main(["--num-envs", "4", "--iterations", "3", "--run-dir", str(tmp_path), "--resume",
                                 "--actor-hidden", "32", "32", "--critic-hidden", "32", "32"])
     assert (resumed / "ppo" / "scalars" / "reward.csv").read_text().count("\n") >= 3
+    # warm start on another task: the network sizes come from the checkpoint, the counters start at 0
+    tuned = ppo_teacher.main(["--num-envs", "4", "--iterations", "1", "--run-dir", str(tmp_path / "tuned"),
+                              "--init-from", str(run), "--friction-range", "0.1", "0.5"])
+    config = json.loads((tuned / "config.json").read_text())
+    assert config["actor_hidden"] == [32, 32] and config["critic_hidden"] == [32, 32]
+    assert json.loads((tuned / "summary.json").read_text())["iterations"] == 1
     import eval_tracking
 
     result = eval_tracking.main(["--deploy", str(run), "--vx", "1.0", "--seconds", "1.2", "--num-envs", "2",

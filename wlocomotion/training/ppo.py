@@ -129,11 +129,20 @@ class PPOTrainer(Checkpointing):
             "config": asdict(self.cfg),
         }
 
-    def load(self, path: Path) -> None:
-        """Resume from a checkpoint written by :meth:`save`."""
+    def load(self, path: Path, *, networks_only: bool = False) -> None:
+        """Resume from a checkpoint written by :meth:`save`.
+
+        Args:
+            path: The ``checkpoint.pt``.
+            networks_only: Load only the actor and critic (their weights and observation normalizers) and
+                keep this trainer's optimizer, learning rate and counters: a warm start for fine-tuning a
+                trained policy on a new task (e.g. randomized friction), like rsl_rl's ``load_run``.
+        """
         ckpt = torch.load(path, map_location=self.env.device, weights_only=False)
         self.actor.load_state_dict(ckpt["actor"])
         self.critic.load_state_dict(ckpt["critic"])
+        if networks_only:
+            return
         self.optim.load_state_dict(ckpt["optim"])
         self.lr, self.iteration, self.env_steps = ckpt["lr"], ckpt["iteration"], ckpt["env_steps"]
         self.history = ckpt["history"]
