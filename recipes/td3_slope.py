@@ -37,7 +37,9 @@ def main(argv=None) -> Path:
     from wlocomotion.training.td3 import TD3Config
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--slope-deg", type=float, default=9.0, help="slope of the training terrain [deg] (0 = flat)")
+    p.add_argument("--slope-deg", type=float, nargs="+", default=[9.0],
+                   help="slope of the training terrain [deg] (0 = flat); several values train one policy on all of "
+                        "them (world i gets the (i mod n)-th), e.g. 0 5 9 for a policy that also walks the hill")
     p.add_argument("--num-envs", type=int, default=None, help="default: 256 on CUDA, 16 on CPU")
     p.add_argument("--steps", type=int, default=None, help="env transitions in all (default: 100k CPU, 600k CUDA: with 0.25 updates per transition, the "
                         "thesis' ~150k updates; the updates, not the worlds, bound TD3's speed)")
@@ -63,6 +65,9 @@ def main(argv=None) -> Path:
     if args.steps is not None:
         cfg.total_steps = args.steps
     num_envs = args.num_envs or (256 if cuda else 16)
+    slopes = list(args.slope_deg)
+    if len(slopes) > num_envs:
+        p.error(f"--slope-deg has {len(slopes)} values but there are only {num_envs} envs")
 
     import torch
     import warp as wp
@@ -79,11 +84,16 @@ def main(argv=None) -> Path:
 
         args.device, rank, world = init_from_env(args.device)
         print(f"rank {rank} of {world} on {args.device}")
-    terrain = "slope" if args.slope_deg > 0 else "flat"
+    terrain = "slope" if max(slopes) > 0 else "flat"
+
+    def per_world(n: int):  # one slope for all worlds, or the values cycled over the worlds
+        return slopes[0] if len(slopes) == 1 else tuple(slopes[i % len(slopes)] for i in range(n))
+
     env = SpotDogSlopeEnv(num_envs, device=args.device, seed=cfg.seed + 7919 * rank, terrain=terrain,
-                          slope_deg=args.slope_deg)
-    eval_env = SpotDogSlopeEnv(min(num_envs, 16), device=args.device, seed=cfg.seed + 1000, terrain=terrain,
-                               slope_deg=args.slope_deg, reset_joint_noise=0.0)
+                          slope_deg=per_world(num_envs))
+    n_eval = max(min(num_envs, 16), len(slopes))
+    eval_env = SpotDogSlopeEnv(n_eval, device=args.device, seed=cfg.seed + 1000, terrain=terrain,
+                               slope_deg=per_world(n_eval), reset_joint_noise=0.0)
 
     def periodic_eval(actor):
         return evaluate_slope_walk(eval_env, actor, seconds=args.periodic_eval_seconds)
@@ -112,22 +122,43 @@ def main(argv=None) -> Path:
         actor, result = trainer.policy_module(), final
     export_trajectory_policy(actor, env, args.run_dir, source_checkpoint=ckpt)
     _write_episodes(args.run_dir, trainer.episodes)
-    summary = {"slope_deg": args.slope_deg, "device": args.device, "num_envs": num_envs, "env_steps": trainer.env_steps,
+    summary = {"slope_deg": slopes[0] if len(slopes) == 1 else slopes, "device": args.device, "num_envs": num_envs, "env_steps": trainer.env_steps,
                "updates": trainer.updates, "episodes": len(trainer.episodes),
                "wall_s": history[-1]["wall_s"] if history else 0.0, "eval": result, "eval_final_actor": final,
                "eval_open_loop": open_loop,
                "exported": ("best evaluated actor, at env step {env_steps} / update {updates}".format(**trainer.best)
                             if trainer.best is not None else "final actor")}
+    if len(slopes) > 1:  # the mixture's evaluations above average over the slopes; here each one on its own
+        summary["eval_by_slope"] = _eval_by_slope(actor, slopes, device=args.device, seconds=args.eval_seconds,
+                                                  seed=cfg.seed + 1000)
     if not args.no_hill:
-        summary["hill"] = _hill_trace(actor, args.run_dir, device=args.device, slope_deg=max(args.slope_deg, 5.0),
+        summary["hill"] = _hill_trace(actor, args.run_dir, device=args.device, slope_deg=max(max(slopes), 5.0),
                                        max_seconds=args.hill_seconds)
     (args.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"done: {trainer.env_steps:,} steps, {len(trainer.episodes)} episodes; on {args.slope_deg:g}°: |roll| "
+    print(f"done: {trainer.env_steps:,} steps, {len(trainer.episodes)} episodes; on {'/'.join(f'{s:g}' for s in slopes)}°: |roll| "
           f"{result['roll_error_mean_deg']:.1f}° (p95 {result['roll_error_p95_deg']:.1f}°), |pitch - slope| "
           f"{result['pitch_error_mean_deg']:.1f}° (p95 {result['pitch_error_p95_deg']:.1f}°), speed "
           f"{result['forward_speed']:.3f} m/s, falls {result['falls']}")
     print(f"wrote {args.run_dir}/policy.pt, deploy.json, rewards.png, summary.json")
     return args.run_dir
+
+
+def _eval_by_slope(actor, slopes: list[float], *, device: str, seconds: float, seed: int) -> dict:
+    """The policy and the open-loop gait on each training slope separately (8 worlds each)."""
+    import torch
+
+    from wlocomotion.envs import SpotDogSlopeEnv
+    from wlocomotion.training.evaluate import evaluate_slope_walk
+
+    out = {}
+    for s in dict.fromkeys(slopes):
+        env = SpotDogSlopeEnv(8, device=device, seed=seed, terrain="slope" if s > 0 else "flat", slope_deg=s,
+                              reset_joint_noise=0.0)
+        with torch.no_grad():
+            out[f"{s:g}"] = {"policy": evaluate_slope_walk(env, actor, seconds=seconds),
+                             "open_loop": evaluate_slope_walk(env, lambda o: torch.zeros(o.shape[0], 12, device=o.device),
+                                                              seconds=seconds)}
+    return out
 
 
 def _write_episodes(run_dir: Path, episodes: list[dict]) -> None:
@@ -177,7 +208,8 @@ def _hill_trace(actor, run_dir: Path, *, device: str, slope_deg: float, max_seco
         for i in range(round(max_seconds / env.world.control_dt)):
             stepped, td = env.step_and_maybe_reset(td.set("action", actor(td["observation"])))
             o = stepped["next", "observation"][0]
-            x = float(env.world.base_pos[0, 0])
+            # a fall resets the world inside step_and_maybe_reset: keep the last x before it
+            x = rows[-1][1] if bool(stepped["next", "terminated"][0]) and rows else float(env.world.base_pos[0, 0])
             rows.append((i, x, float(torch.rad2deg(o[6])), float(torch.rad2deg(o[7])), float(torch.rad2deg(o[10]))))
             if bool(stepped["next", "terminated"][0]):
                 fell = True

@@ -83,6 +83,23 @@ def test_td3_slope_recipe(tmp_path):
     assert summary["eval_open_loop"]["falls"] >= 0 and "reward_per_step" in summary["eval"]
 
 
+def test_td3_slope_recipe_on_a_mixture_of_slopes(tmp_path):
+    import json
+
+    import td3_slope
+
+    run = td3_slope.main(["--num-envs", "2", "--steps", "32", "--init-random-steps", "32", "--actor-hidden", "16",
+                          "--critic-hidden", "16", "--run-dir", str(tmp_path), "--eval-seconds", "1.5",
+                          "--slope-deg", "0", "9", "--no-hill"])
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["slope_deg"] == [0.0, 9.0] and set(summary["eval_by_slope"]) == {"0", "9"}
+    for s in ("0", "9"):
+        assert summary["eval_by_slope"][s]["policy"]["falls"] >= 0
+    # the open-loop gait climbs the 9° slope slower than it walks on the flat (spotdog.md's table)
+    ol = {s: summary["eval_by_slope"][s]["open_loop"]["forward_speed"] for s in ("0", "9")}
+    assert ol["9"] < ol["0"], ol
+
+
 def test_distill_student_recipe(tmp_path):
     import json
 
