@@ -208,8 +208,8 @@ def _hill_trace(actor, run_dir: Path, *, device: str, slope_deg: float, max_seco
         for i in range(round(max_seconds / env.world.control_dt)):
             stepped, td = env.step_and_maybe_reset(td.set("action", actor(td["observation"])))
             o = stepped["next", "observation"][0]
-            # a fall resets the world inside step_and_maybe_reset: keep the last x before it
-            x = rows[-1][1] if bool(stepped["next", "terminated"][0]) and rows else float(env.world.base_pos[0, 0])
+            # a fall or the time-out resets the world inside step_and_maybe_reset: keep the last x before it
+            x = rows[-1][1] if bool(stepped["next", "done"][0]) and rows else float(env.world.base_pos[0, 0])
             rows.append((i, x, float(torch.rad2deg(o[6])), float(torch.rad2deg(o[7])), float(torch.rad2deg(o[10]))))
             if bool(stepped["next", "terminated"][0]):
                 fell = True
