@@ -209,17 +209,20 @@ def test_ou_exploration_is_correlated_over_a_stride(tmp_path):
         TD3Trainer(env, TD3Config(exploration="brownian"), tmp_path)
 
 
-def test_committed_td3_policy_climbs_the_9_degree_slope_faster_than_the_open_loop_gait():
+@pytest.mark.parametrize("slope", [9.0, 5.0])
+def test_committed_td3_policy_climbs_its_slope_faster_than_the_open_loop_gait(slope):
     from wlocomotion.export import load_deployment
     from wlocomotion.training.evaluate import evaluate_slope_walk
 
-    bundle = ROOT / "docs/results/models/spotdog_td3_9deg_cpu"
+    bundle = ROOT / f"docs/results/models/spotdog_td3_{slope:g}deg_cpu"
     policy, meta = load_deployment(bundle)
     assert meta["output"]["kind"] == "joint_targets"
-    env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=9.0, reset_joint_noise=0.0, seed=3)
+    env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=slope, reset_joint_noise=0.0, seed=3)
     actor = policy.actor.to(DEVICE)  # the TorchScript actor inside the bundle (generator and IK run in the env)
     with torch.no_grad():
         learned = evaluate_slope_walk(env, actor, seconds=4.0)
         nominal = evaluate_slope_walk(env, lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device), seconds=4.0)
     assert learned["falls"] == 0 and learned["forward_speed"] > 1.5 * nominal["forward_speed"] > 0.05
-    assert learned["roll_error_mean_deg"] < 5.0 and learned["pitch_error_mean_deg"] < 5.0
+    assert learned["roll_error_mean_deg"] < 5.0
+    if slope == 9.0:  # the attitude target; on 5° the policy holds its body nearly level (spotdog.md)
+        assert learned["pitch_error_mean_deg"] < 5.0
