@@ -46,11 +46,27 @@ def test_warm_start_loads_the_networks_but_not_the_counters(forward_env, tmp_pat
     b = PPOTrainer(forward_env, PPOConfig(iterations=1, learning_rate=3e-4, **SMALL), tmp_path / "b")
     b.load(tmp_path / "a" / "checkpoint.pt", networks_only=True)
     assert b.iteration == 0 and b.env_steps == 0 and b.lr == 3e-4 and b.history == []
-    for (k, v), w in zip(a.actor.state_dict().items(), b.actor.state_dict().values()):
-        assert torch.equal(v, w), k
-    for (k, v), w in zip(a.critic.state_dict().items(), b.critic.state_dict().values()):
-        assert torch.equal(v, w), k
+    for net_a, net_b in ((a.actor, b.actor), (a.critic, b.critic)):
+        for (k, v), w in zip(net_a.state_dict().items(), net_b.state_dict().values()):
+            assert k.endswith("norm.count") or torch.equal(v, w), k
     assert not b.optim.state  # a fresh optimizer: no Adam moments carried over
+    # the normalizer statistics stay, but only as a prior worth 10 batches of the new task
+    norm_a, norm_b = a.actor.module[0].module.norm, b.actor.module[0].module.norm
+    assert float(norm_b.count) == min(float(norm_a.count), 10 * 32 * b.cfg.steps_per_env)
+    assert torch.equal(norm_a.mean, norm_b.mean) and torch.equal(norm_a.var, norm_b.var)
+
+
+def test_discounted_normalizer_learns_the_scale_of_a_feature_that_was_constant():
+    from wlocomotion.modules.policies import RunningNorm
+
+    norm = RunningNorm(2)
+    norm.update(torch.stack([torch.randn(100_000), torch.ones(100_000)], -1))  # feature 1: friction at mu = 1
+    assert float(norm.var[1]) < 1e-8 and float(norm(torch.tensor([[0.0, 0.05]]))[0, 1]) == -10.0  # clipped
+    norm.discount(1000)
+    for _ in range(10):  # ten batches of the new task: mu ~ U[0.05, 1]
+        norm.update(torch.stack([torch.randn(1000), 0.05 + 0.95 * torch.rand(1000)], -1))
+    assert 0.6 < float(norm.var[1]) / (0.95**2 / 12) < 1.2 and abs(float(norm.var[0]) - 1.0) < 0.05
+    assert -2.5 < float(norm(torch.tensor([[0.0, 0.05]]))[0, 1]) < -1.0
 
 
 def test_exported_policy_equals_eager_actor(forward_env, tmp_path):

@@ -48,6 +48,13 @@ class RunningNorm(nn.Module):
         self.var.copy_((self.var * self.count + var * n + delta**2 * self.count * n / total) / total)
         self.count.copy_(total)
 
+    @torch.no_grad()
+    def discount(self, count: float) -> None:
+        """Keep the statistics only as a prior worth at most ``count`` samples, so that new data (a new
+        task when fine-tuning) takes them over within a few batches; features that never varied
+        (variance 0) then get their scale from the new data instead of staying clipped at ±clip."""
+        self.count.clamp_(max=float(count))
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return ((x - self.mean) / torch.sqrt(self.var + 1e-8)).clamp(-self.clip, self.clip)
 

@@ -134,14 +134,18 @@ class PPOTrainer(Checkpointing):
 
         Args:
             path: The ``checkpoint.pt``.
-            networks_only: Load only the actor and critic (their weights and observation normalizers) and
-                keep this trainer's optimizer, learning rate and counters: a warm start for fine-tuning a
-                trained policy on a new task (e.g. randomized friction), like rsl_rl's ``load_run``.
+            networks_only: Load only the actor and critic and keep this trainer's optimizer, learning rate
+                and counters: a warm start for fine-tuning a trained policy on a new task (e.g. randomized
+                friction). The observation normalizers keep their statistics as a prior worth 10 batches
+                only (:meth:`RunningNorm.discount`): a feature that was constant in the old task (friction
+                at μ = 1) has variance 0 there and would otherwise stay clipped whatever its new value.
         """
         ckpt = torch.load(path, map_location=self.env.device, weights_only=False)
         self.actor.load_state_dict(ckpt["actor"])
         self.critic.load_state_dict(ckpt["critic"])
         if networks_only:
+            for net in (self.actor.module[0], self.critic):
+                net.module.norm.discount(10 * self.env.num_envs * self.cfg.steps_per_env)
             return
         self.optim.load_state_dict(ckpt["optim"])
         self.lr, self.iteration, self.env_steps = ckpt["lr"], ckpt["iteration"], ckpt["env_steps"]
