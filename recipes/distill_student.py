@@ -122,7 +122,7 @@ def main(argv=None) -> Path:
     plot_history([{**h, "env_steps": h["iteration"] * cfg.steps_per_iteration * n} for h in history],
                  args.run_dir / "learning_curves.png", keys=("action_mse_online", "action_mse_fit", "lin_vel_error", "falls"))
     ckpt = args.run_dir / "student.pt"
-    torch.save(student.state_dict(), ckpt)
+    torch.save(student.weights(), ckpt)  # the weights only, not the per-robot buffers
 
     # (3) export and evaluate
     export_student(student, env, args.run_dir, source_checkpoint=ckpt)

@@ -61,3 +61,20 @@ def test_student_bundle_matches_eager_over_a_trace_with_reset(tmp_path, history_
             a, b = eager(obs[k]), bundle(obs[k])
         assert torch.allclose(a, b, atol=1e-5), k
         assert torch.allclose(eager.height_command(), bundle.height_command(), atol=1e-7)
+
+
+def test_committed_student_trots_on_ice_without_falling():
+    """docs/results/models/trot_student (GPU-distilled): 1.5 m/s commanded on mu = 0.05 (table4.md)."""
+    from pathlib import Path
+
+    from wlocomotion.modules.student import load_student
+    from wlocomotion.training.evaluate import evaluate_friction, make_tracking_env
+
+    bundle = Path(__file__).resolve().parent.parent / "docs/results/models/trot_student"
+    env = make_tracking_env(4, 1.5, device=DEVICE, friction=0.05)
+    student = load_student(bundle, 4, DEVICE)
+    student.reset(torch.ones(4, dtype=torch.bool, device=DEVICE))
+    with torch.no_grad():
+        r = evaluate_friction(env, lambda td: (student(td["policy"]), student.height_command()), vx=1.5, seconds=6.0)
+    assert r["falls"] == 0 and r["mean_speed"] > 1.0, r  # 1.29 m/s over 8 s on the CPU, slower while it accelerates
+    assert r["stances"] > 0 and 1.0 < r["slide_mean_cm"] < 10.0  # on ice the feet slide by centimetres

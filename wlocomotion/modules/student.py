@@ -87,6 +87,15 @@ class StudentPolicy(nn.Module):
         self.register_buffer("lstm_c", torch.zeros(1, batch, hidden_lstm))
         self.register_buffer("lstm_out", torch.zeros(batch, history_length, hidden_lstm))
 
+    RUNTIME_STATE = ("history", "count", "steps", "estimate", "index", "lstm_h", "lstm_c", "lstm_out")
+    """Per-robot buffers (sized for the batch) in the state dict, next to the weights."""
+
+    def weights(self) -> dict[str, torch.Tensor]:
+        """The state dict without the per-robot buffers and the adapter's state: what ``student.pt`` holds
+        (with 4096 robots the buffers are ~100 MB, the weights ~1.5 MB)."""
+        return {k: v for k, v in self.state_dict().items()
+                if k not in self.RUNTIME_STATE and not k.startswith("adapter.")}
+
     def for_batch(self, batch: int) -> "StudentPolicy":
         """A copy serving ``batch`` robots (weights and normaliser shared by value, state cleared)."""
         import copy
@@ -200,10 +209,8 @@ def load_student(run_dir, batch: int, device: str = "cpu") -> StudentPolicy:
     student = StudentPolicy(estimator, adapter, hidden=hidden, history_length=est["history_length"],
                             decision_every=est["decision_every"], adaptive=est["adaptive"])
     # per-robot buffers: sized for `batch`
-    runtime_state = {"history", "count", "steps", "estimate", "index", "lstm_h", "lstm_c", "lstm_out"}
-
     def is_state(key: str) -> bool:
-        return key in runtime_state or key.startswith("adapter.")
+        return key in StudentPolicy.RUNTIME_STATE or key.startswith("adapter.")
 
     weights = {k: v for k, v in state.items() if not is_state(k)}
     missing, unexpected = student.load_state_dict(weights, strict=False)
