@@ -38,6 +38,9 @@ def main(argv=None) -> list[dict]:
     src.add_argument("--policy", type=Path, help="a plain exported bundle (evaluated with a fixed centroid)")
     p.add_argument("--frictions", type=float, nargs="+", default=(0.05, 0.2, 1.0))
     p.add_argument("--speeds", type=float, nargs="+", default=(1.5, 2.0))
+    p.add_argument("--h-com", type=float, default=None,
+                   help="hold the h_com command at this offset [m] in the fixed-centroid rows (default: the env's 0); "
+                        "checks that the execution layer follows h_com at all")
     p.add_argument("--num-envs", type=int, default=16)
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--device", default="cpu")
@@ -53,6 +56,7 @@ def main(argv=None) -> list[dict]:
     from wlocomotion.training.evaluate import evaluate_friction, make_tracking_env
 
     modes = ["adaptive", "fixed"] if args.student else ["fixed"]
+    fixed_h = None if args.h_com is None else torch.full((args.num_envs,), args.h_com, device=args.device)
     rows = []
     for mu in args.frictions:
         for vx in args.speeds:
@@ -65,14 +69,14 @@ def main(argv=None) -> list[dict]:
 
                     def controller(td, s=student):
                         action = s(td["policy"])
-                        return action, s.height_command() if s.adaptive else None
+                        return action, s.height_command() if s.adaptive else fixed_h
                 else:
                     policy, meta = load_deployment(args.policy)
                     policy = policy.to(args.device)
                     keys = [o["key"] for o in meta["observation"]]
 
                     def controller(td, pol=policy, keys=keys):
-                        return pol(torch.cat([td[k] for k in keys], dim=-1)), None
+                        return pol(torch.cat([td[k] for k in keys], dim=-1)), fixed_h
 
                 with torch.no_grad():
                     r = evaluate_friction(env, controller, vx=vx, seconds=args.seconds)
@@ -95,6 +99,8 @@ def _write(rows: list[dict], args) -> None:
         w.writeheader()
         w.writerows(rows)
     src = f"--student {args.student}" if args.student else f"--policy {args.policy}"
+    if args.h_com is not None:
+        src += f" --h-com {args.h_com:g}"
     lines = [f"Command: `python recipes/eval_friction.py {src} --num-envs {args.num_envs} --seconds {args.seconds:g}`", "",
              "| adaptive | μ | v_cmd [m/s] | centroid height change [m] | foot sliding [cm] | actual speed [m/s] | falls "
              "| paper (1.5 m/s): height, sliding, speed |", "|---|---:|---:|---:|---:|---:|---:|---|"]

@@ -123,6 +123,11 @@ def test_eval_friction_recipe_on_a_plain_bundle(tmp_path):
     assert rows[1]["slide_mean_cm"] > rows[0]["slide_mean_cm"]
     table = (tmp_path / "table4.md").read_text().splitlines()
     assert sum(line.startswith("| no |") for line in table) == 2 and (tmp_path / "table4.png").is_file()
+    lowered = eval_friction.main(["--policy", str(ROOT / "docs/results/models/trot_teacher"), "--frictions", "1.0",
+                                  "--speeds", "1.5", "--num-envs", "2", "--seconds", "2.5", "--h-com", "-0.05",
+                                  "--out", str(tmp_path / "low")])
+    assert "--h-com -0.05" in (tmp_path / "low" / "table4.md").read_text()
+    assert lowered[0]["height_change"] != rows[0]["height_change"]  # the command reached the env
 
 
 def test_eval_gait_recipe_on_the_committed_teacher(tmp_path):
