@@ -93,8 +93,12 @@ class StudentPolicy(nn.Module):
     def weights(self) -> dict[str, torch.Tensor]:
         """The state dict without the per-robot buffers and the adapter's state: what ``student.pt`` holds
         (with 4096 robots the buffers are ~100 MB, the weights ~1.5 MB)."""
-        return {k: v for k, v in self.state_dict().items()
-                if k not in self.RUNTIME_STATE and not k.startswith("adapter.")}
+        return {k: v for k, v in self.state_dict().items() if not self.is_runtime_state(k)}
+
+    @staticmethod
+    def is_runtime_state(key: str) -> bool:
+        """True for a state-dict key of a per-robot buffer or of the adapter's state."""
+        return key in StudentPolicy.RUNTIME_STATE or key.startswith("adapter.")
 
     def for_batch(self, batch: int) -> "StudentPolicy":
         """A copy serving ``batch`` robots (weights and normaliser shared by value, state cleared)."""
@@ -208,10 +212,7 @@ def load_student(run_dir, batch: int, device: str = "cpu") -> StudentPolicy:
                               rate_max=ad["step_max"] / 0.1, dt=0.1, window=ad["window"])
     student = StudentPolicy(estimator, adapter, hidden=hidden, history_length=est["history_length"],
                             decision_every=est["decision_every"], adaptive=est["adaptive"])
-    # per-robot buffers: sized for `batch`
-    def is_state(key: str) -> bool:
-        return key in StudentPolicy.RUNTIME_STATE or key.startswith("adapter.")
-
+    is_state = StudentPolicy.is_runtime_state  # per-robot buffers: sized for `batch`
     weights = {k: v for k, v in state.items() if not is_state(k)}
     missing, unexpected = student.load_state_dict(weights, strict=False)
     if unexpected or [k for k in missing if not is_state(k)]:
