@@ -112,8 +112,7 @@ def main(argv=None) -> Path:
             return args.run_dir
     with torch.no_grad():
         final = evaluate_slope_walk(eval_env, trainer.policy_module(), seconds=args.eval_seconds)
-        open_loop = evaluate_slope_walk(eval_env, lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device),
-                                        seconds=args.eval_seconds)  # the baseline: the trajectory generator alone
+        open_loop = evaluate_slope_walk(eval_env, _open_loop, seconds=args.eval_seconds)
     if trainer.best is not None:  # the exported policy is the best evaluated actor, re-evaluated at full length
         actor = trainer.best_policy_module()
         with torch.no_grad():
@@ -143,6 +142,13 @@ def main(argv=None) -> Path:
     return args.run_dir
 
 
+def _open_loop(obs):
+    """The baseline actor: action 0, i.e. the trajectory generator's nominal gait alone."""
+    import torch
+
+    return torch.zeros(obs.shape[0], 12, device=obs.device)
+
+
 def _eval_by_slope(actor, slopes: list[float], *, device: str, seconds: float, seed: int) -> dict:
     """The policy and the open-loop gait on each training slope separately (8 worlds each)."""
     import torch
@@ -156,8 +162,7 @@ def _eval_by_slope(actor, slopes: list[float], *, device: str, seconds: float, s
                               reset_joint_noise=0.0)
         with torch.no_grad():
             out[f"{s:g}"] = {"policy": evaluate_slope_walk(env, actor, seconds=seconds),
-                             "open_loop": evaluate_slope_walk(env, lambda o: torch.zeros(o.shape[0], 12, device=o.device),
-                                                              seconds=seconds)}
+                             "open_loop": evaluate_slope_walk(env, _open_loop, seconds=seconds)}
     return out
 
 
