@@ -144,6 +144,24 @@ def test_tiny_td3_run_and_resume(tmp_path):
     assert any(not torch.equal(t[k], p[k]) for k in p.keys())
 
 
+def test_resume_restores_the_saved_replay_buffer(tmp_path):
+    from wlocomotion.training.td3 import TD3Config, TD3Trainer
+
+    env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
+    cfg = TD3Config(total_steps=64, steps_per_env=8, init_random_steps=32, batch_size=16, actor_hidden=(16,),
+                    critic_hidden=(16,), updates_per_step=0.5, save_replay=True)
+    a = TD3Trainer(env, cfg, tmp_path)
+    a.train()
+    assert (tmp_path / "replay").is_dir()
+    b = TD3Trainer(env, cfg, tmp_path)
+    assert len(b.buffer) == 0
+    b.load(tmp_path / "checkpoint.pt")
+    assert len(b.buffer) == 64
+    stored, restored = a.buffer[:64], b.buffer[:64]
+    for key in ("observation", "action", ("next", "reward")):
+        assert torch.equal(stored[key].cpu(), restored[key].cpu()), key
+
+
 def test_periodic_eval_keeps_the_best_actor(tmp_path):
     from wlocomotion.training.td3 import TD3Config, TD3Trainer
 

@@ -26,7 +26,10 @@ Reward: ``r_total = r_task · exp(r_aux)`` (:func:`wlocomotion.rewards.compose`)
 * task (positive): ``lin_vel`` exp(−‖v_xy − v_cmd‖²/0.25), ``ang_vel`` exp(−(ω_z − ω_cmd)²/0.25),
   ``gait`` mean over feet of C·exp(−‖v_foot‖²/0.25) + (1 − C)·exp(−‖F_foot‖²/(50 N)²) — feet still
   while the schedule says stance, unloaded while it says swing (C the smooth schedule),
-  ``height`` exp(−(h − h_nominal − h_com)² / 0.001 m²) (h the base height above the ground);
+  ``height`` exp(−(h − h_nominal − h_com)² / 0.01 m²) (h the base height above the ground; the
+  paper gives no formula. With 0.001 m² a teacher that walked 6 cm above the commanded height
+  earned 0.03 of the term and had no gradient towards it, so it ignored h_com: a 10 cm kernel
+  keeps the slope at such errors);
 * aux (penalties): ``lin_vel_z`` v_z², ``ang_vel_xy`` ‖ω_xy‖², ``orientation`` ‖g_xy‖²,
   ``action_rate`` ‖a − a_prev‖², ``torque`` ‖τ‖² (PD torque estimate) [N²m²],
   ``swing_height`` Σ(1 − C)(z_foot − z_target(φ))² with a half-sine swing profile of height h_foot,
@@ -56,7 +59,7 @@ PAPER_STATE_DIM = 37
 
 DEFAULT_REWARD_WEIGHTS = {
     # task terms (r_task)
-    "lin_vel": 1.0, "ang_vel": 0.5, "gait": 0.5, "height": 0.2,
+    "lin_vel": 1.0, "ang_vel": 0.5, "gait": 0.5, "height": 0.5,
     # penalties (r_aux = -sum)
     "lin_vel_z": 0.5, "ang_vel_xy": 0.02, "orientation": 2.0, "action_rate": 0.005,
     "torque": 1e-4, "swing_height": 10.0, "foot_placement": 0.5,
@@ -293,7 +296,7 @@ class GaitTrotEnv(TrotEnv):
             "lin_vel": tracking_lin_vel(v[:, 0:2], cmd[:, 0:2]),
             "ang_vel": tracking_ang_vel(ang[:, 2], cmd[:, 2]),
             "gait": gait,
-            "height": torch.exp(-(height_err**2) / 1e-3),
+            "height": torch.exp(-(height_err**2) / 1e-2),
         }
         # swing profile: half sine of height h_foot over the swing half (phase 0.5 .. 1)
         phases = self.leg_phases()

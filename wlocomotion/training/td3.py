@@ -101,6 +101,10 @@ class TD3Config:
     many steps to fit; scaling changes no optimum. (The thesis does not say what it did.)"""
     save_interval: int = 100
     """Write a checkpoint every this many batches (and at the end)."""
+    save_replay: bool = False
+    """Also write the replay buffer (TorchRL's ``ReplayBuffer.dumps``, memory-mapped, into
+    ``run_dir/replay/``) with the final checkpoint, so that a resumed run learns from the same data
+    instead of refilling the buffer (needed where a run is split over calls of limited length)."""
     eval_interval: int = 0
     """Evaluate the deterministic actor every this many batches once learning has started (0: never;
     needs an ``eval_fn``). The best evaluated actor is kept (:attr:`TD3Trainer.best`): TD3's actor is
@@ -182,8 +186,19 @@ class TD3Trainer(Checkpointing):
                 "batches": self.batches, "history": self.history, "episodes": self.episodes, "config": asdict(self.cfg),
                 "best": self.best}
 
+    def save(self, path: Path | None = None, *, replay: bool = False) -> Path:
+        """Write the checkpoint (see ``Checkpointing.save``); with ``replay`` also the replay buffer."""
+        path = super().save(path)
+        if replay and self.is_main and len(self.buffer):
+            self.buffer.dumps(self.run_dir / "replay")
+        return path
+
     def load(self, path: Path) -> None:
-        """Resume from :meth:`save`'s checkpoint; the replay buffer refills from fresh collection."""
+        """Resume from :meth:`save`'s checkpoint, with the replay buffer if one was saved next to it
+        (``replay/``, see ``TD3Config.save_replay``); otherwise the buffer refills from fresh collection."""
+        replay = Path(path).parent / "replay"
+        if replay.is_dir():
+            self.buffer.loads(replay)
         ckpt = torch.load(path, map_location=self.env.device, weights_only=False)
         self.loss.load_state_dict(ckpt["loss"])
         self.optim_actor.load_state_dict(ckpt["optim_actor"])
@@ -327,7 +342,7 @@ class TD3Trainer(Checkpointing):
             collector.shutdown()
             if previous_sigterm is not None:
                 signal.signal(signal.SIGTERM, previous_sigterm)
-        self.save()
+        self.save(replay=self.cfg.save_replay)
         return self.history
 
     def policy_module(self) -> torch.nn.Module:
