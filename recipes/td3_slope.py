@@ -6,6 +6,7 @@ Usage::
     python recipes/td3_slope.py --slope-deg 5 --run-dir runs/td3_5deg
     python recipes/td3_slope.py --device cuda                     # 256 envs, 600k steps = 150k updates (thesis scale)
     python recipes/td3_slope.py --run-dir runs/td3_slope --steps 300000 --resume   # continue a run
+    python recipes/td3_slope.py --run-dir runs/td3_slope --resume --eval-only --hill-seconds 90  # re-evaluate only
     # what learned the committed 9° policy on the CPU (docs/results/spotdog.md): correlated noise, γ 0.99
     python recipes/td3_slope.py --gamma 0.99 --exploration ou --exploration-noise 0.3 --updates-per-step 1.0 \
         --init-random-steps 0 --time-limit-min 42 --eval-interval 50 --periodic-eval-seconds 5
@@ -53,11 +54,15 @@ def main(argv=None) -> Path:
                    help="length of the evaluations every --eval-interval batches (CUDA default 20, CPU 0 = off) [s]; "
                         "the best evaluated actor is the one exported")
     p.add_argument("--no-hill", action="store_true", help="skip the hill-course roll/pitch trace")
+    p.add_argument("--eval-only", action="store_true",
+                   help="with --resume: no training; evaluate, export and trace the hill course with the checkpoint's actors")
     p.add_argument("--hill-seconds", type=float, default=60.0, help="time limit of the hill-course walk [s]")
     add_dataclass_args(p, TD3Config)
     args = p.parse_args(argv)
     if args.eval_seconds <= 1.0:
         p.error(f"--eval-seconds {args.eval_seconds} must exceed the 1 s settling time of the evaluation")
+    if args.eval_only and not args.resume:
+        p.error("--eval-only needs --resume (it evaluates the checkpoint in --run-dir)")
     if args.periodic_eval_seconds <= 1.0:
         p.error(f"--periodic-eval-seconds {args.periodic_eval_seconds} must exceed the 1 s settling time of the evaluation")
     cuda = args.device.startswith("cuda")
@@ -103,7 +108,7 @@ def main(argv=None) -> Path:
     if args.resume:
         resume(trainer, args.run_dir)
         print(f"resumed from {ckpt} at {trainer.env_steps} steps")
-    history = trainer.train()
+    history = trainer.history if args.eval_only else trainer.train()
     if args.distributed:
         import torch.distributed as dist
 

@@ -81,6 +81,14 @@ def test_td3_slope_recipe(tmp_path):
     # batches of 16 steps; learning (4 updates a batch) starts at 32 steps; only batch 4 (64 steps) was evaluated
     assert summary["exported"] == "best evaluated actor, at env step 64 / update 12"
     assert summary["eval_open_loop"]["falls"] >= 0 and "reward_per_step" in summary["eval"]
+    # --eval-only re-evaluates the checkpoint without training: same step count, same best actor
+    td3_slope.main(["--num-envs", "2", "--steps", "96", "--init-random-steps", "32", "--batch-size", "16",
+                    "--actor-hidden", "16", "--critic-hidden", "16", "--run-dir", str(tmp_path),
+                    "--eval-seconds", "1.5", "--slope-deg", "5", "--hill-seconds", "1.0",
+                    "--eval-interval", "4", "--periodic-eval-seconds", "1.2", "--resume", "--eval-only"])
+    again = json.loads((run / "summary.json").read_text())
+    assert again["env_steps"] == 96 and again["updates"] == summary["updates"]
+    assert again["exported"] == summary["exported"] and again["hill"]["steps"] > summary["hill"]["steps"]
 
 
 def test_td3_slope_recipe_on_a_mixture_of_slopes(tmp_path):
