@@ -67,14 +67,17 @@ def main(argv=None) -> Path:
     # (docs/results/ppo_teacher_cpu.md); CUDA: the paper's scale with the full command ranges.
     base = {"iterations": 1500} if cuda else {"iterations": 450, "actor_hidden": (256, 128, 64),
                                               "critic_hidden": (256, 128, 64)}
-    init_from = None
-    if args.init_from is not None:  # the warm start's networks have the checkpoint's sizes
-        init_from = args.init_from / "checkpoint.pt" if args.init_from.is_dir() else args.init_from
+    init_from = source = None
+    if args.init_from is not None:
+        init_from = source = args.init_from / "checkpoint.pt" if args.init_from.is_dir() else args.init_from
         if not init_from.is_file():
             raise SystemExit(f"--init-from: no checkpoint at {init_from}")
+    if args.resume and (args.run_dir / "checkpoint.pt").is_file():
+        source = args.run_dir / "checkpoint.pt"
+    if source is not None:  # a warm start's or a resumed run's networks have the checkpoint's sizes
         import torch
 
-        source_cfg = torch.load(init_from, map_location="cpu", weights_only=False)["config"]
+        source_cfg = torch.load(source, map_location="cpu", weights_only=False)["config"]
         base.update({k: tuple(source_cfg[k]) for k in ("actor_hidden", "critic_hidden", "actor_keys", "critic_keys")})
     ranges = {"vx": (-1.0, 2.0), "vy": (-0.5, 0.5), "wz": (-1.0, 1.0)} if cuda else {"vx": (0.0, 1.5), "vy": (0.0, 0.0), "wz": (0.0, 0.0)}
     for k in ranges:

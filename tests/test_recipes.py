@@ -40,8 +40,8 @@ def test_ppo_teacher_then_play(tmp_path):
                             "--actor-hidden", "32", "32", "--critic-hidden", "32", "32"])
     for name in ("policy.pt", "deploy.json", "checkpoint.pt", "learning_curves.png", "config.json"):
         assert (run / name).is_file(), name
-    resumed = ppo_teacher.main(["--num-envs", "4", "--iterations", "3", "--run-dir", str(tmp_path), "--resume",
-                                "--actor-hidden", "32", "32", "--critic-hidden", "32", "32"])
+    # --resume takes the network sizes from the run's checkpoint, not from the CPU defaults
+    resumed = ppo_teacher.main(["--num-envs", "4", "--iterations", "3", "--run-dir", str(tmp_path), "--resume"])
     assert (resumed / "ppo" / "scalars" / "reward.csv").read_text().count("\n") >= 3
     # warm start on another task: the network sizes come from the checkpoint, the counters start at 0
     tuned = ppo_teacher.main(["--num-envs", "4", "--iterations", "1", "--run-dir", str(tmp_path / "tuned"),
