@@ -36,6 +36,9 @@ def main(argv=None) -> Path:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--teacher", type=Path, default=ROOT / "docs/results/models/trot_teacher", help="exported teacher bundle")
     p.add_argument("--estimator", type=Path, default=None, help="a trained estimator.pt (skips step 1)")
+    p.add_argument("--init-student", type=Path, default=None,
+                   help="warm start: the student (policy and estimator) weights of this distill_student run "
+                        "folder's student.pt, e.g. to adapt it to a new teacher (skips step 1)")
     p.add_argument("--num-envs", type=int, default=None, help="default: 4096 on CUDA, 32 on CPU")
     p.add_argument("--device", default="cpu")
     p.add_argument("--run-dir", type=Path, default=Path("runs/student"))
@@ -57,6 +60,10 @@ def main(argv=None) -> Path:
     args = p.parse_args(argv)
     if args.estimator_only and args.estimator is not None:
         p.error("--estimator-only trains an estimator; it cannot be combined with --estimator (a trained one)")
+    if args.init_student is not None and (args.estimator_only or args.estimator is not None):
+        p.error("--init-student brings its own estimator; it cannot be combined with --estimator or --estimator-only")
+    if args.init_student is not None and not (args.init_student / "student.pt").is_file():
+        p.error(f"--init-student: no student.pt in {args.init_student}")
     cuda = args.device.startswith("cuda")
     cfg = dataclass_from_args(DistillConfig, args, **({} if cuda else {"iterations": 8, "steps_per_iteration": 100}))
     n = args.num_envs or (4096 if cuda else 32)
@@ -93,6 +100,8 @@ def main(argv=None) -> Path:
     summary: dict = {"teacher": str(args.teacher), "num_envs": n, "device": args.device}
     if args.estimator is not None:
         estimator.load_state_dict(torch.load(args.estimator, map_location="cpu"))
+    elif args.init_student is not None:
+        summary["init_student"] = str(args.init_student)  # the estimator comes with the student's weights
     else:
         data = collect_estimator_data(env, teacher, keys, est_steps, friction_range=tuple(args.friction_range),
                                       seed=cfg.seed, record_every=record_every)
@@ -117,6 +126,13 @@ def main(argv=None) -> Path:
     adapter = CentroidAdapter(n, h_min=min(lo_h, -0.01), h_max=0.0, dt=0.1)
     student = StudentPolicy(estimator.to(args.device), adapter, history_length=args.history_length,
                             adaptive=not args.no_adaptive).to(args.device)
+    if args.init_student is not None:
+        state = torch.load(args.init_student / "student.pt", map_location=args.device, weights_only=True)
+        missing, unexpected = student.load_state_dict(state, strict=False)
+        wrong = [k for k in missing if not StudentPolicy.is_runtime_state(k)] + list(unexpected)
+        if wrong:
+            raise SystemExit(f"--init-student: {args.init_student}/student.pt does not fit this student: {wrong[:6]}")
+        print(f"initialised the student from {args.init_student}/student.pt")
     distiller = StudentDistiller(env, teacher, keys, student, cfg, args.run_dir)
     history = distiller.train()
     plot_history([{**h, "env_steps": h["iteration"] * cfg.steps_per_iteration * n} for h in history],

@@ -120,6 +120,16 @@ def test_distill_student_recipe(tmp_path):
         assert (run / name).is_file(), name
     summary = json.loads((run / "summary.json").read_text())
     assert "0.3" in summary["estimator"]["heldout"] and summary["eval"]["falls"] >= 0
+    # warm start from that student: its estimator (frozen in DAgger) comes along unchanged
+    tuned = distill_student.main(["--num-envs", "2", "--iterations", "1", "--steps-per-iteration", "12",
+                                  "--history-length", "6", "--eval-seconds", "1.5", "--init-student", str(run),
+                                  "--run-dir", str(tmp_path / "tuned")])
+    assert json.loads((tuned / "summary.json").read_text())["init_student"] == str(run)
+    import torch
+
+    old, new = (torch.load(d / "student.pt", weights_only=True) for d in (run, tuned))
+    assert all(torch.equal(old[k], new[k]) for k in old if k.startswith("estimator."))
+    assert any(not torch.equal(old[k], new[k]) for k in old if k.startswith("mlp."))
 
 
 def test_eval_friction_recipe_on_a_plain_bundle(tmp_path):
