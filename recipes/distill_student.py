@@ -53,6 +53,8 @@ def main(argv=None) -> Path:
     p.add_argument("--estimator-only", action="store_true",
                    help="stop after step 1 (train and test the estimator; e.g. with --friction-range 1 1, the paper's data)")
     p.add_argument("--no-adaptive", action="store_true", help="fixed centroid height (Table 4's baseline)")
+    p.add_argument("--adapter-gain", type=float, default=0.02,
+                   help="the centroid adapter's c [m per unit relative slide deviation]; the paper gives no value")
     p.add_argument("--history-length", type=int, default=50)
     p.add_argument("--eval-vx", type=float, default=1.0, help="forward command of the final evaluation [m/s]")
     p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
@@ -123,7 +125,7 @@ def main(argv=None) -> Path:
 
     # (2) DAgger
     lo_h = float(env.command_sampler.low[4].item()) if "h_com" in commands.active else -0.08
-    adapter = CentroidAdapter(n, h_min=min(lo_h, -0.01), h_max=0.0, dt=0.1)
+    adapter = CentroidAdapter(n, h_min=min(lo_h, -0.01), h_max=0.0, dt=0.1, gain=args.adapter_gain)
     student = StudentPolicy(estimator.to(args.device), adapter, history_length=args.history_length,
                             adaptive=not args.no_adaptive).to(args.device)
     if args.init_student is not None:
