@@ -78,3 +78,27 @@ def test_committed_student_trots_on_ice_without_falling():
         r = evaluate_friction(env, lambda td: (student(td["policy"]), student.height_command()), vx=1.5, seconds=6.0)
     assert r["falls"] == 0 and r["mean_speed"] > 1.0, r  # 1.29 m/s over 8 s on the CPU, slower while it accelerates
     assert r["stances"] > 0 and 1.0 < r["slide_mean_cm"] < 10.0  # on ice the feet slide by centimetres
+
+
+def test_committed_teacher_v3_follows_the_height_command():
+    """docs/results/models/trot_teacher_v3_cpu: the base follows h_com (teacher v2 did not; table4.md)."""
+    from pathlib import Path
+
+    from wlocomotion.export import load_deployment
+    from wlocomotion.training.evaluate import evaluate_friction, make_tracking_env
+
+    policy, meta = load_deployment(Path(__file__).resolve().parent.parent / "docs/results/models/trot_teacher_v3_cpu")
+    policy = policy.to(DEVICE)
+    keys = [o["key"] for o in meta["observation"]]
+    heights = {}
+    for h in (0.0, -0.08):
+        env = make_tracking_env(4, 1.5, device=DEVICE, friction=1.0)
+        command = torch.full((4,), h, device=DEVICE)
+        with torch.no_grad():
+            r = evaluate_friction(env, lambda td: (policy(torch.cat([td[k] for k in keys], -1)), command), vx=1.5,
+                                  seconds=4.0)
+        assert r["falls"] == 0, (h, r)
+        heights[h] = r["height_change"]
+    # measured (8 envs, 6 s): -0.008 m at h_com = 0 and -0.076 m at -0.1; within 3 cm of each command here
+    assert abs(heights[0.0]) < 0.03 and abs(heights[-0.08] + 0.08) < 0.03, heights
+    assert heights[0.0] - heights[-0.08] > 0.05, heights
