@@ -129,11 +129,10 @@ def main(argv=None) -> Path:
     student = StudentPolicy(estimator.to(args.device), adapter, history_length=args.history_length,
                             adaptive=not args.no_adaptive).to(args.device)
     if args.init_student is not None:
-        state = torch.load(args.init_student / "student.pt", map_location=args.device, weights_only=True)
-        missing, unexpected = student.load_state_dict(state, strict=False)
-        wrong = [k for k in missing if not StudentPolicy.is_runtime_state(k)] + list(unexpected)
-        if wrong:
-            raise SystemExit(f"--init-student: {args.init_student}/student.pt does not fit this student: {wrong[:6]}")
+        try:
+            student.load_weights(torch.load(args.init_student / "student.pt", map_location=args.device, weights_only=True))
+        except ValueError as e:
+            raise SystemExit(f"--init-student: {args.init_student}/student.pt: {e}") from None
         print(f"initialised the student from {args.init_student}/student.pt")
     distiller = StudentDistiller(env, teacher, keys, student, cfg, args.run_dir)
     history = distiller.train()

@@ -17,6 +17,16 @@ def _student(batch: int, history_length: int = 8) -> StudentPolicy:
                          history_length=history_length).to(DEVICE)
 
 
+def test_load_weights_skips_the_runtime_state_and_names_what_does_not_fit():
+    a, b = _student(batch=3), _student(batch=5)
+    with torch.no_grad():
+        a.mlp[0].weight.add_(1.0)
+    b.load_weights(a.weights())  # another batch size: the per-robot buffers are not copied
+    assert torch.equal(a.mlp[0].weight, b.mlp[0].weight) and b.history.shape[0] == 5
+    with pytest.raises(ValueError, match="missing.*mlp.0.weight"):
+        b.load_weights({k: v for k, v in a.weights().items() if k != "mlp.0.weight"})
+
+
 def test_dagger_fits_the_teacher(tmp_path):
     env = GaitTrotEnv(4, device=DEVICE, seed=0)
     torch.manual_seed(1)

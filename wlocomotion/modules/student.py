@@ -95,6 +95,18 @@ class StudentPolicy(nn.Module):
         (with 4096 robots the buffers are ~100 MB, the weights ~1.5 MB)."""
         return {k: v for k, v in self.state_dict().items() if not self.is_runtime_state(k)}
 
+    def load_weights(self, state: dict[str, torch.Tensor]) -> None:
+        """Load :meth:`weights` (runtime-state keys in ``state`` are ignored; the buffers keep this batch).
+
+        Raises:
+            ValueError: If a weight is missing or ``state`` has keys this student does not have.
+        """
+        missing, unexpected = self.load_state_dict({k: v for k, v in state.items() if not self.is_runtime_state(k)},
+                                                   strict=False)
+        missing = [k for k in missing if not self.is_runtime_state(k)]
+        if missing or unexpected:
+            raise ValueError(f"weights do not fit this student: missing {missing}, unexpected {unexpected}")
+
     @staticmethod
     def is_runtime_state(key: str) -> bool:
         """True for a state-dict key of a per-robot buffer or of the adapter's state."""
@@ -212,9 +224,8 @@ def load_student(run_dir, batch: int, device: str = "cpu") -> StudentPolicy:
                               rate_max=ad["step_max"] / 0.1, dt=0.1, window=ad["window"])
     student = StudentPolicy(estimator, adapter, hidden=hidden, history_length=est["history_length"],
                             decision_every=est["decision_every"], adaptive=est["adaptive"])
-    is_state = StudentPolicy.is_runtime_state  # per-robot buffers: sized for `batch`
-    weights = {k: v for k, v in state.items() if not is_state(k)}
-    missing, unexpected = student.load_state_dict(weights, strict=False)
-    if unexpected or [k for k in missing if not is_state(k)]:
-        raise ValueError(f"{run_dir}/student.pt does not fit the student: missing {missing}, unexpected {unexpected}")
+    try:
+        student.load_weights(state)  # the per-robot buffers stay sized for `batch`
+    except ValueError as e:
+        raise ValueError(f"{run_dir}/student.pt: {e}") from None
     return student.to(device).eval()
