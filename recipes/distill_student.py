@@ -35,7 +35,8 @@ def main(argv=None) -> Path:
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--teacher", type=Path, default=ROOT / "docs/results/models/trot_teacher", help="exported teacher bundle")
-    p.add_argument("--estimator", type=Path, default=None, help="a trained estimator.pt (skips step 1)")
+    p.add_argument("--estimator", type=Path, default=None,
+                   help="a trained estimator.pt (skips step 1); with --init-student it replaces that student's estimator")
     p.add_argument("--init-student", type=Path, default=None,
                    help="warm start: the student (policy and estimator) weights of this distill_student run "
                         "folder's student.pt, e.g. to adapt it to a new teacher (skips step 1)")
@@ -54,7 +55,11 @@ def main(argv=None) -> Path:
                    help="stop after step 1 (train and test the estimator; e.g. with --friction-range 1 1, the paper's data)")
     p.add_argument("--no-adaptive", action="store_true", help="fixed centroid height (Table 4's baseline)")
     p.add_argument("--adapter-gain", type=float, default=0.02,
-                   help="the centroid adapter's c [m per unit relative slide deviation]; the paper gives no value")
+                   help="the centroid adapter's c [m per unit relative slide deviation; with --adapter-rule friction: "
+                        "m of lowering at mu_est = 0]; the paper gives no value")
+    p.add_argument("--adapter-rule", choices=("slide", "friction"), default="slide",
+                   help="slide: the paper's rule (relative slide deviation); friction: lower by c*(1 - mu_est/mu_ref)")
+    p.add_argument("--adapter-mu-ref", type=float, default=0.5, help="mu_ref of --adapter-rule friction")
     p.add_argument("--history-length", type=int, default=50)
     p.add_argument("--eval-vx", type=float, default=1.0, help="forward command of the final evaluation [m/s]")
     p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
@@ -62,8 +67,8 @@ def main(argv=None) -> Path:
     args = p.parse_args(argv)
     if args.estimator_only and args.estimator is not None:
         p.error("--estimator-only trains an estimator; it cannot be combined with --estimator (a trained one)")
-    if args.init_student is not None and (args.estimator_only or args.estimator is not None):
-        p.error("--init-student brings its own estimator; it cannot be combined with --estimator or --estimator-only")
+    if args.init_student is not None and args.estimator_only:
+        p.error("--init-student is a warm start of the student (step 2); it cannot be combined with --estimator-only")
     if args.init_student is not None and not (args.init_student / "student.pt").is_file():
         p.error(f"--init-student: no student.pt in {args.init_student}")
     cuda = args.device.startswith("cuda")
@@ -102,9 +107,10 @@ def main(argv=None) -> Path:
     summary: dict = {"teacher": str(args.teacher), "num_envs": n, "device": args.device}
     if args.estimator is not None:
         estimator.load_state_dict(torch.load(args.estimator, map_location="cpu"))
-    elif args.init_student is not None:
+        summary["estimator_from"] = str(args.estimator)
+    if args.init_student is not None:
         summary["init_student"] = str(args.init_student)  # the estimator comes with the student's weights
-    else:
+    if args.estimator is None and args.init_student is None:
         data = collect_estimator_data(env, teacher, keys, est_steps, friction_range=tuple(args.friction_range),
                                       seed=cfg.seed, record_every=record_every)
         curve = train_estimator(estimator, data, EstimatorTrainConfig(epochs=args.estimator_epochs, seed=cfg.seed),
@@ -125,7 +131,8 @@ def main(argv=None) -> Path:
 
     # (2) DAgger
     lo_h = float(env.command_sampler.low[4].item()) if "h_com" in commands.active else -0.08
-    adapter = CentroidAdapter(n, h_min=min(lo_h, -0.01), h_max=0.0, dt=0.1, gain=args.adapter_gain)
+    adapter = CentroidAdapter(n, h_min=min(lo_h, -0.01), h_max=0.0, dt=0.1, gain=args.adapter_gain,
+                              rule=args.adapter_rule, mu_ref=args.adapter_mu_ref)
     student = StudentPolicy(estimator.to(args.device), adapter, history_length=args.history_length,
                             adaptive=not args.no_adaptive).to(args.device)
     if args.init_student is not None:
@@ -133,7 +140,10 @@ def main(argv=None) -> Path:
             student.load_weights(torch.load(args.init_student / "student.pt", map_location=args.device, weights_only=True))
         except ValueError as e:
             raise SystemExit(f"--init-student: {args.init_student}/student.pt: {e}") from None
-        print(f"initialised the student from {args.init_student}/student.pt")
+        if args.estimator is not None:  # --estimator wins over the student's own estimator
+            student.estimator.load_state_dict(torch.load(args.estimator, map_location=args.device))
+        print(f"initialised the student from {args.init_student}/student.pt"
+              + (f", its estimator from {args.estimator}" if args.estimator is not None else ""))
     distiller = StudentDistiller(env, teacher, keys, student, cfg, args.run_dir)
     history = distiller.train()
     plot_history([{**h, "env_steps": h["iteration"] * cfg.steps_per_iteration * n} for h in history],

@@ -41,11 +41,22 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--h-com", type=float, default=None,
                    help="hold the h_com command at this offset [m] in the fixed-centroid rows (default: the env's 0); "
                         "checks that the execution layer follows h_com at all")
+    p.add_argument("--adapter-rule", choices=("slide", "friction"), default=None,
+                   help="override the student's adapter rule (see CentroidAdapter); default: the student's own")
+    p.add_argument("--adapter-gain", type=float, default=None, help="override the student's adapter gain c")
+    p.add_argument("--adapter-mu-ref", type=float, default=None, help="override mu_ref of the friction rule")
     p.add_argument("--num-envs", type=int, default=16)
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", type=Path, default=Path("runs/table4"))
     args = p.parse_args(argv)
+    overrides = {n: getattr(args, f"adapter_{n}") for n in ("rule", "gain", "mu_ref")}
+    overrides = {n: v for n, v in overrides.items() if v is not None}
+    if overrides and not args.student:
+        p.error("--adapter-* options need --student (a plain bundle has no adapter)")
+    if overrides.get("mu_ref", 1.0) <= 0 or overrides.get("gain", 0.0) < 0:
+        p.error(f"need --adapter-mu-ref > 0 and --adapter-gain >= 0, got {args.adapter_mu_ref}, {args.adapter_gain}")
+    args.overrides = overrides
 
     import torch
     import warp as wp
@@ -65,6 +76,8 @@ def main(argv=None) -> list[dict]:
                 if args.student:
                     student = load_student(args.student, args.num_envs, args.device)
                     student.adaptive = mode == "adaptive"
+                    for name, value in args.overrides.items():
+                        setattr(student.adapter, name, value)
                     student.reset(torch.ones(args.num_envs, dtype=torch.bool, device=args.device))
 
                     def controller(td, s=student):
@@ -101,6 +114,8 @@ def _write(rows: list[dict], args) -> None:
     src = f"--student {args.student}" if args.student else f"--policy {args.policy}"
     if args.h_com is not None:
         src += f" --h-com {args.h_com:g}"
+    for name, value in args.overrides.items():
+        src += f" --adapter-{name.replace('_', '-')} {value:g}" if name != "rule" else f" --adapter-rule {value}"
     lines = [f"Command: `python recipes/eval_friction.py {src} --num-envs {args.num_envs} --seconds {args.seconds:g}`", "",
              "| adaptive | μ | v_cmd [m/s] | centroid height change [m] | foot sliding [cm] | actual speed [m/s] | falls "
              "| paper (1.5 m/s): height, sliding, speed |", "|---|---:|---:|---:|---:|---:|---:|---|"]

@@ -47,6 +47,9 @@ def main(argv=None) -> Path:
     p.add_argument("--device", default="cpu")
     p.add_argument("--run-dir", type=Path, default=Path("runs/td3_slope"))
     p.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
+    p.add_argument("--init-from", type=Path, default=None,
+                   help="warm start (curriculum): actor and critics of another run's checkpoint.pt (a run folder or the "
+                        "file), e.g. the 9° policy to start the flat-ground run; counters and replay start fresh")
     p.add_argument("--distributed", action="store_true",
                    help="data-parallel over torchrun's processes (one GPU each; gloo on CPU); --num-envs is per rank")
     p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
@@ -61,6 +64,13 @@ def main(argv=None) -> Path:
     args = p.parse_args(argv)
     if args.eval_seconds <= 1.0:
         p.error(f"--eval-seconds {args.eval_seconds} must exceed the 1 s settling time of the evaluation")
+    if args.init_from is not None and args.resume:
+        p.error("--init-from starts a new run from another run's networks; it cannot be combined with --resume")
+    init_from = None
+    if args.init_from is not None:
+        init_from = args.init_from / "checkpoint.pt" if args.init_from.is_dir() else args.init_from
+        if not init_from.is_file():
+            p.error(f"--init-from: no checkpoint at {init_from}")
     if args.eval_only and not args.resume:
         p.error("--eval-only needs --resume (it evaluates the checkpoint in --run-dir)")
     if args.periodic_eval_seconds <= 1.0:
@@ -108,6 +118,12 @@ def main(argv=None) -> Path:
     if args.resume:
         resume(trainer, args.run_dir)
         print(f"resumed from {ckpt} at {trainer.env_steps} steps")
+    elif init_from is not None:
+        try:
+            trainer.load_networks(init_from)
+        except ValueError as e:
+            raise SystemExit(f"--init-from: {e}") from None
+        print(f"actor and critics from {init_from}")
     history = trainer.history if args.eval_only else trainer.train()
     if args.distributed:
         import torch.distributed as dist
@@ -127,7 +143,7 @@ def main(argv=None) -> Path:
     export_trajectory_policy(actor, env, args.run_dir, source_checkpoint=ckpt)
     _write_episodes(args.run_dir, trainer.episodes)
     summary = {"slope_deg": slopes[0] if len(slopes) == 1 else slopes, "device": args.device, "num_envs": num_envs, "env_steps": trainer.env_steps,
-               "updates": trainer.updates, "episodes": len(trainer.episodes),
+               "updates": trainer.updates, "episodes": len(trainer.episodes), "init_from": None if init_from is None else str(init_from),
                "wall_s": history[-1]["wall_s"] if history else 0.0, "eval": result, "eval_final_actor": final,
                "eval_open_loop": open_loop,
                "exported": ("best evaluated actor, at env step {env_steps} / update {updates}".format(**trainer.best)

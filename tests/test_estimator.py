@@ -86,6 +86,22 @@ def test_adapter_clip_rate_limit_and_reset():
         CentroidAdapter(1, h_base=0.1, h_max=0.0)
 
 
+def test_adapter_friction_rule_lowers_on_low_friction_only():
+    ad = CentroidAdapter(3, h_min=-0.1, h_max=0.0, gain=0.1, rate_max=0.1, dt=0.1, rule="friction", mu_ref=0.5)
+    mu = torch.tensor([1.0, 0.25, 0.05])
+    for _ in range(20):  # slides vary wildly; the friction rule ignores them
+        h = ad(torch.rand(3) * 0.05, None, mu)
+    # Δh = 0.1 * clip(1 - mu / 0.5, 0, 1): 0, 0.05, 0.09 m
+    assert torch.allclose(h, torch.tensor([0.0, -0.05, -0.09]), atol=1e-6)
+    assert int(ad.count[0]) == 20  # the slide history is still kept
+    with pytest.raises(ValueError, match="needs mu"):
+        ad(torch.zeros(3))
+    with pytest.raises(ValueError, match="'speed'"):
+        CentroidAdapter(1, rule="speed")
+    scripted = torch.jit.script(CentroidAdapter(2, h_min=-0.1, gain=0.1, rule="friction"))
+    assert torch.allclose(scripted(torch.zeros(2), None, torch.tensor([0.0, 1.0])), torch.tensor([-0.01, 0.0]))  # rate limit
+
+
 def test_env_history_buffer_resets_per_env():
     from torchrl.envs.utils import check_env_specs
 

@@ -106,6 +106,18 @@ def test_td3_slope_recipe_on_a_mixture_of_slopes(tmp_path):
     # the open-loop gait climbs the 9° slope slower than it walks on the flat (spotdog.md's table)
     ol = {s: summary["eval_by_slope"][s]["open_loop"]["forward_speed"] for s in ("0", "9")}
     assert ol["9"] < ol["0"], ol
+    # --init-from: a new flat-ground run starts from these networks (no update yet in 16 steps)
+    import torch
+
+    flat = td3_slope.main(["--num-envs", "2", "--steps", "16", "--init-random-steps", "32", "--actor-hidden", "16",
+                           "--critic-hidden", "16", "--run-dir", str(tmp_path / "flat"), "--eval-seconds", "1.5",
+                           "--slope-deg", "0", "--no-hill", "--init-from", str(run)])
+    assert json.loads((flat / "summary.json").read_text())["init_from"] == str(run / "checkpoint.pt")
+    old, new = (torch.load(d / "checkpoint.pt", weights_only=False)["loss"] for d in (run, flat))
+    assert old.keys() == new.keys() and all(torch.equal(old[k], new[k]) for k in old)
+    with pytest.raises(SystemExit, match="do not fit"):
+        td3_slope.main(["--num-envs", "2", "--steps", "16", "--actor-hidden", "32", "--critic-hidden", "16",
+                        "--run-dir", str(tmp_path / "bad"), "--no-hill", "--init-from", str(run)])
 
 
 def test_distill_student_recipe(tmp_path):
@@ -130,6 +142,26 @@ def test_distill_student_recipe(tmp_path):
     old, new = (torch.load(d / "student.pt", weights_only=True) for d in (run, tuned))
     assert all(torch.equal(old[k], new[k]) for k in old if k.startswith("estimator."))
     assert any(not torch.equal(old[k], new[k]) for k in old if k.startswith("mlp."))
+    # --estimator replaces the warm-started student's estimator; the friction rule goes into deploy.json
+    est = {k: v + 0.01 for k, v in torch.load(run / "estimator.pt", weights_only=True).items()}
+    torch.save(est, tmp_path / "other_estimator.pt")
+    swapped = distill_student.main(["--num-envs", "2", "--iterations", "1", "--steps-per-iteration", "12",
+                                    "--history-length", "6", "--eval-seconds", "1.5", "--init-student", str(run),
+                                    "--estimator", str(tmp_path / "other_estimator.pt"), "--adapter-rule", "friction",
+                                    "--adapter-gain", "0.1", "--run-dir", str(tmp_path / "swapped")])
+    got = torch.load(swapped / "student.pt", weights_only=True)
+    assert all(torch.equal(got[f"estimator.{k}"], v) for k, v in est.items())
+    adapter = json.loads((swapped / "deploy.json").read_text())["estimator"]["adapter"]
+    assert adapter["rule"] == "friction" and adapter["gain"] == 0.1 and adapter["mu_ref"] == 0.5
+    import eval_friction
+
+    rows = eval_friction.main(["--student", str(swapped), "--adapter-rule", "slide", "--adapter-gain", "0.05",
+                               "--frictions", "0.05", "--speeds", "1.5", "--num-envs", "2", "--seconds", "2.5",
+                               "--out", str(tmp_path / "t4")])
+    assert [r["adaptive"] for r in rows] == ["adaptive", "fixed"]
+    assert "--adapter-rule slide --adapter-gain 0.05" in (tmp_path / "t4" / "table4.md").read_text()
+    with pytest.raises(SystemExit):  # a plain bundle has no adapter to override
+        eval_friction.main(["--policy", str(ROOT / "docs/results/models/trot_teacher"), "--adapter-rule", "friction"])
 
 
 def test_eval_friction_recipe_on_a_plain_bundle(tmp_path):

@@ -167,7 +167,8 @@ def export_student(student: nn.Module, env, out_dir: Path, *, source_checkpoint:
                            "adaptive": single.adaptive,
                            "lstm_steps_per_call": single.chunk if single.pipelined else 0,
                            "adapter": {"h_base": ad.h_base, "h_min": ad.h_min, "h_max": ad.h_max, "gain": ad.gain,
-                                       "step_max": ad.step_max, "window": ad.window}})
+                                       "step_max": ad.step_max, "window": ad.window,
+                                       "rule": ad.rule, "mu_ref": ad.mu_ref}})
     return out_dir
 
 

@@ -165,7 +165,7 @@ class StudentPolicy(nn.Module):
                 mu, slide = self.estimator(self.history, mask, obs[:, 30:33])
             self.estimate.copy_(torch.where(decide.unsqueeze(-1), torch.cat([mu, slide], dim=-1), self.estimate))
             if self.adaptive:
-                self.adapter(self.estimate[:, 1], decide)
+                self.adapter(self.estimate[:, 1], decide, self.estimate[:, 0])
         self.steps.add_(1)
         x = obs.clone()
         if self.adaptive:
@@ -221,7 +221,8 @@ def load_student(run_dir, batch: int, device: str = "cpu") -> StudentPolicy:
     linear = sorted(int(k.split(".")[1]) for k in state if k.startswith("mlp.") and k.endswith(".weight"))
     hidden = tuple(state[f"mlp.{i}.weight"].shape[0] for i in linear[:-1])
     adapter = CentroidAdapter(batch, h_base=ad["h_base"], h_min=ad["h_min"], h_max=ad["h_max"], gain=ad["gain"],
-                              rate_max=ad["step_max"] / 0.1, dt=0.1, window=ad["window"])
+                              rate_max=ad["step_max"] / 0.1, dt=0.1, window=ad["window"],
+                              rule=ad.get("rule", "slide"), mu_ref=ad.get("mu_ref", 0.5))
     student = StudentPolicy(estimator, adapter, hidden=hidden, history_length=est["history_length"],
                             decision_every=est["decision_every"], adaptive=est["adaptive"])
     try:

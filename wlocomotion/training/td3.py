@@ -207,6 +207,19 @@ class TD3Trainer(Checkpointing):
         self.history, self.episodes = ckpt["history"], ckpt["episodes"]
         self.best = ckpt.get("best")
 
+    def load_networks(self, path: Path) -> None:
+        """Warm start (a curriculum): take actor, critics and their targets from another run's checkpoint,
+        but none of its optimiser state, counters, episodes, best actor or replay buffer.
+
+        Raises:
+            ValueError: If the checkpoint's networks have other sizes than this trainer's.
+        """
+        ckpt = torch.load(path, map_location=self.env.device, weights_only=False)
+        try:
+            self.loss.load_state_dict(ckpt["loss"])
+        except RuntimeError as e:
+            raise ValueError(f"{path}: its networks do not fit this trainer ({str(e).splitlines()[0]})") from None
+
     # ------------------------------------------------------------------ training
     def _track_episodes(self, batch) -> None:
         reward, done = batch["next", "reward"][..., 0], batch["next", "done"][..., 0]  # (N, T)
