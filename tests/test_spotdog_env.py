@@ -232,7 +232,7 @@ def test_committed_td3_policy_climbs_its_slope_faster_than_the_open_loop_gait(sl
     from wlocomotion.export import load_deployment
     from wlocomotion.training.evaluate import evaluate_slope_walk
 
-    bundle = ROOT / f"docs/results/models/spotdog_td3_{slope:g}deg_cpu"
+    bundle = ROOT / f"docs/results/models/spotdog_td3_{slope:g}deg"
     policy, meta = load_deployment(bundle)
     assert meta["output"]["kind"] == "joint_targets"
     env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=slope, reset_joint_noise=0.0, seed=3)
@@ -242,5 +242,8 @@ def test_committed_td3_policy_climbs_its_slope_faster_than_the_open_loop_gait(sl
         nominal = evaluate_slope_walk(env, lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device), seconds=4.0)
     assert learned["falls"] == 0 and learned["forward_speed"] > 1.5 * nominal["forward_speed"] > 0.05
     assert learned["roll_error_mean_deg"] < 5.0
+    for run in (learned, nominal):  # the five reward terms add up to the reward (no env fell or timed out)
+        terms = sum(run[f"reward_{t}"] for t in ("roll", "pitch", "yaw", "height", "progress"))
+        assert terms == pytest.approx(run["reward_per_step"], rel=1e-4)
     if slope == 9.0:  # the attitude target; on 5° the policy holds its body nearly level (spotdog.md)
         assert learned["pitch_error_mean_deg"] < 5.0

@@ -89,7 +89,10 @@ def evaluate_slope_walk(env, actor: Callable[[torch.Tensor], torch.Tensor], *, s
     |pitch − σ| [deg] against the terrain's roll γ and pitch σ (on a uniform slope: |roll| and
     |pitch − slope|), forward progress along the course. Returns means, 95th percentiles and maxima of
     the errors over time and envs, the mean forward speed [m/s], the yaw drift [deg], the falls and
-    ``reward_per_step``: the env's own reward (eq 26) averaged over the same steps and envs.
+    ``reward_per_step``: the env's own reward (eq 26) averaged over the same steps and envs, and
+    ``reward_<term>`` for each of its five weighted terms (``env.reward_terms()``: roll, pitch, yaw,
+    height, progress), averaged over the steps on which an env did not fall or time out (after those
+    the env has already been reset) — where a policy gains or loses reward against another.
     """
     dt = env.world.control_dt
     if seconds <= settle_s:
@@ -98,10 +101,16 @@ def evaluate_slope_walk(env, actor: Callable[[torch.Tensor], torch.Tensor], *, s
     td = env.reset()
     roll, pitch, yaw, progress, reward = [], [], [], [], []
     falls = torch.zeros((), dtype=torch.long, device=env.device)
+    term_sum: dict[str, torch.Tensor] = {}
+    term_n = torch.zeros((), device=env.device)
     for i in range(steps):
         stepped, td = env.step_and_maybe_reset(td.set("action", actor(td["observation"])))
         falls += stepped["next", "terminated"].sum()
         if i >= settle:
+            keep = (~stepped["next", "done"].reshape(-1)).float()
+            for name, value in env.reward_terms().items():
+                term_sum[name] = term_sum.get(name, 0.0) + (value * keep).sum()
+            term_n += keep.sum()
             obs = stepped["next", "observation"]
             roll.append(torch.rad2deg(obs[:, 6] - obs[:, 9]).abs())
             pitch.append(torch.rad2deg(obs[:, 7] - obs[:, 10]).abs())
@@ -115,6 +124,7 @@ def evaluate_slope_walk(env, actor: Callable[[torch.Tensor], torch.Tensor], *, s
         "pitch_error_max_deg": float(p.max()), "forward_speed": float(torch.stack(progress).sum(0).mean() / ((steps - settle) * dt)),
         "yaw_drift_deg": float(torch.stack(yaw)[-1].abs().mean()), "falls": int(falls),
         "reward_per_step": float(torch.stack(reward).mean()),
+        **{f"reward_{name}": float(total / term_n.clamp(min=1)) for name, total in term_sum.items()},
     }
 
 
