@@ -127,16 +127,22 @@ def _write(rows: list[dict], args) -> None:
                      f"{r['mean_speed']:.4f} | {r['falls']} | {ref} |")
     (args.out / "table4.md").write_text("\n".join(lines) + "\n")
     fig, ax = plt.subplots(1, 3, figsize=(12, 3.5))
-    labels = [f"μ={r['mu']:g}\n{r['vx_cmd']:g} m/s\n{r['adaptive'][:5]}" for r in rows]
-    x = range(len(rows))
-    ax[0].bar(x, [r["slide_mean_cm"] for r in rows], yerr=[r["slide_std_cm"] for r in rows], color="C0")
+    labels = [f"μ={r['mu']:g}, {r['vx_cmd']:g} m/s" for r in rows]
+    x = list(range(len(rows)))
+    colors = ["C0" if r["adaptive"] == "adaptive" else "0.6" for r in rows]  # adaptive blue, fixed grey
+    ax[0].bar(x, [r["slide_mean_cm"] for r in rows], yerr=[r["slide_std_cm"] for r in rows], color=colors)
     ax[0].set_ylabel("foot sliding per stance [cm]")
-    ax[1].bar(x, [r["height_change"] for r in rows], color="C1")
+    ax[1].bar(x, [r["height_change"] for r in rows], color=colors)
     ax[1].set_ylabel("centroid height change [m]")
-    ax[2].bar(x, [r["mean_speed"] for r in rows], color="C2")
+    ax[2].bar(x, [r["mean_speed"] for r in rows], color=colors)
+    ax[2].scatter(x, [0.95 * r["vx_cmd"] for r in rows], marker="_", s=120, color="k", zorder=3, label="95 % of command")
     ax[2].set_ylabel("actual speed [m/s]")
+    ax[2].legend(fontsize=7, loc="upper left")
+    if any(r["adaptive"] == "adaptive" for r in rows):
+        ax[0].legend(handles=[plt.Rectangle((0, 0), 1, 1, color="C0"), plt.Rectangle((0, 0), 1, 1, color="0.6")],
+                     labels=["adaptive", "fixed"], fontsize=7)
     for a in ax:
-        a.set_xticks(list(x), labels, fontsize=6)
+        a.set_xticks(x, labels, fontsize=7, rotation=60, ha="right")
         a.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     fig.savefig(args.out / "table4.png", dpi=100)

@@ -112,3 +112,26 @@ def test_committed_teacher_v3_follows_the_height_command():
     # measured (8 envs, 6 s): -0.008 m at h_com = 0 and -0.076 m at -0.1; within 3 cm of each command here
     assert abs(heights[0.0]) < 0.03 and abs(heights[-0.08] + 0.08) < 0.03, heights
     assert heights[0.0] - heights[-0.08] > 0.05, heights
+
+
+def test_committed_friction_rule_student_lowers_on_ice_only():
+    """docs/results/models/trot_student_friction_cpu: CentroidAdapter(rule="friction") lowers the body
+    on mu = 0.05 (table4.md: -0.058 m, 16 envs x 10 s) and leaves it alone on mu = 1 (-0.007 m)."""
+    from pathlib import Path
+
+    from wlocomotion.modules.student import load_student
+    from wlocomotion.training.evaluate import evaluate_friction, make_tracking_env
+
+    bundle = Path(__file__).resolve().parent.parent / "docs/results/models/trot_student_friction_cpu"
+    heights = {}
+    for mu in (0.05, 1.0):
+        env = make_tracking_env(4, 1.5, device=DEVICE, friction=mu)
+        student = load_student(bundle, 4, DEVICE)
+        assert student.adapter.rule == "friction" and student.adaptive
+        student.reset(torch.ones(4, dtype=torch.bool, device=DEVICE))
+        with torch.no_grad():
+            r = evaluate_friction(env, lambda td: (student(td["policy"]), student.height_command()), vx=1.5,
+                                  seconds=5.0)
+        assert r["falls"] == 0, (mu, r)
+        heights[mu] = r["height_change"]
+    assert heights[0.05] < -0.03 and abs(heights[1.0]) < 0.02, heights
