@@ -225,6 +225,16 @@ def test_ou_exploration_is_correlated_over_a_stride(tmp_path):
     assert lag_corr(1) > 0.9 and 0.2 < lag_corr(25) < 0.55  # e^{-0.04 k}: 0.96 and 0.37
     with pytest.raises(ValueError, match="exploration='brownian'"):
         TD3Trainer(env, TD3Config(exploration="brownian"), tmp_path)
+    # noise on the step lengths only (exploration_dims): the other 8 dimensions stay at the actor's ~0
+    cfg.exploration_dims = (0, 1, 2, 3)
+    trainer = TD3Trainer(env, cfg, tmp_path)
+    collector = Collector(TransformedEnv(env, InitTracker()), trainer.explore, frames_per_batch=4 * 100,
+                          total_frames=-1, trust_policy=True)
+    a = next(iter(collector))["action"]
+    collector.shutdown()
+    assert float(a[..., :4].std()) > 0.1 and float(a[..., 4:].abs().max()) < 0.01
+    with pytest.raises(ValueError, match="exploration_dims"):
+        TD3Trainer(env, TD3Config(exploration="ou", exploration_dims=(12,)), tmp_path)
 
 
 @pytest.mark.parametrize("slope", [9.0, 5.0])

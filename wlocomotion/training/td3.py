@@ -76,6 +76,9 @@ class TD3Config:
     Ornstein-Uhlenbeck noise (DDPG's), correlated over ~1/``ou_theta`` control steps. Through a
     trajectory generator, an action only shows its effect when held for a stride: with white noise
     the step length is uncorrelated with progress (measured: docs/results/spotdog.md)."""
+    exploration_dims: tuple[int, ...] = ()
+    """With ``"ou"``: the action dimensions that get exploration noise (empty: all). SpotDog's 0 1 2 3
+    are the four step lengths l; on flat ground only they can raise the reward (docs/results/spotdog.md)."""
     ou_theta: float = 0.04
     """Mean reversion of the OU noise per control step (0.04: ~25 steps, one 2 Hz stride at 50 Hz)."""
     actor_hidden: tuple[int, ...] = (600, 400)
@@ -140,6 +143,11 @@ class TD3Trainer(Checkpointing):
                                     output_init=config.actor_output_init if config.actor_output_init >= 0 else None,
                                     obs_scale=config.obs_scale).to(dev)
         self.critic = make_td3_critic(obs_dim, act_dim, config.critic_hidden, obs_scale=config.obs_scale).to(dev)
+        dims = tuple(int(d) for d in config.exploration_dims)
+        if dims and config.exploration != "ou":
+            raise ValueError(f"exploration_dims={dims} needs exploration='ou', got {config.exploration!r}")
+        if any(not 0 <= d < act_dim for d in dims) or len(set(dims)) != len(dims):
+            raise ValueError(f"exploration_dims={dims} must be distinct action indices in [0, {act_dim})")
         if config.exploration == "gaussian":
             noise = AdditiveGaussianModule(env.action_spec_unbatched.to(dev), sigma_init=float(config.exploration_noise),
                                            sigma_end=float(config.exploration_noise), annealing_num_steps=1, device=dev)
@@ -148,6 +156,8 @@ class TD3Trainer(Checkpointing):
                 raise ValueError(f"ou_theta={config.ou_theta} must lie in (0, 1)")
             theta = float(config.ou_theta)  # with dt = 1: stationary std = sigma / sqrt(2 theta - theta^2)
             sigma = float(config.exploration_noise) * math.sqrt(2 * theta - theta**2)
+            if dims:  # TorchRL's OU noise takes a per-dimension sigma; zero leaves a dimension noise-free
+                sigma = torch.zeros(act_dim, device=dev).index_fill_(0, torch.tensor(dims, device=dev), sigma)
             noise = OrnsteinUhlenbeckProcessModule(env.action_spec_unbatched.to(dev), eps_init=1.0, eps_end=1.0,
                                                    annealing_num_steps=1, theta=theta, sigma=sigma, dt=1.0, device=dev)
         else:
