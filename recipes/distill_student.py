@@ -105,8 +105,9 @@ def main(argv=None) -> Path:
     # (1) the terrain estimator
     estimator = TerrainEstimator()
     summary: dict = {"teacher": str(args.teacher), "num_envs": n, "device": args.device}
-    if args.estimator is not None:
-        estimator.load_state_dict(torch.load(args.estimator, map_location="cpu"))
+    est_state = None if args.estimator is None else torch.load(args.estimator, map_location="cpu")
+    if est_state is not None:
+        estimator.load_state_dict(est_state)
         summary["estimator_from"] = str(args.estimator)
     if args.init_student is not None:
         summary["init_student"] = str(args.init_student)  # the estimator comes with the student's weights
@@ -140,8 +141,8 @@ def main(argv=None) -> Path:
             student.load_weights(torch.load(args.init_student / "student.pt", map_location=args.device, weights_only=True))
         except ValueError as e:
             raise SystemExit(f"--init-student: {args.init_student}/student.pt: {e}") from None
-        if args.estimator is not None:  # --estimator wins over the student's own estimator
-            student.estimator.load_state_dict(torch.load(args.estimator, map_location=args.device))
+        if est_state is not None:  # --estimator wins over the student's own estimator
+            student.estimator.load_state_dict(est_state)
         print(f"initialised the student from {args.init_student}/student.pt"
               + (f", its estimator from {args.estimator}" if args.estimator is not None else ""))
     distiller = StudentDistiller(env, teacher, keys, student, cfg, args.run_dir)

@@ -209,17 +209,17 @@ class TD3Trainer(Checkpointing):
         replay = Path(path).parent / "replay"
         if replay.is_dir():
             self.buffer.loads(replay)
-        ckpt = torch.load(path, map_location=self.env.device, weights_only=False)
-        self.loss.load_state_dict(ckpt["loss"])
+        ckpt = self.load_networks(path)
         self.optim_actor.load_state_dict(ckpt["optim_actor"])
         self.optim_critic.load_state_dict(ckpt["optim_critic"])
         self.env_steps, self.updates, self.batches = ckpt["env_steps"], ckpt["updates"], ckpt["batches"]
         self.history, self.episodes = ckpt["history"], ckpt["episodes"]
         self.best = ckpt.get("best")
 
-    def load_networks(self, path: Path) -> None:
+    def load_networks(self, path: Path) -> dict:
         """Warm start (a curriculum): take actor, critics and their targets from another run's checkpoint,
-        but none of its optimiser state, counters, episodes, best actor or replay buffer.
+        but none of its optimiser state, counters, episodes, best actor or replay buffer. Returns the
+        loaded checkpoint (:meth:`load` takes the rest from it).
 
         Raises:
             ValueError: If the checkpoint's networks have other sizes than this trainer's.
@@ -229,6 +229,7 @@ class TD3Trainer(Checkpointing):
             self.loss.load_state_dict(ckpt["loss"])
         except RuntimeError as e:
             raise ValueError(f"{path}: its networks do not fit this trainer ({str(e).splitlines()[0]})") from None
+        return ckpt
 
     # ------------------------------------------------------------------ training
     def _track_episodes(self, batch) -> None:
