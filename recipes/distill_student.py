@@ -10,10 +10,15 @@ Steps: (1) unless ``--estimator`` is given, collect decision-layer data with the
 (friction drawn from ``--friction-range``; ``--friction-range 1 1`` is the paper's μ = 1 data), train
 the :class:`~wlocomotion.modules.estimator.TerrainEstimator` (α = 0.2, β = 0.8, Gaussian input noise)
 and measure it on a held-out collection with other friction values (``--heldout-friction``);
-(2) DAgger: the student acts, the teacher labels (:mod:`wlocomotion.training.distill`); (3) export
-the student bundle (policy + estimator + adapter, ``reset()``, ``height_command()``) and evaluate it.
+(2) DAgger: the student acts, the teacher labels (:mod:`wlocomotion.training.distill`; ``--iterations 0``
+skips it, e.g. to fine-tune an ``--init-student`` only); (2b) with ``--ppo-iterations N``, PPO fine-tuning
+of the student on the task reward (:mod:`wlocomotion.training.student_ppo`; the critic starts from the
+teacher's ``checkpoint.pt`` when the teacher folder has one, else it is fitted alone for
+``--ppo-critic-warmup`` iterations first); (3) export the student bundle (policy + estimator + adapter,
+``reset()``, ``height_command()``) and evaluate it.
 Writes to ``--run-dir``: ``config.json``, ``estimator.pt``, ``estimator.json``, ``distill/scalars/*.csv``,
-``learning_curves.png``, ``policy.pt`` + ``deploy.json``, ``summary.json``.
+``learning_curves.png``, ``policy.pt`` + ``deploy.json``, ``summary.json``; with fine-tuning also
+``finetune/`` (PPO config, ``ppo/scalars/*.csv``, ``checkpoint.pt``) and ``finetune_curves.png``.
 """
 
 from __future__ import annotations
@@ -63,8 +68,19 @@ def main(argv=None) -> Path:
     p.add_argument("--history-length", type=int, default=50)
     p.add_argument("--eval-vx", type=float, default=1.0, help="forward command of the final evaluation [m/s]")
     p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
+    p.add_argument("--ppo-iterations", type=int, default=0, help="PPO fine-tuning iterations after DAgger (0: none)")
+    p.add_argument("--ppo-learning-rate", type=float, default=1e-4, help="initial PPO learning rate (KL-adaptive)")
+    p.add_argument("--ppo-init-std", type=float, default=0.5, help="initial exploration std of the fine-tuned actor")
+    p.add_argument("--ppo-entropy-coeff", type=float, default=0.0, help="entropy bonus of the fine-tuning")
+    p.add_argument("--ppo-critic-warmup", type=int, default=None,
+                   help="critic-only iterations first (default: 0 with the teacher's critic, 50 with a fresh one)")
+    p.add_argument("--ppo-time-limit-min", type=float, default=0.0, help="stop the fine-tuning after this many minutes")
     add_dataclass_args(p, DistillConfig)
     args = p.parse_args(argv)
+    if args.ppo_iterations < 0:
+        p.error(f"--ppo-iterations must be >= 0, got {args.ppo_iterations}")
+    if args.iterations == 0 and args.init_student is None:
+        p.error("--iterations 0 skips DAgger; it needs a distilled --init-student to fine-tune or export")
     if args.estimator_only and args.estimator is not None:
         p.error("--estimator-only trains an estimator; it cannot be combined with --estimator (a trained one)")
     if args.init_student is not None and args.estimator_only:
@@ -145,10 +161,15 @@ def main(argv=None) -> Path:
             student.estimator.load_state_dict(est_state)
         print(f"initialised the student from {args.init_student}/student.pt"
               + (f", its estimator from {args.estimator}" if args.estimator is not None else ""))
-    distiller = StudentDistiller(env, teacher, keys, student, cfg, args.run_dir)
-    history = distiller.train()
-    plot_history([{**h, "env_steps": h["iteration"] * cfg.steps_per_iteration * n} for h in history],
-                 args.run_dir / "learning_curves.png", keys=("action_mse_online", "action_mse_fit", "lin_vel_error", "falls"))
+    history = []
+    if cfg.iterations > 0:
+        distiller = StudentDistiller(env, teacher, keys, student, cfg, args.run_dir)
+        history = distiller.train()
+        plot_history([{**h, "env_steps": h["iteration"] * cfg.steps_per_iteration * n} for h in history],
+                     args.run_dir / "learning_curves.png",
+                     keys=("action_mse_online", "action_mse_fit", "lin_vel_error", "falls"))
+    if args.ppo_iterations > 0:
+        summary["finetune"] = _finetune(args, env, student, cfg.seed)
     ckpt = args.run_dir / "student.pt"
     torch.save(student.weights(), ckpt)  # the weights only, not the per-robot buffers
 
@@ -165,6 +186,37 @@ def main(argv=None) -> Path:
           f"mean speed {result['mean_speed']:.3f} m/s, falls {result['falls']}")
     print(f"wrote {args.run_dir}/policy.pt, deploy.json, estimator.pt, summary.json")
     return args.run_dir
+
+
+def _finetune(args, env, student, seed: int) -> dict:
+    """Step (2b): PPO on the student (critic from the teacher's checkpoint.pt when there is one)."""
+    import torch
+
+    from wlocomotion.training import PPOConfig
+    from wlocomotion.training.logging import plot_history
+    from wlocomotion.training.student_ppo import copy_actor_into_student, make_student_ppo
+
+    source = args.teacher / "checkpoint.pt"
+    critic_state, base = None, {}
+    if source.is_file():
+        ckpt = torch.load(source, map_location=args.device, weights_only=False)
+        critic_state = ckpt["critic"]
+        base = {k: tuple(ckpt["config"][k]) for k in ("critic_keys", "critic_hidden")}
+    warmup = args.ppo_critic_warmup if args.ppo_critic_warmup is not None else (0 if critic_state is not None else 50)
+    cfg = PPOConfig(iterations=args.ppo_iterations, learning_rate=args.ppo_learning_rate, init_std=args.ppo_init_std,
+                    entropy_coeff=args.ppo_entropy_coeff, critic_warmup=warmup, time_limit_min=args.ppo_time_limit_min,
+                    seed=seed, **base)
+    print(f"PPO fine-tuning: {args.ppo_iterations} iterations, critic "
+          + (f"from {source}" if critic_state is not None else f"fresh, {warmup} warm-up iterations"))
+    trainer = make_student_ppo(env, student, cfg, args.run_dir / "finetune", critic_state=critic_state)
+    history = trainer.train()
+    copy_actor_into_student(trainer, student)
+    plot_history(history, args.run_dir / "finetune_curves.png",
+                 keys=("reward", "lin_vel_error", "done_fraction", "learning_rate"))
+    last = history[-1] if history else {}
+    return {"critic_from": str(source) if critic_state is not None else None, "critic_warmup": warmup,
+            "iterations": trainer.iteration, "env_steps": trainer.env_steps, "wall_s": last.get("wall_s"),
+            "reward": last.get("reward"), "lin_vel_error": last.get("lin_vel_error")}
 
 
 if __name__ == "__main__":

@@ -132,11 +132,16 @@ def test_distill_student_recipe(tmp_path):
         assert (run / name).is_file(), name
     summary = json.loads((run / "summary.json").read_text())
     assert "0.3" in summary["estimator"]["heldout"] and summary["eval"]["falls"] >= 0
-    # warm start from that student: its estimator (frozen in DAgger) comes along unchanged
+    # warm start from that student, then PPO fine-tuning with the teacher's critic: the estimator (frozen in
+    # DAgger and PPO) comes along unchanged
     tuned = distill_student.main(["--num-envs", "2", "--iterations", "1", "--steps-per-iteration", "12",
                                   "--history-length", "6", "--eval-seconds", "1.5", "--init-student", str(run),
-                                  "--run-dir", str(tmp_path / "tuned")])
-    assert json.loads((tuned / "summary.json").read_text())["init_student"] == str(run)
+                                  "--ppo-iterations", "2", "--run-dir", str(tmp_path / "tuned")])
+    tuned_summary = json.loads((tuned / "summary.json").read_text())
+    assert tuned_summary["init_student"] == str(run)
+    assert tuned_summary["finetune"]["iterations"] == 2 and tuned_summary["finetune"]["env_steps"] == 2 * 2 * 24
+    assert tuned_summary["finetune"]["critic_from"].endswith("trot_teacher/checkpoint.pt")
+    assert (tuned / "finetune_curves.png").is_file() and (tuned / "finetune" / "ppo" / "scalars" / "reward.csv").is_file()
     import torch
 
     old, new = (torch.load(d / "student.pt", weights_only=True) for d in (run, tuned))

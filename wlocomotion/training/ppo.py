@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
+from tensordict.nn import TensorDictSequential
 from tqdm import tqdm
 
 from torchrl.collectors import Collector
@@ -70,6 +71,9 @@ class PPOConfig:
     """Observation groups of the actor (the teacher sees privileged information)."""
     critic_keys: tuple[str, ...] = ("policy", "privileged")
     """Observation groups of the critic."""
+    critic_warmup: int = 0
+    """Iterations at the start that update only the critic (the actor stays as it is): fine-tuning a
+    distilled actor with a fresh critic, whose first advantages would otherwise be noise."""
     save_interval: int = 50
     """Write a checkpoint every this many iterations (and at the end)."""
     time_limit_min: float = 0.0
@@ -86,13 +90,20 @@ class PPOTrainer(Checkpointing):
             ``config.actor_keys``/``critic_keys``.
         config: Hyper-parameters.
         run_dir: Where the config, metrics CSV, plots and checkpoints go.
+        preprocess: Optional TensorDict module run before the actor while collecting, writing inputs
+            the env does not (e.g. the student's decision-layer features,
+            :class:`~wlocomotion.training.student_ppo.StudentFeatures`); the loss then reads them from
+            the batch. It is not trained.
+        extra_sizes: Sizes of the keys ``preprocess`` writes, by key.
     """
 
-    def __init__(self, env, config: PPOConfig, run_dir: Path):
+    def __init__(self, env, config: PPOConfig, run_dir: Path, *, preprocess=None, extra_sizes: dict[str, int] | None = None):
         self.env, self.cfg, self.run_dir = env, config, Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.manual_seed(config.seed)
+        self.preprocess = preprocess
         sizes = {k: env.observation_spec[k].shape[-1] for k in env.observation_spec.keys()}
+        sizes.update(extra_sizes or {})
         self.actor, self.critic = make_actor_critic(
             sizes, env.action_spec.shape[-1], actor_keys=config.actor_keys, critic_keys=config.critic_keys,
             actor_hidden=config.actor_hidden, critic_hidden=config.critic_hidden, init_std=config.init_std,
@@ -175,16 +186,18 @@ class PPOTrainer(Checkpointing):
                     kl = float(torch.distributions.kl_divergence(old, new).sum(-1).mean())
                 kl = ddp.mean_scalars({"kl": kl}, flat.device)["kl"]  # one learning rate on every rank
                 out.set("kl", torch.tensor(kl))
-                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                warmup = self.iteration < cfg.critic_warmup
+                total = out["loss_critic"] if warmup else out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
                 self.optim.zero_grad(set_to_none=True)
                 total.backward()
                 ddp.all_reduce_grads(self.loss.parameters())
                 torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
                 self.optim.step()
-                if kl > 2.0 * cfg.desired_kl:
-                    self.lr = max(1e-5, self.lr / 1.5)
-                elif kl < 0.5 * cfg.desired_kl:
-                    self.lr = min(1e-2, self.lr * 1.5)
+                if not warmup:  # in the warm-up the actor does not move: no KL to adapt the rate to
+                    if kl > 2.0 * cfg.desired_kl:
+                        self.lr = max(1e-5, self.lr / 1.5)
+                    elif kl < 0.5 * cfg.desired_kl:
+                        self.lr = min(1e-2, self.lr * 1.5)
                 for g in self.optim.param_groups:
                     g["lr"] = self.lr
                 for k in ("loss_objective", "loss_critic", "loss_entropy", "kl", "kl_approx", "clip_fraction", "entropy"):
@@ -211,7 +224,8 @@ class PPOTrainer(Checkpointing):
         cfg, env = self.cfg, self.env
         target = iterations or cfg.iterations
         frames = env.num_envs * cfg.steps_per_env
-        collector = Collector(env, self.actor, frames_per_batch=frames, total_frames=-1, trust_policy=True)
+        policy = self.actor if self.preprocess is None else TensorDictSequential(self.preprocess, self.actor)
+        collector = Collector(env, policy, frames_per_batch=frames, total_frames=-1, trust_policy=True)
         bar = tqdm(total=target, initial=self.iteration, desc="PPO", unit="it", disable=not self.is_main)
         previous_sigterm = _sigterm_as_interrupt()
         t_start = t_prev = time.perf_counter()

@@ -1,0 +1,69 @@
+"""PPO fine-tuning of a distilled student: the decision layer in the collector, the warm start, the copy back."""
+
+import pytest
+import torch
+
+from conftest import DEVICE
+from wlocomotion.envs import GaitTrotEnv
+from wlocomotion.modules.adapter import CentroidAdapter
+from wlocomotion.modules.estimator import TerrainEstimator
+from wlocomotion.modules.student import StudentPolicy
+from wlocomotion.training import PPOConfig
+from wlocomotion.training.student_ppo import StudentFeatures, copy_actor_into_student, make_student_ppo
+
+
+def _student(batch: int) -> StudentPolicy:
+    torch.manual_seed(0)
+    adapter = CentroidAdapter(batch, h_min=-0.1, gain=0.1, rule="friction", mu_ref=0.5)
+    return StudentPolicy(TerrainEstimator(hidden=16, heads=2), adapter, hidden=(32, 32), history_length=10).to(DEVICE)
+
+
+def test_features_reset_only_the_rows_marked_is_init_and_send_the_height_command():
+    student, sent = _student(3), []
+    features = StudentFeatures(student, sent.append)
+    obs = torch.randn(3, 57, device=DEVICE)
+    for _ in range(4):
+        features(obs, torch.zeros(3, 1, dtype=torch.bool, device=DEVICE))
+    assert student.count.tolist() == [4, 4, 4]
+    x = features(obs, torch.tensor([[False], [True], [False]], device=DEVICE))
+    assert student.count.tolist() == [5, 1, 5] and student.steps.tolist() == [5, 1, 5]
+    assert x.shape == (3, 59) and len(sent) == 5
+    assert torch.equal(sent[-1], student.height_command())
+    assert torch.equal(x[:, 34], student.height_command())  # the MLP sees the adapter's h_com, not the env's
+
+
+def test_fine_tuning_starts_from_the_student_and_writes_back(tmp_path):
+    n = 4
+    env = GaitTrotEnv(n, device=DEVICE, seed=0, friction_range=(0.05, 1.0))
+    student = _student(n)
+    with torch.no_grad():
+        student.norm.mean.normal_()  # a non-trivial normaliser must travel too
+        student.norm.var.uniform_(0.5, 2.0)
+    before = {k: v.clone() for k, v in student.weights().items()}
+    cfg = PPOConfig(iterations=3, steps_per_env=8, critic_hidden=(32,), init_std=0.3, critic_warmup=2, seed=0)
+    trainer = make_student_ppo(env, student, cfg, tmp_path)
+    head = trainer.actor.module[0].module
+    x = torch.randn(5, 59, device=DEVICE)
+    assert torch.allclose(head(x)[0], student.act(x), atol=1e-6)  # the Gaussian's mean is the student
+    assert torch.allclose(head.log_std.exp(), torch.full((12,), 0.3, device=DEVICE))
+    critic0 = [p.clone() for p in trainer.critic.parameters()]
+    trainer.train(2)  # the critic warm-up: the actor must not move
+    assert all(torch.equal(a, b) for a, b in zip(head.mlp.parameters(), [before[f"mlp.{k}"] for k in
+                                                                          ("0.weight", "0.bias", "2.weight", "2.bias",
+                                                                           "4.weight", "4.bias")]))
+    assert any(not torch.equal(a, b) for a, b in zip(trainer.critic.parameters(), critic0))
+    assert env.commands[:, 4].tolist() == pytest.approx(student.height_command().tolist())
+    trainer.train(3)  # one PPO step on the actor
+    assert any(not torch.equal(p, before["mlp.0.weight"]) for p in [head.mlp[0].weight])
+    copy_actor_into_student(trainer, student)
+    assert torch.allclose(head(x)[0], student.act(x), atol=1e-6)
+    assert all(torch.equal(v, before[k]) for k, v in student.weights().items() if k.startswith("estimator."))
+
+
+def test_make_student_ppo_rejects_a_student_of_another_batch_and_a_critic_that_does_not_fit(tmp_path):
+    env = GaitTrotEnv(2, device=DEVICE, seed=0)
+    with pytest.raises(ValueError, match="serves 3 robots, the env has 2"):
+        make_student_ppo(env, _student(3), PPOConfig(), tmp_path)
+    with pytest.raises(ValueError, match="critic_state does not fit"):
+        make_student_ppo(env, _student(2), PPOConfig(critic_hidden=(32,)), tmp_path,
+                         critic_state={"module.mlp.0.weight": torch.zeros(7, 7)})
