@@ -74,11 +74,16 @@ def main(argv=None) -> Path:
     p.add_argument("--ppo-entropy-coeff", type=float, default=0.0, help="entropy bonus of the fine-tuning")
     p.add_argument("--ppo-critic-warmup", type=int, default=None,
                    help="critic-only iterations first (default: 0 with the teacher's critic, 50 with a fresh one)")
+    p.add_argument("--ppo-estimator-lr", type=float, default=3e-4,
+                   help="refit the estimator on every fine-tuning batch at this learning rate, so that it follows the "
+                        "changing gait (0: keep it frozen)")
     p.add_argument("--ppo-time-limit-min", type=float, default=0.0, help="stop the fine-tuning after this many minutes")
     add_dataclass_args(p, DistillConfig)
     args = p.parse_args(argv)
     if args.ppo_iterations < 0:
         p.error(f"--ppo-iterations must be >= 0, got {args.ppo_iterations}")
+    if args.ppo_estimator_lr < 0:
+        p.error(f"--ppo-estimator-lr must be >= 0, got {args.ppo_estimator_lr}")
     if args.iterations == 0 and args.init_student is None:
         p.error("--iterations 0 skips DAgger; it needs a distilled --init-student to fine-tune or export")
     if args.estimator_only and args.estimator is not None:
@@ -208,13 +213,15 @@ def _finetune(args, env, student, seed: int) -> dict:
                     seed=seed, **base)
     print(f"PPO fine-tuning: {args.ppo_iterations} iterations, critic "
           + (f"from {source}" if critic_state is not None else f"fresh, {warmup} warm-up iterations"))
-    trainer = make_student_ppo(env, student, cfg, args.run_dir / "finetune", critic_state=critic_state)
+    trainer = make_student_ppo(env, student, cfg, args.run_dir / "finetune", critic_state=critic_state,
+                               estimator_lr=args.ppo_estimator_lr)
     history = trainer.train()
     copy_actor_into_student(trainer, student)
     plot_history(history, args.run_dir / "finetune_curves.png",
-                 keys=("reward", "lin_vel_error", "done_fraction", "learning_rate"))
+                 keys=("reward", "lin_vel_error", "estimator_mu_rmse", "estimator_slide_rmse_cm"))
     last = history[-1] if history else {}
     return {"critic_from": str(source) if critic_state is not None else None, "critic_warmup": warmup,
+            "estimator_lr": args.ppo_estimator_lr, "estimator_mu_rmse": last.get("estimator_mu_rmse"),
             "iterations": trainer.iteration, "env_steps": trainer.env_steps, "wall_s": last.get("wall_s"),
             "reward": last.get("reward"), "lin_vel_error": last.get("lin_vel_error")}
 

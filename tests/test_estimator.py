@@ -113,6 +113,7 @@ def test_env_history_buffer_resets_per_env():
     for _ in range(4):
         td = env.step(td.set("action", torch.zeros(3, 12, device=DEVICE)))["next"]
         assert torch.allclose(td["history"][:, -1], td["policy"][:, 0:37])  # newest entry = this step's s_t
+        assert torch.equal(td["foot_slip"], env.world.foot_slip_speed)  # the slide label's source
     assert td["history_mask"].sum(-1).tolist() == [5, 5, 5]
     kept = td["history"][1:].clone()
     out = env.reset(td.set("_reset", torch.tensor([[True], [False], [False]], device=DEVICE)))

@@ -9,7 +9,8 @@ from wlocomotion.modules.adapter import CentroidAdapter
 from wlocomotion.modules.estimator import TerrainEstimator
 from wlocomotion.modules.student import StudentPolicy
 from wlocomotion.training import PPOConfig
-from wlocomotion.training.student_ppo import StudentFeatures, copy_actor_into_student, make_student_ppo
+from wlocomotion.training.estimation import future_slide
+from wlocomotion.training.student_ppo import EstimatorRefit, StudentFeatures, copy_actor_into_student, make_student_ppo
 
 
 def _student(batch: int) -> StudentPolicy:
@@ -67,3 +68,47 @@ def test_make_student_ppo_rejects_a_student_of_another_batch_and_a_critic_that_d
     with pytest.raises(ValueError, match="critic_state does not fit"):
         make_student_ppo(env, _student(2), PPOConfig(critic_hidden=(32,)), tmp_path,
                          critic_state={"module.mlp.0.weight": torch.zeros(7, 7)})
+
+
+def _batch(n: int = 3, t: int = 16, L: int = 10):
+    """A PPO-like batch (N, T) with a friction that the history reveals: the states scale with μ."""
+    from tensordict import TensorDict
+
+    g = torch.Generator().manual_seed(0)
+    mu = torch.rand(n, 1, 1, generator=g) * 0.9 + 0.05
+    hist = torch.randn(n, t, L, 37, generator=g) * 0.1 + mu[..., None]
+    done = torch.zeros(n, t, 1, dtype=torch.bool)
+    done[1, 5] = True  # env 1's episode ends after step 5
+    slip = torch.rand(n, t, 4, generator=g) * (1.0 - mu)
+    return TensorDict({"history": hist, "history_mask": torch.ones(n, t, L, dtype=torch.bool),
+                       "command": torch.zeros(n, t, 3), "privileged": torch.cat([mu.expand(n, t, 1), torch.zeros(n, t, 21)], -1),
+                       "next": {"foot_slip": slip, "done": done}}, batch_size=[n, t]).to(DEVICE)
+
+
+def test_estimator_refit_uses_the_slide_label_and_learns_the_friction(monkeypatch):
+    import wlocomotion.training.student_ppo as sp
+
+    batch = _batch()
+    torch.manual_seed(0)
+    est = TerrainEstimator(hidden=16, heads=2).to(DEVICE).requires_grad_(False)
+    seen, real_loss = [], sp.estimator_loss
+
+    def spy(mu, mu_true, sl, sl_true):
+        seen.append(sl_true.clone())
+        return real_loss(mu, mu_true, sl, sl_true)
+
+    refit = EstimatorRefit(est, dt=0.01, learning_rate=3e-3, batch_size=1000, input_noise=0.0)
+    monkeypatch.setattr(sp, "estimator_loss", spy)
+    first = refit(batch)
+    monkeypatch.undo()
+    d, valid = future_slide(batch["next", "foot_slip"].transpose(0, 1), batch["next", "done"][..., 0].transpose(0, 1), 0.01)
+    assert seen[0].shape[0] == int(valid.sum()) == 3 * 7 - 6  # 16 - 10 + 1 steps per env; 6 of env 1 cross its end
+    assert torch.allclose(seen[0].sort(0).values.flatten(), d.T[valid.T].sort().values)
+    for _ in range(150):
+        last = refit(batch)
+    assert last["estimator_mu_rmse"] < 0.3 * first["estimator_mu_rmse"]
+    assert not any(p.requires_grad for p in est.parameters()) and not est.training  # frozen between refits
+    small = EstimatorRefit(est, dt=0.01, max_samples=4)
+    assert small(batch)["estimator_loss"] > 0  # a random subset of 4 labelled samples
+    with pytest.raises(ValueError, match="max_samples >= 1"):
+        EstimatorRefit(est, dt=0.01, max_samples=0)

@@ -103,7 +103,9 @@ class GaitTrotEnvConfig(TrotEnvConfig):
     history_length: int = 0
     """If > 0, add ``"history"`` ``(N, L, 37)``: the last L paper states s_t (noisy, as in ``"policy"``,
     oldest first), ``"history_mask"`` ``(N, L)`` (True where recorded in the current episode) and
-    ``"command"`` ``(N, 3)`` (v_x, v_y, ω_z) — the decision layer's inputs (paper: L = 50)."""
+    ``"command"`` ``(N, 3)`` (v_x, v_y, ω_z) — the decision layer's inputs (paper: L = 50) — and
+    ``"foot_slip"`` ``(N, 4)`` [m/s], each foot's slip speed after the step (``BatchedWorld.foot_slip_speed``):
+    the source of the estimator's slide label (:func:`wlocomotion.training.estimation.future_slide`)."""
 
 
 class GaitTrotEnv(TrotEnv):
@@ -168,6 +170,7 @@ class GaitTrotEnv(TrotEnv):
             self.observation_spec["history"] = Unbounded(shape=(n, L, PAPER_STATE_DIM), dtype=torch.float32, device=dev)
             self.observation_spec["history_mask"] = Categorical(2, shape=(n, L), dtype=torch.bool, device=dev)
             self.observation_spec["command"] = Unbounded(shape=(n, 3), dtype=torch.float32, device=dev)
+            self.observation_spec["foot_slip"] = Unbounded(shape=(n, robot.num_feet), dtype=torch.float32, device=dev)
         self._noise_generator = torch.Generator(device=dev).manual_seed(int(self._cmd_generator.initial_seed()) + 7)
         self._kp, self._kd = robot.kp, robot.kd
         # nominal foot positions relative to the base, heading frame, from the standing pose
@@ -276,6 +279,7 @@ class GaitTrotEnv(TrotEnv):
             out["history"] = self._history.clone()
             out["history_mask"] = self._history_index[None, :] >= self.cfg.history_length - self._history_count[:, None]
             out["command"] = self.commands[:, 0:3].clone()
+            out["foot_slip"] = w.foot_slip_speed.clone()
         return out
 
     def reward_terms(self, action: torch.Tensor) -> tuple[dict, dict]:

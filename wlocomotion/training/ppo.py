@@ -95,13 +95,18 @@ class PPOTrainer(Checkpointing):
             :class:`~wlocomotion.training.student_ppo.StudentFeatures`); the loss then reads them from
             the batch. It is not trained.
         extra_sizes: Sizes of the keys ``preprocess`` writes, by key.
+        auxiliary: Optional ``f(batch) -> dict`` run after every PPO update on the collected batch, for
+            training that rides along (e.g. refitting the student's estimator on the current gait,
+            :class:`~wlocomotion.training.student_ppo.EstimatorRefit`); its metrics are logged and its
+            time counts as training time.
     """
 
-    def __init__(self, env, config: PPOConfig, run_dir: Path, *, preprocess=None, extra_sizes: dict[str, int] | None = None):
+    def __init__(self, env, config: PPOConfig, run_dir: Path, *, preprocess=None, extra_sizes: dict[str, int] | None = None,
+                 auxiliary=None):
         self.env, self.cfg, self.run_dir = env, config, Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.manual_seed(config.seed)
-        self.preprocess = preprocess
+        self.preprocess, self.auxiliary = preprocess, auxiliary
         sizes = {k: env.observation_spec[k].shape[-1] for k in env.observation_spec.keys()}
         sizes.update(extra_sizes or {})
         self.actor, self.critic = make_actor_critic(
@@ -236,6 +241,8 @@ class PPOTrainer(Checkpointing):
                 if self.iteration >= target:
                     break
                 metrics = self._update(batch)
+                if self.auxiliary is not None:
+                    metrics.update(self.auxiliary(batch))
                 self.iteration += 1
                 self.env_steps += frames
                 metrics.update(env.batch_metrics(batch) if hasattr(env, "batch_metrics") else {})

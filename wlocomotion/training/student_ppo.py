@@ -11,10 +11,15 @@ velocity on ice), the copy falls short. Fine-tuning optimises the student on the
 * The actor is a Gaussian over the student's MLP (:class:`~wlocomotion.modules.policies.GaussianHead`,
   initialised with the student's MLP and normaliser); the critic may read privileged observations (an
   asymmetric critic: it is not deployed), e.g. the teacher's critic as a warm start.
+* :class:`EstimatorRefit` (optional, after every PPO update) keeps the estimator fitted to the gait being
+  learned, on the batch just collected, with the labels of :mod:`wlocomotion.training.estimation`. It is
+  needed: the estimator was trained on the teacher's gait, and as PPO changes the gait its friction
+  estimate drifts (measured: on μ = 0.05 a frozen estimator's μ_est rose from 0.15 to 0.42 within 250
+  CPU iterations, so the centroid adapter stopped lowering). This is concurrent training of the policy
+  and its estimator (Ji et al., 2022). The student's pipelined LSTM chunks of the last ≤ 9 steps were
+  computed with the previous weights; the next window starts afresh.
 * :func:`copy_actor_into_student` writes the fine-tuned mean policy back into the student, which is then
   exported like a distilled one.
-
-The estimator stays frozen: PPO trains only what the MLP does with its outputs.
 """
 
 from __future__ import annotations
@@ -27,10 +32,12 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.envs import InitTracker, TransformedEnv
 
+from ..modules.estimator import TerrainEstimator, estimator_loss
 from ..modules.student import StudentPolicy
+from .estimation import future_slide
 from .ppo import PPOConfig, PPOTrainer
 
-__all__ = ["StudentFeatures", "make_student_ppo", "copy_actor_into_student"]
+__all__ = ["StudentFeatures", "EstimatorRefit", "make_student_ppo", "copy_actor_into_student"]
 
 STUDENT_KEY = "student"
 
@@ -60,8 +67,83 @@ class StudentFeatures(nn.Module):
         return x
 
 
+class EstimatorRefit:
+    """Fit the estimator on each PPO batch: ``refit(batch) -> metrics`` (a :class:`PPOTrainer` ``auxiliary``).
+
+    The batch must come from a :class:`~wlocomotion.envs.GaitTrotEnv` with ``history_length > 0``
+    (``"history"``, ``"history_mask"``, ``"command"``, ``("next", "foot_slip")``). Labels as in
+    :mod:`wlocomotion.training.estimation`: μ from ``"privileged"[..., 0]``, the slide over the next
+    ``window`` steps from :func:`future_slide` (steps whose window runs past the batch or across an
+    episode end are skipped).
+
+    Args:
+        estimator: The student's estimator (trained here, left in eval mode and frozen in between).
+        dt: Control period [s].
+        learning_rate: Adam learning rate.
+        epochs: Passes over each batch's labelled samples.
+        batch_size: Samples per Adam step.
+        max_samples: Labelled samples drawn at random from each batch (the rest are skipped: the
+            backward pass through the 50-step LSTM is costly; with 128 envs on one CPU thread, 256 samples
+            made an iteration 1.39 s instead of 1.22 s frozen, 512 made it 1.65 s).
+        input_noise: Std of the Gaussian noise added to the histories (as in ``train_estimator``).
+        window: Steps of the slide label.
+        seed: Seed of the shuffling and the noise.
+    """
+
+    def __init__(self, estimator: TerrainEstimator, *, dt: float, learning_rate: float = 3e-4, epochs: int = 1,
+                 batch_size: int = 512, max_samples: int = 256, input_noise: float = 0.05, window: int = 10,
+                 seed: int = 0):
+        if learning_rate <= 0 or epochs < 1 or batch_size < 1 or max_samples < 1:
+            raise ValueError(f"need learning_rate > 0, epochs >= 1, batch_size >= 1, max_samples >= 1; got "
+                             f"{learning_rate}, {epochs}, {batch_size}, {max_samples}")
+        self.estimator, self.dt, self.window = estimator, float(dt), int(window)
+        self.epochs, self.batch_size, self.noise = int(epochs), int(batch_size), float(input_noise)
+        self.max_samples = int(max_samples)
+        self.optim = torch.optim.Adam(estimator.parameters(), lr=learning_rate)
+        device = next(estimator.parameters()).device
+        self.generator = torch.Generator(device=device).manual_seed(seed)
+
+    def __call__(self, batch) -> dict[str, float]:
+        slip, done = batch["next", "foot_slip"], batch["next", "done"][..., 0]  # (N, T, F), (N, T)
+        slide, valid = future_slide(slip.transpose(0, 1), done.transpose(0, 1), self.dt, self.window)
+        slide, valid = slide.transpose(0, 1), valid.transpose(0, 1)
+        rows = valid.nonzero()
+        if rows.shape[0] > self.max_samples:
+            keep = torch.randperm(rows.shape[0], generator=self.generator, device=rows.device)[: self.max_samples]
+            valid = torch.zeros_like(valid)
+            valid[rows[keep, 0], rows[keep, 1]] = True
+        hist, mask, cmd = batch["history"][valid], batch["history_mask"][valid], batch["command"][valid]
+        mu_true, slide_true = batch["privileged"][..., 0:1][valid], slide[valid].unsqueeze(-1)
+        m = hist.shape[0]
+        if m == 0:
+            return {}
+        est = self.estimator
+        est.train()
+        est.requires_grad_(True)
+        sums, steps = {"loss": 0.0, "mu_mse": 0.0, "slide_mse": 0.0}, 0
+        for _ in range(self.epochs):
+            perm = torch.randperm(m, generator=self.generator, device=hist.device)
+            for start in range(0, m, self.batch_size):
+                idx = perm[start:start + self.batch_size]
+                h = hist[idx]
+                h = h + self.noise * torch.randn(h.shape, generator=self.generator, device=h.device)
+                mu, sl = est(h, mask[idx], cmd[idx])
+                loss, parts = estimator_loss(mu, mu_true[idx], sl, slide_true[idx])
+                self.optim.zero_grad(set_to_none=True)
+                loss.backward()
+                self.optim.step()
+                sums["loss"] += float(loss.detach())
+                sums["mu_mse"] += float(parts["mu_mse"])
+                sums["slide_mse"] += float(parts["slide_mse"])
+                steps += 1
+        est.requires_grad_(False)
+        est.eval()
+        return {"estimator_loss": sums["loss"] / steps, "estimator_mu_rmse": (sums["mu_mse"] / steps) ** 0.5,
+                "estimator_slide_rmse_cm": (sums["slide_mse"] / steps) ** 0.5}
+
+
 def make_student_ppo(env, student: StudentPolicy, config: PPOConfig, run_dir: Path, *,
-                     critic_state: dict | None = None) -> PPOTrainer:
+                     critic_state: dict | None = None, estimator_lr: float = 0.0) -> PPOTrainer:
     """A :class:`PPOTrainer` whose actor starts as ``student``'s MLP and reads :class:`StudentFeatures`.
 
     Args:
@@ -74,6 +156,8 @@ def make_student_ppo(env, student: StudentPolicy, config: PPOConfig, run_dir: Pa
         run_dir: The trainer's run folder.
         critic_state: Optional critic state dict to start from (e.g. the teacher checkpoint's
             ``"critic"``); without it use ``config.critic_warmup`` to fit a fresh critic first.
+        estimator_lr: If > 0, refit the estimator on every batch at this learning rate
+            (:class:`EstimatorRefit`; the env needs ``history_length > 0``); 0 keeps it frozen.
 
     Raises:
         ValueError: If the student serves another batch than the env, or ``critic_state`` does not fit.
@@ -87,8 +171,13 @@ def make_student_ppo(env, student: StudentPolicy, config: PPOConfig, run_dir: Pa
     wrapped = TransformedEnv(env, InitTracker())
     features = TensorDictModule(StudentFeatures(student, lambda h: base.commands[:, 4].copy_(h)),
                                 in_keys=["policy", "is_init"], out_keys=[STUDENT_KEY])
+    refit = None
+    if estimator_lr > 0:
+        if not env.cfg.history_length:
+            raise ValueError("estimator_lr > 0 refits the estimator on the env's history: the env needs history_length > 0")
+        refit = EstimatorRefit(student.estimator, dt=env.world.control_dt, learning_rate=estimator_lr, seed=config.seed)
     trainer = PPOTrainer(wrapped, config, run_dir, preprocess=features,
-                         extra_sizes={STUDENT_KEY: linear[0].in_features})
+                         extra_sizes={STUDENT_KEY: linear[0].in_features}, auxiliary=refit)
     head = trainer.actor.module[0].module
     head.mlp.load_state_dict(student.mlp.state_dict())
     head.norm.load_state_dict(student.norm.state_dict())
