@@ -77,6 +77,8 @@ def main(argv=None) -> Path:
     p.add_argument("--ppo-estimator-lr", type=float, default=3e-4,
                    help="refit the estimator on every fine-tuning batch at this learning rate, so that it follows the "
                         "changing gait (0: keep it frozen)")
+    p.add_argument("--ppo-estimator-samples", type=int, default=256,
+                   help="labelled samples of each fine-tuning batch the estimator refit uses")
     p.add_argument("--ppo-time-limit-min", type=float, default=0.0, help="stop the fine-tuning after this many minutes")
     add_dataclass_args(p, DistillConfig)
     args = p.parse_args(argv)
@@ -214,7 +216,7 @@ def _finetune(args, env, student, seed: int) -> dict:
     print(f"PPO fine-tuning: {args.ppo_iterations} iterations, critic "
           + (f"from {source}" if critic_state is not None else f"fresh, {warmup} warm-up iterations"))
     trainer = make_student_ppo(env, student, cfg, args.run_dir / "finetune", critic_state=critic_state,
-                               estimator_lr=args.ppo_estimator_lr)
+                               estimator_lr=args.ppo_estimator_lr, estimator_samples=args.ppo_estimator_samples)
     history = trainer.train()
     copy_actor_into_student(trainer, student)
     plot_history(history, args.run_dir / "finetune_curves.png",

@@ -143,7 +143,8 @@ class EstimatorRefit:
 
 
 def make_student_ppo(env, student: StudentPolicy, config: PPOConfig, run_dir: Path, *,
-                     critic_state: dict | None = None, estimator_lr: float = 0.0) -> PPOTrainer:
+                     critic_state: dict | None = None, estimator_lr: float = 0.0,
+                     estimator_samples: int = 256) -> PPOTrainer:
     """A :class:`PPOTrainer` whose actor starts as ``student``'s MLP and reads :class:`StudentFeatures`.
 
     Args:
@@ -158,6 +159,7 @@ def make_student_ppo(env, student: StudentPolicy, config: PPOConfig, run_dir: Pa
             ``"critic"``); without it use ``config.critic_warmup`` to fit a fresh critic first.
         estimator_lr: If > 0, refit the estimator on every batch at this learning rate
             (:class:`EstimatorRefit`; the env needs ``history_length > 0``); 0 keeps it frozen.
+        estimator_samples: The refit's ``max_samples`` per batch.
 
     Raises:
         ValueError: If the student serves another batch than the env, or ``critic_state`` does not fit.
@@ -175,7 +177,8 @@ def make_student_ppo(env, student: StudentPolicy, config: PPOConfig, run_dir: Pa
     if estimator_lr > 0:
         if not env.cfg.history_length:
             raise ValueError("estimator_lr > 0 refits the estimator on the env's history: the env needs history_length > 0")
-        refit = EstimatorRefit(student.estimator, dt=env.world.control_dt, learning_rate=estimator_lr, seed=config.seed)
+        refit = EstimatorRefit(student.estimator, dt=env.world.control_dt, learning_rate=estimator_lr,
+                               max_samples=estimator_samples, seed=config.seed)
     trainer = PPOTrainer(wrapped, config, run_dir, preprocess=features,
                          extra_sizes={STUDENT_KEY: linear[0].in_features}, auxiliary=refit)
     head = trainer.actor.module[0].module
