@@ -237,6 +237,36 @@ def test_ou_exploration_is_correlated_over_a_stride(tmp_path):
         TD3Trainer(env, TD3Config(exploration="ou", exploration_dims=(12,)), tmp_path)
 
 
+def test_action_dims_hold_the_other_dimensions_at_zero_for_actor_critic_noise_and_export(tmp_path):
+    from wlocomotion.export import export_trajectory_policy, load_deployment
+    from wlocomotion.training.td3 import TD3Config, TD3Trainer
+
+    env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=0.0)
+    cfg = TD3Config(init_random_steps=0, actor_hidden=(16,), critic_hidden=(16,), exploration="ou", exploration_noise=0.3,
+                    action_dims=(0, 1, 2, 3), actor_output_init=-1.0, total_steps=32, steps_per_env=8, batch_size=8)
+    trainer = TD3Trainer(env, cfg, tmp_path)
+    trainer.train()  # updates with TD3's target noise on all 12 dimensions
+    td = env.reset()
+    explored = trainer.explore(td.clone())["action"]
+    assert float(explored[:, :4].abs().min()) > 0 and torch.count_nonzero(explored[:, 4:]) == 0  # noise only on l
+    obs = td["observation"]
+    a = trainer.actor(td.clone())["action"]
+    assert torch.count_nonzero(a[:, 4:]) == 0 and float(a[:, :4].abs().min()) > 0  # default init: not ~0
+    critic = trainer.critic.module
+    other = a.clone()
+    other[:, 4:] = 0.7
+    assert torch.equal(critic(obs, a), critic(obs, other))  # the critic ignores the uncontrolled dimensions
+    export_trajectory_policy(trainer.actor[0].module, env, tmp_path / "bundle")
+    policy, _ = load_deployment(tmp_path / "bundle")
+    assert torch.allclose(policy.actor(obs.cpu()), a.cpu(), atol=1e-6)  # the mask is in the exported actor
+    with pytest.raises(ValueError, match="must lie within action_dims"):
+        TD3Trainer(env, TD3Config(exploration="ou", action_dims=(0, 1), exploration_dims=(5,)), tmp_path)
+    with pytest.raises(ValueError, match="action_dims=\\(0, 1\\) needs exploration='ou'"):
+        TD3Trainer(env, TD3Config(action_dims=(0, 1)), tmp_path)
+    with pytest.raises(ValueError, match="action_dims=\\(12,\\) must be distinct"):
+        TD3Trainer(env, TD3Config(exploration="ou", action_dims=(12,)), tmp_path)
+
+
 @pytest.mark.parametrize("slope", [9.0, 5.0])
 def test_committed_td3_policy_climbs_its_slope_faster_than_the_open_loop_gait(slope):
     from wlocomotion.export import load_deployment

@@ -32,12 +32,15 @@ class TanhActor(nn.Module):
             trajectory generators, Iscen et al. 2018). None keeps PyTorch's default initialisation.
         obs_scale: The observation is multiplied by this before the first layer (a fixed input
             normalisation, part of the exported actor).
+        action_dims: The action dimensions the actor controls (empty: all); the others are output as 0,
+            the trajectory generator's nominal value (a fixed mask, part of the exported actor).
     """
 
     def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...], output_init: float | None = None,
-                 obs_scale: float = 1.0):
+                 obs_scale: float = 1.0, action_dims: tuple[int, ...] = ()):
         super().__init__()
         self.obs_scale = float(obs_scale)
+        self.register_buffer("action_mask", _action_mask(action_dim, action_dims), persistent=False)
         self.mlp = MLP(in_features=obs_dim, out_features=action_dim, num_cells=list(hidden), activation_class=nn.ReLU)
         if output_init is not None:
             last = [m for m in self.mlp.modules() if isinstance(m, nn.Linear)][-1]
@@ -46,33 +49,50 @@ class TanhActor(nn.Module):
                 last.bias.zero_()
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.mlp(obs * self.obs_scale))
+        return torch.tanh(self.mlp(obs * self.obs_scale)) * self.action_mask
+
+
+def _action_mask(action_dim: int, action_dims: tuple[int, ...]) -> torch.Tensor:
+    dims = tuple(int(d) for d in action_dims)
+    if any(not 0 <= d < action_dim for d in dims) or len(set(dims)) != len(dims):
+        raise ValueError(f"action_dims={dims} must be distinct action indices in [0, {action_dim})")
+    if not dims:
+        return torch.ones(action_dim)
+    return torch.zeros(action_dim).index_fill_(0, torch.tensor(dims), 1.0)
 
 
 class Critic(nn.Module):
-    """``Q(s, a)``: an MLP with ReLU hidden layers on ``[obs_scale · s, a]``."""
+    """``Q(s, a)``: an MLP with ReLU hidden layers on ``[obs_scale · s, a ⊙ mask]``.
 
-    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...], obs_scale: float = 1.0):
+    With ``action_dims`` the critic sees only those action dimensions (the others are zeroed), so the
+    target-policy smoothing noise that TD3 adds to every dimension cannot move Q through dimensions the
+    actor does not control.
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...], obs_scale: float = 1.0,
+                 action_dims: tuple[int, ...] = ()):
         super().__init__()
         self.obs_scale = float(obs_scale)
+        self.register_buffer("action_mask", _action_mask(action_dim, action_dims), persistent=False)
         self.mlp = MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=list(hidden), activation_class=nn.ReLU)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.mlp(torch.cat([obs * self.obs_scale, action], dim=-1))
+        return self.mlp(torch.cat([obs * self.obs_scale, action * self.action_mask], dim=-1))
 
 
 def make_td3_actor(obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (600, 400),
                    obs_key: str = "observation", output_init: float | None = None,
-                   obs_scale: float = 1.0) -> TensorDictSequential:
+                   obs_scale: float = 1.0, action_dims: tuple[int, ...] = ()) -> TensorDictSequential:
     """The TD3 actor as a TensorDict module reading ``obs_key`` and writing ``"action"`` (see :class:`TanhActor`)."""
-    actor = TanhActor(obs_dim, action_dim, hidden, output_init, obs_scale)
+    actor = TanhActor(obs_dim, action_dim, hidden, output_init, obs_scale, action_dims)
     return TensorDictSequential(TensorDictModule(actor, in_keys=[obs_key], out_keys=["action"]))
 
 
 def make_td3_critic(obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (600, 400),
-                    obs_key: str = "observation", obs_scale: float = 1.0) -> ValueOperator:
+                    obs_key: str = "observation", obs_scale: float = 1.0,
+                    action_dims: tuple[int, ...] = ()) -> ValueOperator:
     """A Q-network ``Q(s, a)`` writing ``"state_action_value"`` (TD3Loss makes the twin copies)."""
-    return ValueOperator(Critic(obs_dim, action_dim, hidden, obs_scale), in_keys=[obs_key, "action"])
+    return ValueOperator(Critic(obs_dim, action_dim, hidden, obs_scale, action_dims), in_keys=[obs_key, "action"])
 
 
 class TrajectoryPolicy(nn.Module):

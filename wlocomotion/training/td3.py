@@ -77,8 +77,15 @@ class TD3Config:
     trajectory generator, an action only shows its effect when held for a stride: with white noise
     the step length is uncorrelated with progress (measured: docs/results/spotdog.md)."""
     exploration_dims: tuple[int, ...] = ()
-    """With ``"ou"``: the action dimensions that get exploration noise (empty: all). SpotDog's 0 1 2 3
-    are the four step lengths l; on flat ground only they can raise the reward (docs/results/spotdog.md)."""
+    """With ``"ou"``: the action dimensions that get exploration noise (empty: all, or ``action_dims``).
+    SpotDog's 0 1 2 3 are the four step lengths l; on flat ground only they can raise the reward
+    (docs/results/spotdog.md)."""
+    action_dims: tuple[int, ...] = ()
+    """The action dimensions the actor controls (empty: all). The others stay at 0 (the trajectory
+    generator's nominal ellipse) and the critic does not see them. Needs ``"ou"`` exploration (noise only
+    on these). E.g. 0 1 2 3: only SpotDog's step lengths, for flat ground, where the x/z shifts have
+    nothing to correct and, left free, drift (docs/results/spotdog.md) — a departure from the thesis'
+    12-dim action, off by default."""
     ou_theta: float = 0.04
     """Mean reversion of the OU noise per control step (0.04: ~25 steps, one 2 Hz stride at 50 Hz)."""
     actor_hidden: tuple[int, ...] = (600, 400)
@@ -139,15 +146,21 @@ class TD3Trainer(Checkpointing):
         torch.manual_seed(config.seed)
         obs_dim, act_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
         dev = env.device
+        controlled = tuple(int(d) for d in config.action_dims)
         self.actor = make_td3_actor(obs_dim, act_dim, config.actor_hidden,
                                     output_init=config.actor_output_init if config.actor_output_init >= 0 else None,
-                                    obs_scale=config.obs_scale).to(dev)
-        self.critic = make_td3_critic(obs_dim, act_dim, config.critic_hidden, obs_scale=config.obs_scale).to(dev)
-        dims = tuple(int(d) for d in config.exploration_dims)
+                                    obs_scale=config.obs_scale, action_dims=controlled).to(dev)
+        self.critic = make_td3_critic(obs_dim, act_dim, config.critic_hidden, obs_scale=config.obs_scale,
+                                      action_dims=controlled).to(dev)
+        dims = tuple(int(d) for d in config.exploration_dims) or controlled
         if dims and config.exploration != "ou":
-            raise ValueError(f"exploration_dims={dims} needs exploration='ou', got {config.exploration!r}")
+            name = "exploration_dims" if config.exploration_dims else "action_dims"
+            raise ValueError(f"{name}={dims} needs exploration='ou', got {config.exploration!r}")
         if any(not 0 <= d < act_dim for d in dims) or len(set(dims)) != len(dims):
             raise ValueError(f"exploration_dims={dims} must be distinct action indices in [0, {act_dim})")
+        if controlled and not set(dims) <= set(controlled):
+            raise ValueError(f"exploration_dims={dims} must lie within action_dims={controlled}: noise elsewhere "
+                             "would reach the env but not the critic")
         if config.exploration == "gaussian":
             noise = AdditiveGaussianModule(env.action_spec_unbatched.to(dev), sigma_init=float(config.exploration_noise),
                                            sigma_end=float(config.exploration_noise), annealing_num_steps=1, device=dev)
@@ -225,8 +238,12 @@ class TD3Trainer(Checkpointing):
             ValueError: If the checkpoint's networks have other sizes than this trainer's.
         """
         ckpt = torch.load(path, map_location=self.env.device, weights_only=False)
+        # the action masks come from this trainer's config (action_dims), not from the checkpoint, whose
+        # run may have controlled other dimensions (or predate the masks)
+        state = {k: v for k, v in ckpt["loss"].items() if not k.endswith("action_mask")}
+        state.update({k: v for k, v in self.loss.state_dict().items() if k.endswith("action_mask")})
         try:
-            self.loss.load_state_dict(ckpt["loss"])
+            self.loss.load_state_dict(state)
         except RuntimeError as e:
             raise ValueError(f"{path}: its networks do not fit this trainer ({str(e).splitlines()[0]})") from None
         return ckpt
