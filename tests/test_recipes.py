@@ -132,8 +132,8 @@ def test_distill_student_recipe(tmp_path):
         assert (run / name).is_file(), name
     summary = json.loads((run / "summary.json").read_text())
     assert "0.3" in summary["estimator"]["heldout"] and summary["eval"]["falls"] >= 0
-    # warm start from that student, then PPO fine-tuning with the teacher's critic: the estimator (frozen in
-    # DAgger and PPO) comes along unchanged
+    # warm start from that student, then PPO fine-tuning with the teacher's critic; the estimator is frozen
+    # in DAgger (checked with --estimator below) and refitted to the changing gait in PPO
     tuned = distill_student.main(["--num-envs", "2", "--iterations", "1", "--steps-per-iteration", "12",
                                   "--history-length", "6", "--eval-seconds", "1.5", "--init-student", str(run),
                                   "--ppo-iterations", "2", "--run-dir", str(tmp_path / "tuned")])
@@ -144,8 +144,14 @@ def test_distill_student_recipe(tmp_path):
     assert (tuned / "finetune_curves.png").is_file() and (tuned / "finetune" / "ppo" / "scalars" / "reward.csv").is_file()
     import torch
 
+    ft_ckpt = torch.load(tuned / "finetune" / "checkpoint.pt", weights_only=False)
+    assert set(ft_ckpt["auxiliary"]) == {"estimator", "optim"}  # the refitted estimator is checkpointed
+    assert tuned_summary["finetune"]["estimator_mu_rmse"] > 0
+
     old, new = (torch.load(d / "student.pt", weights_only=True) for d in (run, tuned))
-    assert all(torch.equal(old[k], new[k]) for k in old if k.startswith("estimator."))
+    assert any(not torch.equal(old[k], new[k]) for k in old if k.startswith("estimator."))
+    assert all(torch.equal(ft_ckpt["auxiliary"]["estimator"][k[len("estimator."):]], new[k]) for k in new
+               if k.startswith("estimator."))  # student.pt holds the refitted estimator
     assert any(not torch.equal(old[k], new[k]) for k in old if k.startswith("mlp."))
     # --estimator replaces the warm-started student's estimator; the friction rule goes into deploy.json
     est = {k: v + 0.01 for k, v in torch.load(run / "estimator.pt", weights_only=True).items()}

@@ -108,6 +108,10 @@ def test_estimator_refit_uses_the_slide_label_and_learns_the_friction(monkeypatc
         last = refit(batch)
     assert last["estimator_mu_rmse"] < 0.3 * first["estimator_mu_rmse"]
     assert not any(p.requires_grad for p in est.parameters()) and not est.training  # frozen between refits
+    fresh = TerrainEstimator(hidden=16, heads=2).to(DEVICE)
+    again = EstimatorRefit(fresh, dt=0.01)
+    again.load_state_dict(refit.state_dict())  # what a PPO checkpoint holds (PPOTrainer saves it)
+    assert all(torch.equal(a, b) for a, b in zip(fresh.state_dict().values(), est.state_dict().values()))
     small = EstimatorRefit(est, dt=0.01, max_samples=4)
     assert small(batch)["estimator_loss"] > 0  # a random subset of 4 labelled samples
     with pytest.raises(ValueError, match="max_samples >= 1"):

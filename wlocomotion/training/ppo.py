@@ -98,7 +98,8 @@ class PPOTrainer(Checkpointing):
         auxiliary: Optional ``f(batch) -> dict`` run after every PPO update on the collected batch, for
             training that rides along (e.g. refitting the student's estimator on the current gait,
             :class:`~wlocomotion.training.student_ppo.EstimatorRefit`); its metrics are logged and its
-            time counts as training time.
+            time counts as training time. If it has ``state_dict()``/``load_state_dict()``, its state
+            goes into the checkpoint and is resumed.
     """
 
     def __init__(self, env, config: PPOConfig, run_dir: Path, *, preprocess=None, extra_sizes: dict[str, int] | None = None,
@@ -143,6 +144,7 @@ class PPOTrainer(Checkpointing):
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(), "optim": self.optim.state_dict(),
             "lr": self.lr, "iteration": self.iteration, "env_steps": self.env_steps, "history": self.history,
             "config": asdict(self.cfg),
+            **({"auxiliary": self.auxiliary.state_dict()} if hasattr(self.auxiliary, "state_dict") else {}),
         }
 
     def load(self, path: Path, *, networks_only: bool = False) -> None:
@@ -164,6 +166,8 @@ class PPOTrainer(Checkpointing):
                 net.module.norm.discount(10 * self.env.num_envs * self.cfg.steps_per_env)
             return
         self.optim.load_state_dict(ckpt["optim"])
+        if "auxiliary" in ckpt and hasattr(self.auxiliary, "load_state_dict"):
+            self.auxiliary.load_state_dict(ckpt["auxiliary"])
         self.lr, self.iteration, self.env_steps = ckpt["lr"], ckpt["iteration"], ckpt["env_steps"]
         self.history = ckpt["history"]
 

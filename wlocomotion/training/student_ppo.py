@@ -103,6 +103,14 @@ class EstimatorRefit:
         device = next(estimator.parameters()).device
         self.generator = torch.Generator(device=device).manual_seed(seed)
 
+    def state_dict(self) -> dict:
+        """The estimator's weights and the Adam state (saved in the PPO checkpoint)."""
+        return {"estimator": self.estimator.state_dict(), "optim": self.optim.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.estimator.load_state_dict(state["estimator"])
+        self.optim.load_state_dict(state["optim"])
+
     def __call__(self, batch) -> dict[str, float]:
         slip, done = batch["next", "foot_slip"], batch["next", "done"][..., 0]  # (N, T, F), (N, T)
         slide, valid = future_slide(slip.transpose(0, 1), done.transpose(0, 1), self.dt, self.window)
