@@ -5,6 +5,7 @@ Usage::
     python recipes/distill_student.py                                   # CPU default: 32 envs, ~3-6 min
     python recipes/distill_student.py --teacher runs/ppo_teacher --device cuda --num-envs 4096 --iterations 30
     python recipes/distill_student.py --estimator runs/student/estimator.pt --no-adaptive   # fixed centroid
+    python recipes/distill_student.py --init-student runs/student --iterations 0 --ppo-iterations 1000   # PPO fine-tuning
 
 Steps: (1) unless ``--estimator`` is given, collect decision-layer data with the teacher driving
 (friction drawn from ``--friction-range``; ``--friction-range 1 1`` is the paper's μ = 1 data), train
@@ -191,7 +192,9 @@ def main(argv=None) -> Path:
     (args.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     print(f"student at {args.eval_vx} m/s on mu = 1: speed error {result['speed_error']:.3f} m/s, "
           f"mean speed {result['mean_speed']:.3f} m/s, falls {result['falls']}")
-    print(f"wrote {args.run_dir}/policy.pt, deploy.json, estimator.pt, summary.json")
+    wrote = ["policy.pt", "deploy.json", "student.pt", "summary.json"] + [f for f in ("estimator.pt", "finetune_curves.png")
+                                                                       if (args.run_dir / f).is_file()]
+    print(f"wrote {args.run_dir}/" + ", ".join(wrote))
     return args.run_dir
 
 
