@@ -267,6 +267,23 @@ def test_action_dims_hold_the_other_dimensions_at_zero_for_actor_critic_noise_an
         TD3Trainer(env, TD3Config(exploration="ou", action_dims=(12,)), tmp_path)
 
 
+def test_preactivation_penalty_keeps_the_actor_out_of_tanh_saturation(tmp_path):
+    from wlocomotion.training.td3 import TD3Config, TD3Trainer
+
+    env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=0.0)
+    size = {}
+    for lam in (0.0, 1.0):  # a high learning rate drives the unpenalised actor's pre-tanh output up fast
+        torch.manual_seed(0)
+        trainer = TD3Trainer(env, TD3Config(init_random_steps=0, actor_hidden=(16,), critic_hidden=(16,), exploration="ou",
+                                            preactivation_penalty=lam, actor_output_init=-1.0, total_steps=256,
+                                            steps_per_env=8, batch_size=16, learning_rate=1e-2), tmp_path / f"{lam}")
+        obs = env.reset()["observation"]
+        start = float(trainer.policy_module().pre_activation(obs).abs().mean())
+        trainer.train()
+        size[lam] = float(trainer.policy_module().pre_activation(obs).abs().mean())
+    assert size[0.0] > 3 * start and size[1.0] < start  # measured 0.12 -> 0.66 without, -> 0.08 with
+
+
 @pytest.mark.parametrize("slope", [9.0, 5.0])
 def test_committed_td3_policy_climbs_its_slope_faster_than_the_open_loop_gait(slope):
     from wlocomotion.export import load_deployment

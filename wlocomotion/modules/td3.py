@@ -48,6 +48,10 @@ class TanhActor(nn.Module):
                 last.weight.mul_(float(output_init))
                 last.bias.zero_()
 
+    def pre_activation(self, obs: torch.Tensor) -> torch.Tensor:
+        """The output before the tanh ``(B, action_dim)`` (masked like the action)."""
+        return self.mlp(obs * self.obs_scale) * self.action_mask
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return torch.tanh(self.mlp(obs * self.obs_scale)) * self.action_mask
 

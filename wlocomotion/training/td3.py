@@ -86,6 +86,11 @@ class TD3Config:
     on these). E.g. 0 1 2 3: only SpotDog's step lengths, for flat ground, where the x/z shifts have
     nothing to correct and, left free, drift (docs/results/spotdog.md) — a departure from the thesis'
     12-dim action, off by default."""
+    preactivation_penalty: float = 0.0
+    """Weight λ of ``λ · mean(u²)`` added to the actor loss, ``u`` the actor's output before its tanh.
+    Without it the actors of the SpotDog runs ended saturated, ``|u| ≫ 1`` in most dimensions (a
+    constant ±1 action whose tanh gradient vanishes, so the critic can no longer move it; measured in
+    docs/results/spotdog.md). Not in the thesis; 0 turns it off."""
     ou_theta: float = 0.04
     """Mean reversion of the OU noise per control step (0.04: ~25 steps, one 2 Hz stride at 50 Hz)."""
     actor_hidden: tuple[int, ...] = (600, 400)
@@ -282,6 +287,9 @@ class TD3Trainer(Checkpointing):
             self.updates += 1
             if self.updates % cfg.policy_delay == 0:
                 a_loss, _ = self.loss.actor_loss(sample)
+                if cfg.preactivation_penalty > 0:
+                    u = self.policy_module().pre_activation(sample["observation"])
+                    a_loss = a_loss + cfg.preactivation_penalty * (u**2).mean()
                 self.optim_actor.zero_grad(set_to_none=True)
                 a_loss.backward()
                 ddp.all_reduce_grads(self._actor_params)
