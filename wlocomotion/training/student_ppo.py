@@ -3,7 +3,7 @@
 DAgger copies the teacher's actions; where the teacher relies on what the student cannot sense (body
 velocity on ice), the copy falls short. Fine-tuning optimises the student on the task reward itself:
 
-* :class:`StudentFeatures` runs the student's frozen decision layer (history, estimator, centroid
+* :class:`StudentFeatures` runs the student's decision layer (history, estimator, centroid
   adapter: :meth:`StudentPolicy.observe`) inside the collector, before the actor, and writes its MLP
   input under ``"student"``. It clears the rows that TorchRL's ``InitTracker`` marks ``"is_init"`` (the
   first step of an episode) and, with an adaptive student, sends the adapter's height command to the env,
@@ -43,7 +43,7 @@ STUDENT_KEY = "student"
 
 
 class StudentFeatures(nn.Module):
-    """One control step of the student's decision layer: ``(policy, is_init) -> student features``.
+    """One control step of the student's decision layer (no gradients): ``(policy, is_init) -> student features``.
 
     Args:
         student: The student (one row per env); its state advances by one step per call.
