@@ -13,9 +13,9 @@ the :class:`~wlocomotion.modules.estimator.TerrainEstimator` (α = 0.2, β = 0.8
 and measure it on a held-out collection with other friction values (``--heldout-friction``);
 (2) DAgger: the student acts, the teacher labels (:mod:`wlocomotion.training.distill`; ``--iterations 0``
 skips it, e.g. to fine-tune an ``--init-student`` only); (2b) with ``--ppo-iterations N``, PPO fine-tuning
-of the student on the task reward (:mod:`wlocomotion.training.student_ppo`; the critic starts from the
-teacher's ``checkpoint.pt`` when the teacher folder has one, else it is fitted alone for
-``--ppo-critic-warmup`` iterations first); (3) export the student bundle (policy + estimator + adapter,
+of the student on the task reward (:mod:`wlocomotion.training.student_ppo`; the critic starts from
+``--ppo-critic`` or the teacher's ``checkpoint.pt`` when the teacher folder has one, else it is fitted
+alone for ``--ppo-critic-warmup`` iterations first); (3) export the student bundle (policy + estimator + adapter,
 ``reset()``, ``height_command()``) and evaluate it.
 Writes to ``--run-dir``: ``config.json``, ``estimator.pt``, ``estimator.json``, ``distill/scalars/*.csv``,
 ``learning_curves.png``, ``policy.pt`` + ``deploy.json``, ``summary.json``; with fine-tuning also
@@ -75,6 +75,9 @@ def main(argv=None) -> Path:
     p.add_argument("--ppo-entropy-coeff", type=float, default=0.0, help="entropy bonus of the fine-tuning")
     p.add_argument("--ppo-critic-warmup", type=int, default=None,
                    help="critic-only iterations first (default: 0 with the teacher's critic, 50 with a fresh one)")
+    p.add_argument("--ppo-critic", type=Path, default=None,
+                   help="checkpoint.pt whose critic starts the fine-tuning (default: the teacher's, when the teacher "
+                        "folder has one), e.g. <earlier run>/finetune/checkpoint.pt to continue a fine-tuning")
     p.add_argument("--ppo-estimator-lr", type=float, default=3e-4,
                    help="refit the estimator on every fine-tuning batch at this learning rate, so that it follows the "
                         "changing gait (0: keep it frozen)")
@@ -206,7 +209,9 @@ def _finetune(args, env, student, seed: int) -> dict:
     from wlocomotion.training.logging import plot_history
     from wlocomotion.training.student_ppo import copy_actor_into_student, make_student_ppo
 
-    source = args.teacher / "checkpoint.pt"
+    source = args.ppo_critic or args.teacher / "checkpoint.pt"
+    if args.ppo_critic is not None and not source.is_file():
+        raise SystemExit(f"--ppo-critic: no checkpoint at {source}")
     critic_state, base = None, {}
     if source.is_file():
         ckpt = torch.load(source, map_location=args.device, weights_only=False)
