@@ -282,6 +282,8 @@ def test_preactivation_penalty_keeps_the_actor_out_of_tanh_saturation(tmp_path):
         trainer.train()
         size[lam] = float(trainer.policy_module().pre_activation(obs).abs().mean())
     assert size[0.0] > 3 * start and size[1.0] < start  # measured 0.12 -> 0.66 without, -> 0.08 with
+    with pytest.raises(ValueError, match="preactivation_penalty=-0.1 must be >= 0"):
+        TD3Trainer(env, TD3Config(preactivation_penalty=-0.1), tmp_path)
 
 
 @pytest.mark.parametrize("slope", [9.0, 5.0])

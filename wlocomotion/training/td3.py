@@ -84,8 +84,8 @@ class TD3Config:
     """The action dimensions the actor controls (empty: all). The others stay at 0 (the trajectory
     generator's nominal ellipse) and the critic does not see them. Needs ``"ou"`` exploration (noise only
     on these). E.g. 0 1 2 3: only SpotDog's step lengths, for flat ground, where the x/z shifts have
-    nothing to correct and, left free, drift (docs/results/spotdog.md) — a departure from the thesis'
-    12-dim action, off by default."""
+    nothing to correct and, left free, end at the ends of their range (docs/results/spotdog.md) — a
+    departure from the thesis' 12-dim action, off by default."""
     preactivation_penalty: float = 0.0
     """Weight λ of ``λ · mean(u²)`` added to the actor loss, ``u`` the actor's output before its tanh.
     Without it the actors of the SpotDog runs ended saturated, ``|u| ≫ 1`` in most dimensions (a
@@ -152,6 +152,8 @@ class TD3Trainer(Checkpointing):
         obs_dim, act_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
         dev = env.device
         controlled = tuple(int(d) for d in config.action_dims)
+        if config.preactivation_penalty < 0:
+            raise ValueError(f"preactivation_penalty={config.preactivation_penalty} must be >= 0")
         self.actor = make_td3_actor(obs_dim, act_dim, config.actor_hidden,
                                     output_init=config.actor_output_init if config.actor_output_init >= 0 else None,
                                     obs_scale=config.obs_scale, action_dims=controlled).to(dev)
