@@ -19,7 +19,8 @@ alone for ``--ppo-critic-warmup`` iterations first); (3) export the student bund
 ``reset()``, ``height_command()``) and evaluate it.
 Writes to ``--run-dir``: ``config.json``, ``estimator.pt``, ``estimator.json``, ``distill/scalars/*.csv``,
 ``learning_curves.png``, ``policy.pt`` + ``deploy.json``, ``summary.json``; with fine-tuning also
-``finetune/`` (PPO config, ``ppo/scalars/*.csv``, ``checkpoint.pt``) and ``finetune_curves.png``.
+``finetune/`` (PPO config, ``ppo/scalars/*.csv``, ``checkpoint.pt``) and ``finetune_curves.png``
+(``estimator.pt`` is then the refitted estimator).
 """
 
 from __future__ import annotations
@@ -227,6 +228,8 @@ def _finetune(args, env, student, seed: int) -> dict:
                                estimator_lr=args.ppo_estimator_lr, estimator_samples=args.ppo_estimator_samples)
     history = trainer.train()
     copy_actor_into_student(trainer, student)
+    if args.ppo_estimator_lr > 0:  # the refitted estimator, for --estimator of a later run
+        torch.save(student.estimator.state_dict(), args.run_dir / "estimator.pt")
     plot_history(history, args.run_dir / "finetune_curves.png",
                  keys=("reward", "lin_vel_error", "estimator_mu_rmse", "estimator_slide_rmse_cm"))
     last = history[-1] if history else {}
