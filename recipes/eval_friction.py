@@ -46,6 +46,9 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--adapter-gain", type=float, default=None, help="override the student's adapter gain c")
     p.add_argument("--adapter-mu-ref", type=float, default=None, help="override mu_ref of the friction rule")
     p.add_argument("--num-envs", type=int, default=16)
+    p.add_argument("--obs-noise", type=float, default=1.0,
+                   help="observation noise scale (1: the training noise). With 0 the simulation is deterministic and "
+                        "all envs run the same episode (copies, not samples)")
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", type=Path, default=Path("runs/table4"))
@@ -72,7 +75,7 @@ def main(argv=None) -> list[dict]:
     for mu in args.frictions:
         for vx in args.speeds:
             for mode in modes:
-                env = make_tracking_env(args.num_envs, vx, device=args.device, friction=mu)
+                env = make_tracking_env(args.num_envs, vx, device=args.device, friction=mu, obs_noise=args.obs_noise)
                 if args.student:
                     student = load_student(args.student, args.num_envs, args.device)
                     student.adaptive = mode == "adaptive"
@@ -116,7 +119,8 @@ def _write(rows: list[dict], args) -> None:
         src += f" --h-com {args.h_com:g}"
     for name, value in args.overrides.items():
         src += f" --adapter-{name.replace('_', '-')} {value:g}" if name != "rule" else f" --adapter-rule {value}"
-    lines = [f"Command: `python recipes/eval_friction.py {src} --num-envs {args.num_envs} --seconds {args.seconds:g}`", "",
+    lines = [f"Command: `python recipes/eval_friction.py {src} --num-envs {args.num_envs} --seconds {args.seconds:g} "
+             f"--obs-noise {args.obs_noise:g}`", "",
              "| adaptive | μ | v_cmd [m/s] | centroid height change [m] | foot sliding [cm] | actual speed [m/s] | falls "
              "| paper (1.5 m/s): height, sliding, speed |", "|---|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:

@@ -21,8 +21,11 @@ __all__ = ["make_tracking_env", "evaluate_tracking", "evaluate_slope_walk", "eva
 
 
 def make_tracking_env(num_envs: int, vx: float, *, device: str = "cpu", friction: float = 1.0,
-                      robot: str = "trot12", gait: str = "trot", seed: int = 0):
+                      robot: str = "trot12", gait: str = "trot", seed: int = 0, obs_noise: float = 0.0):
     """A :class:`~wlocomotion.envs.GaitTrotEnv` with a fixed forward command and no reset noise.
+
+    With ``obs_noise = 0`` the simulation is deterministic and every env runs the same episode: the
+    envs are copies, not samples. ``obs_noise > 0`` (the training noise is 1) makes them differ.
 
     Args:
         num_envs: Parallel envs (each is one evaluation episode).
@@ -31,7 +34,8 @@ def make_tracking_env(num_envs: int, vx: float, *, device: str = "cpu", friction
         friction: Ground friction coefficient.
         robot: Robot name.
         gait: Gait of the clock (a key of :data:`wlocomotion.gait.GAIT_OFFSETS`).
-        seed: Env seed.
+        seed: Env seed (of the observation noise).
+        obs_noise: Scale of the policy observation noise (``GaitTrotEnvConfig.obs_noise``).
     """
     from ..envs import GaitTrotEnv, GaitTrotEnvConfig
     from ..envs.gait_trot import default_commands
@@ -40,7 +44,7 @@ def make_tracking_env(num_envs: int, vx: float, *, device: str = "cpu", friction
     commands.ranges.update(vx=(vx, vx), vy=(0.0, 0.0), wz=(0.0, 0.0))
     commands.resample_interval_s = 1e9
     cfg = GaitTrotEnvConfig(robot=robot, commands=commands, friction=friction, reset_yaw_range=0.0,
-                            reset_joint_noise=0.0, gait=gait)
+                            reset_joint_noise=0.0, gait=gait, obs_noise=obs_noise)
     return GaitTrotEnv(num_envs, device=device, seed=seed, config=cfg)
 
 
