@@ -49,13 +49,11 @@ def test_fine_tuning_starts_from_the_student_and_writes_back(tmp_path):
     assert torch.allclose(head.log_std.exp(), torch.full((12,), 0.3, device=DEVICE))
     critic0 = [p.clone() for p in trainer.critic.parameters()]
     trainer.train(2)  # the critic warm-up: the actor must not move
-    assert all(torch.equal(a, b) for a, b in zip(head.mlp.parameters(), [before[f"mlp.{k}"] for k in
-                                                                          ("0.weight", "0.bias", "2.weight", "2.bias",
-                                                                           "4.weight", "4.bias")]))
+    assert all(torch.equal(v, before[f"mlp.{k}"]) for k, v in head.mlp.state_dict().items())
     assert any(not torch.equal(a, b) for a, b in zip(trainer.critic.parameters(), critic0))
     assert env.commands[:, 4].tolist() == pytest.approx(student.height_command().tolist())
     trainer.train(3)  # one PPO step on the actor
-    assert any(not torch.equal(p, before["mlp.0.weight"]) for p in [head.mlp[0].weight])
+    assert not torch.equal(head.mlp[0].weight, before["mlp.0.weight"])
     copy_actor_into_student(trainer, student)
     assert torch.allclose(head(x)[0], student.act(x), atol=1e-6)
     assert all(torch.equal(v, before[k]) for k, v in student.weights().items() if k.startswith("estimator."))
