@@ -15,7 +15,7 @@ from torchrl.modules import MLP, ValueOperator
 
 from ..gait.trajectory import TrajectoryGenerator
 
-__all__ = ["make_td3_actor", "make_td3_critic", "TanhActor", "Critic", "TrajectoryPolicy"]
+__all__ = ["make_td3_actor", "make_td3_critic", "action_mask", "TanhActor", "Critic", "TrajectoryPolicy"]
 
 
 class TanhActor(nn.Module):
@@ -40,7 +40,7 @@ class TanhActor(nn.Module):
                  obs_scale: float = 1.0, action_dims: tuple[int, ...] = ()):
         super().__init__()
         self.obs_scale = float(obs_scale)
-        self.register_buffer("action_mask", _action_mask(action_dim, action_dims), persistent=False)
+        self.register_buffer("action_mask", action_mask(action_dim, action_dims), persistent=False)
         self.mlp = MLP(in_features=obs_dim, out_features=action_dim, num_cells=list(hidden), activation_class=nn.ReLU)
         if output_init is not None:
             last = [m for m in self.mlp.modules() if isinstance(m, nn.Linear)][-1]
@@ -56,10 +56,15 @@ class TanhActor(nn.Module):
         return torch.tanh(self.mlp(obs * self.obs_scale)) * self.action_mask
 
 
-def _action_mask(action_dim: int, action_dims: tuple[int, ...]) -> torch.Tensor:
+def action_mask(action_dim: int, action_dims: tuple[int, ...], name: str = "action_dims") -> torch.Tensor:
+    """``(action_dim,)`` 1 at ``action_dims`` and 0 elsewhere (all ones if empty).
+
+    Raises:
+        ValueError: Naming ``name``, if the indices are not distinct or not in ``[0, action_dim)``.
+    """
     dims = tuple(int(d) for d in action_dims)
     if any(not 0 <= d < action_dim for d in dims) or len(set(dims)) != len(dims):
-        raise ValueError(f"action_dims={dims} must be distinct action indices in [0, {action_dim})")
+        raise ValueError(f"{name}={dims} must be distinct action indices in [0, {action_dim})")
     if not dims:
         return torch.ones(action_dim)
     return torch.zeros(action_dim).index_fill_(0, torch.tensor(dims), 1.0)
@@ -77,7 +82,7 @@ class Critic(nn.Module):
                  action_dims: tuple[int, ...] = ()):
         super().__init__()
         self.obs_scale = float(obs_scale)
-        self.register_buffer("action_mask", _action_mask(action_dim, action_dims), persistent=False)
+        self.register_buffer("action_mask", action_mask(action_dim, action_dims), persistent=False)
         self.mlp = MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=list(hidden), activation_class=nn.ReLU)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:

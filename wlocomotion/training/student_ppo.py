@@ -58,9 +58,7 @@ class StudentFeatures(nn.Module):
     @torch.no_grad()
     def forward(self, policy: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
         """Args: ``policy`` ``(N, 57)``, ``is_init`` ``(N, 1)`` bool. Returns ``(N, 59)``."""
-        fresh = is_init.reshape(-1)
-        if bool(fresh.any()):
-            self.student.reset(fresh)
+        self.student.reset(is_init.reshape(-1))  # masked fills: no host sync to ask whether any row is fresh
         x = self.student.observe(policy)
         if self.student.adaptive and self.send_height is not None:
             self.send_height(self.student.height_command())
@@ -115,13 +113,12 @@ class EstimatorRefit:
         slip, done = batch["next", "foot_slip"], batch["next", "done"][..., 0]  # (N, T, F), (N, T)
         slide, valid = future_slide(slip.transpose(0, 1), done.transpose(0, 1), self.dt, self.window)
         slide, valid = slide.transpose(0, 1), valid.transpose(0, 1)
-        rows = valid.nonzero()
+        rows = valid.nonzero()  # (M, 2): env, step of every labelled sample
         if rows.shape[0] > self.max_samples:
-            keep = torch.randperm(rows.shape[0], generator=self.generator, device=rows.device)[: self.max_samples]
-            valid = torch.zeros_like(valid)
-            valid[rows[keep, 0], rows[keep, 1]] = True
-        hist, mask, cmd = batch["history"][valid], batch["history_mask"][valid], batch["command"][valid]
-        mu_true, slide_true = batch["privileged"][..., 0:1][valid], slide[valid].unsqueeze(-1)
+            rows = rows[torch.randperm(rows.shape[0], generator=self.generator, device=rows.device)[: self.max_samples]]
+        i, t = rows[:, 0], rows[:, 1]
+        hist, mask, cmd = batch["history"][i, t], batch["history_mask"][i, t], batch["command"][i, t]
+        mu_true, slide_true = batch["privileged"][i, t, 0:1], slide[i, t].unsqueeze(-1)
         m = hist.shape[0]
         if m == 0:
             return {}

@@ -32,7 +32,7 @@ from torchrl.objectives import SoftUpdate, TD3Loss
 from torchrl.record.loggers import CSVLogger
 from tqdm import tqdm
 
-from ..modules.td3 import make_td3_actor, make_td3_critic
+from ..modules.td3 import action_mask, make_td3_actor, make_td3_critic
 from . import distributed as ddp
 from .checkpoint import Checkpointing
 from .ppo import _sigterm_as_interrupt
@@ -163,8 +163,7 @@ class TD3Trainer(Checkpointing):
         if dims and config.exploration != "ou":
             name = "exploration_dims" if config.exploration_dims else "action_dims"
             raise ValueError(f"{name}={dims} needs exploration='ou', got {config.exploration!r}")
-        if any(not 0 <= d < act_dim for d in dims) or len(set(dims)) != len(dims):
-            raise ValueError(f"exploration_dims={dims} must be distinct action indices in [0, {act_dim})")
+        noisy = action_mask(act_dim, dims, "exploration_dims")  # validates the indices
         if controlled and not set(dims) <= set(controlled):
             raise ValueError(f"exploration_dims={dims} must lie within action_dims={controlled}: noise elsewhere "
                              "would reach the env but not the critic")
@@ -177,7 +176,7 @@ class TD3Trainer(Checkpointing):
             theta = float(config.ou_theta)  # with dt = 1: stationary std = sigma / sqrt(2 theta - theta^2)
             sigma = float(config.exploration_noise) * math.sqrt(2 * theta - theta**2)
             if dims:  # TorchRL's OU noise takes a per-dimension sigma; zero leaves a dimension noise-free
-                sigma = torch.zeros(act_dim, device=dev).index_fill_(0, torch.tensor(dims, device=dev), sigma)
+                sigma = noisy.to(dev) * sigma
             noise = OrnsteinUhlenbeckProcessModule(env.action_spec_unbatched.to(dev), eps_init=1.0, eps_end=1.0,
                                                    annealing_num_steps=1, theta=theta, sigma=sigma, dt=1.0, device=dev)
         else:
