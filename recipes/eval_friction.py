@@ -120,7 +120,8 @@ def _write(rows: list[dict], args) -> None:
     for name, value in args.overrides.items():
         src += f" --adapter-{name.replace('_', '-')} {value:g}" if name != "rule" else f" --adapter-rule {value}"
     lines = [f"Command: `python recipes/eval_friction.py {src} --num-envs {args.num_envs} --seconds {args.seconds:g} "
-             f"--obs-noise {args.obs_noise:g}`", "",
+             f"--obs-noise {args.obs_noise:g} --frictions {' '.join(f'{m:g}' for m in args.frictions)} "
+             f"--speeds {' '.join(f'{v:g}' for v in args.speeds)}`", "",
              "| adaptive | μ | v_cmd [m/s] | centroid height change [m] | foot sliding [cm] | actual speed [m/s] | falls "
              "| paper (1.5 m/s): height, sliding, speed |", "|---|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:

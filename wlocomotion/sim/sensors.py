@@ -91,8 +91,9 @@ class StateViews:
         heightfields).
         """
         bqd = self._body_qd[:, self._foot_body]
-        normal = quat_rotate(self.ground_quat[:, None, :].expand(-1, bqd.shape[1], -1),
-                             torch.tensor([0.0, 0.0, 1.0], device=bqd.device).expand(bqd.shape[0], bqd.shape[1], 3))
+        ez = torch.zeros_like(bqd[..., 0:3])  # built on the device: this runs inside CUDA-graph capture
+        ez[..., 2] = 1.0
+        normal = quat_rotate(self.ground_quat[:, None, :].expand(-1, bqd.shape[1], -1), ez)
         v = self.foot_vel - self.robot.foot_radius * torch.linalg.cross(bqd[..., 3:6], normal)
         tangential = v - (v * normal).sum(-1, keepdim=True) * normal
         return torch.linalg.vector_norm(tangential, dim=-1) * self.foot_contact
