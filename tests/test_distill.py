@@ -74,20 +74,29 @@ def test_student_bundle_matches_eager_over_a_trace_with_reset(tmp_path, history_
 
 
 def test_committed_student_trots_on_ice_without_falling():
-    """docs/results/models/trot_student (GPU-distilled): 1.5 m/s commanded on mu = 0.05 (table4.md)."""
+    """docs/results/models/trot_student (PPO-fine-tuned on one H100; table4.md, session 9): 1.5 m/s commanded on
+    mu = 0.05 with observation noise. Measured 4 envs x 6 s (from standstill): adaptive 1.325 m/s, 2.37 cm per
+    stance, -0.061 m; fixed 1.001 m/s, 3.98 cm."""
     from pathlib import Path
 
     from wlocomotion.modules.student import load_student
     from wlocomotion.training.evaluate import evaluate_friction, make_tracking_env
 
     bundle = Path(__file__).resolve().parent.parent / "docs/results/models/trot_student"
-    env = make_tracking_env(4, 1.5, device=DEVICE, friction=0.05)
-    student = load_student(bundle, 4, DEVICE)
-    student.reset(torch.ones(4, dtype=torch.bool, device=DEVICE))
-    with torch.no_grad():
-        r = evaluate_friction(env, lambda td: (student(td["policy"]), student.height_command()), vx=1.5, seconds=6.0)
-    assert r["falls"] == 0 and r["mean_speed"] > 1.0, r  # 1.29 m/s over 8 s on the CPU, slower while it accelerates
-    assert r["stances"] > 0 and 1.0 < r["slide_mean_cm"] < 10.0  # on ice the feet slide by centimetres
+    runs = {}
+    for adaptive in (True, False):
+        env = make_tracking_env(4, 1.5, device=DEVICE, friction=0.05, obs_noise=1.0)
+        student = load_student(bundle, 4, DEVICE)
+        student.adaptive = adaptive
+        student.reset(torch.ones(4, dtype=torch.bool, device=DEVICE))
+        with torch.no_grad():
+            runs[adaptive] = evaluate_friction(
+                env, lambda td: (student(td["policy"]), student.height_command() if student.adaptive else None),
+                vx=1.5, seconds=6.0)
+    on, off = runs[True], runs[False]
+    assert on["falls"] == 0 and on["mean_speed"] > 1.2, on
+    assert on["height_change"] < -0.04 and on["slide_mean_cm"] < 0.8 * off["slide_mean_cm"], (on, off)
+    assert on["mean_speed"] > off["mean_speed"] + 0.15, (on, off)
 
 
 def test_committed_teacher_v3_follows_the_height_command():

@@ -304,6 +304,25 @@ def test_committed_flat_ground_td3_policy_beats_the_open_loop_gait():
     assert learned["forward_speed"] > 1.4 * nominal["forward_speed"] > 0.1 and learned["roll_error_mean_deg"] < 5.0
 
 
+def test_committed_flat_ground_td3_policy_with_the_full_action_beats_the_open_loop_gait():
+    """docs/results/models/spotdog_td3_0deg_12d (all 12 action dims, pre-tanh penalty 0.1; spotdog.md, session 9):
+    measured 4 envs x 4 s, reward 4.480 vs 4.342 per step, 0.193 vs 0.139 m/s."""
+    from wlocomotion.export import load_deployment
+    from wlocomotion.training.evaluate import evaluate_slope_walk
+
+    policy, meta = load_deployment(ROOT / "docs/results/models/spotdog_td3_0deg_12d")
+    env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=0.0, reset_joint_noise=0.0, seed=3)
+    actor = policy.actor.to(DEVICE)
+    with torch.no_grad():
+        obs = env.reset()["observation"]
+        action = actor(obs)
+        assert torch.count_nonzero(action[:, 4:]) == 32 and action.abs().max() < 0.9  # x/z shifts used, not saturated
+        learned = evaluate_slope_walk(env, actor, seconds=4.0)
+        nominal = evaluate_slope_walk(env, lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device), seconds=4.0)
+    assert learned["falls"] == 0 and learned["reward_per_step"] > nominal["reward_per_step"] + 0.08
+    assert learned["forward_speed"] > 1.25 * nominal["forward_speed"] > 0.1 and learned["roll_error_mean_deg"] < 3.0
+
+
 @pytest.mark.parametrize("slope", [9.0, 5.0])
 def test_committed_td3_policy_climbs_its_slope_faster_than_the_open_loop_gait(slope):
     from wlocomotion.export import load_deployment
