@@ -71,7 +71,9 @@ def main(argv=None) -> Path:
     p.add_argument("--eval-vx", type=float, default=1.0, help="forward command of the final evaluation [m/s]")
     p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
     p.add_argument("--ppo-iterations", type=int, default=0, help="PPO fine-tuning iterations after DAgger (0: none)")
-    p.add_argument("--ppo-learning-rate", type=float, default=1e-4, help="initial PPO learning rate (KL-adaptive)")
+    p.add_argument("--ppo-learning-rate", type=float, default=1e-4,
+                   help="initial PPO learning rate (KL-adaptive); 0 freezes actor and critic, so that with "
+                        "--ppo-estimator-lr > 0 only the estimator is refitted, on the student's own gait")
     p.add_argument("--ppo-init-std", type=float, default=0.5, help="initial exploration std of the fine-tuned actor")
     p.add_argument("--ppo-entropy-coeff", type=float, default=0.0, help="entropy bonus of the fine-tuning")
     p.add_argument("--ppo-critic-warmup", type=int, default=None,
@@ -89,6 +91,8 @@ def main(argv=None) -> Path:
     args = p.parse_args(argv)
     if args.ppo_iterations < 0:
         p.error(f"--ppo-iterations must be >= 0, got {args.ppo_iterations}")
+    if args.ppo_learning_rate < 0:
+        p.error(f"--ppo-learning-rate must be >= 0, got {args.ppo_learning_rate}")
     if args.ppo_estimator_lr < 0:
         p.error(f"--ppo-estimator-lr must be >= 0, got {args.ppo_estimator_lr}")
     if args.iterations == 0 and args.init_student is None:

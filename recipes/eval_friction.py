@@ -10,7 +10,10 @@ standing and run the command for ``--seconds`` (metrics of
 :func:`wlocomotion.training.evaluate.evaluate_friction`: centroid height change [m], foot sliding
 distance per stance [cm, mean ± std over stances], actual speed [m/s], falls). A student is run
 twice: with its centroid adapter (adaptive) and with the adapter off (fixed height, the paper's
-baseline). Writes ``table4.md``, ``table4.csv`` and ``table4.png`` (bar plots) to ``--out``.
+baseline). For a student the table also gives the terrain estimator's friction estimate on the
+rollout (μ_est mean ± std over robots and steps, and its RMSE against the true μ), so
+``--frictions 0.1 0.5 0.9`` measures the estimator on held-out friction under the student's own gait.
+Writes ``table4.md``, ``table4.csv`` and ``table4.png`` (bar plots) to ``--out``.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from pathlib import Path
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+SETTLE_S = 2.0  # start-up excluded from every metric [s]
 PAPER = {  # Table 4 of 000_a0322c4443d2a7dd.txt, 1.5 m/s rows: (height change m, slide cm, speed m/s)
     ("adaptive", 1.0): None, ("fixed", 1.0): (0.0, "0.316 ± 0.0500", 1.5039),
     ("adaptive", 0.2): (-0.038, "0.312 ± 0.0040", 1.5020),
@@ -82,9 +86,11 @@ def main(argv=None) -> list[dict]:
                     for name, value in args.overrides.items():
                         setattr(student.adapter, name, value)
                     student.reset(torch.ones(args.num_envs, dtype=torch.bool, device=args.device))
+                    mu_log: list = []
 
-                    def controller(td, s=student):
+                    def controller(td, s=student, log=mu_log):
                         action = s(td["policy"])
+                        log.append(s.estimate[:, 0].clone())  # the estimator's mu_est, held between decisions
                         return action, s.height_command() if s.adaptive else fixed_h
                 else:
                     policy, meta = load_deployment(args.policy)
@@ -95,10 +101,15 @@ def main(argv=None) -> list[dict]:
                         return pol(torch.cat([td[k] for k in keys], dim=-1)), fixed_h
 
                 with torch.no_grad():
-                    r = evaluate_friction(env, controller, vx=vx, seconds=args.seconds)
+                    r = evaluate_friction(env, controller, vx=vx, seconds=args.seconds, settle_s=SETTLE_S)
+                if args.student:  # the estimator on this (unseen) rollout, after the same settling time
+                    est = torch.stack(mu_log[round(SETTLE_S / env.world.control_dt):])
+                    r.update(mu_est_mean=float(est.mean()), mu_est_std=float(est.std()),
+                             mu_rmse=float((est - mu).square().mean().sqrt()))
                 rows.append({"adaptive": mode, "mu": mu, "vx_cmd": vx, **r})
                 print(f"mu {mu:<5g} v {vx:<4g} {mode:8s} height {r['height_change']:+.3f} m, slide "
-                      f"{r['slide_mean_cm']:.3f} ± {r['slide_std_cm']:.3f} cm, speed {r['mean_speed']:.3f} m/s, falls {r['falls']}")
+                      f"{r['slide_mean_cm']:.3f} ± {r['slide_std_cm']:.3f} cm, speed {r['mean_speed']:.3f} m/s, falls {r['falls']}"
+                      + (f", mu_est {r['mu_est_mean']:.3f} (RMSE {r['mu_rmse']:.3f})" if args.student else ""))
     args.out.mkdir(parents=True, exist_ok=True)
     _write(rows, args)
     return rows
@@ -123,13 +134,16 @@ def _write(rows: list[dict], args) -> None:
              f"--obs-noise {args.obs_noise:g} --frictions {' '.join(f'{m:g}' for m in args.frictions)} "
              f"--speeds {' '.join(f'{v:g}' for v in args.speeds)}`", "",
              "| adaptive | μ | v_cmd [m/s] | centroid height change [m] | foot sliding [cm] | actual speed [m/s] | falls "
-             "| paper (1.5 m/s): height, sliding, speed |", "|---|---:|---:|---:|---:|---:|---:|---|"]
+             + ("| μ_est: mean ± std (RMSE) " if args.student else "")
+             + "| paper (1.5 m/s): height, sliding, speed |",
+             "|---|---:|---:|---:|---:|---:|---:|" + ("---:|" if args.student else "") + "---|"]
     for r in rows:
         paper = PAPER.get((r["adaptive"], r["mu"])) if r["vx_cmd"] == 1.5 else None
         ref = f"{paper[0]:+.3f}, {paper[1]}, {paper[2]:.4f}" if paper else ""
+        est = f"{r['mu_est_mean']:.3f} ± {r['mu_est_std']:.3f} ({r['mu_rmse']:.3f}) | " if args.student else ""
         lines.append(f"| {'yes' if r['adaptive'] == 'adaptive' else 'no'} | {r['mu']:g} | {r['vx_cmd']:g} | "
                      f"{r['height_change']:+.4f} | {r['slide_mean_cm']:.3f} ± {r['slide_std_cm']:.3f} | "
-                     f"{r['mean_speed']:.4f} | {r['falls']} | {ref} |")
+                     f"{r['mean_speed']:.4f} | {r['falls']} | {est}{ref} |")
     (args.out / "table4.md").write_text("\n".join(lines) + "\n")
     fig, ax = plt.subplots(1, 3, figsize=(12, 3.5))
     labels = [f"μ={r['mu']:g}, {r['vx_cmd']:g} m/s" for r in rows]

@@ -74,29 +74,36 @@ def test_student_bundle_matches_eager_over_a_trace_with_reset(tmp_path, history_
 
 
 def test_committed_student_trots_on_ice_without_falling():
-    """docs/results/models/trot_student (PPO-fine-tuned on one H100; table4.md, session 9): 1.5 m/s commanded on
-    mu = 0.05 with observation noise. Measured 4 envs x 6 s (from standstill): adaptive 1.325 m/s, 2.37 cm per
-    stance, -0.061 m; fixed 1.001 m/s, 3.98 cm."""
+    """docs/results/models/trot_student (PPO-fine-tuned on one H100; table4.md, session 10): 1.5 m/s commanded on
+    mu = 0.05 with observation noise. Measured 4 envs x 6 s (from standstill): adaptive 1.412 m/s, 1.75 cm per
+    stance, -0.068 m, mu_est 0.096; fixed 0.931 m/s, 3.86 cm, 2 falls."""
     from pathlib import Path
 
     from wlocomotion.modules.student import load_student
     from wlocomotion.training.evaluate import evaluate_friction, make_tracking_env
 
     bundle = Path(__file__).resolve().parent.parent / "docs/results/models/trot_student"
-    runs = {}
+    runs, mu_est = {}, {}
     for adaptive in (True, False):
         env = make_tracking_env(4, 1.5, device=DEVICE, friction=0.05, obs_noise=1.0)
         student = load_student(bundle, 4, DEVICE)
         student.adaptive = adaptive
         student.reset(torch.ones(4, dtype=torch.bool, device=DEVICE))
+        estimates = []
+
+        def controller(td, s=student, log=estimates):
+            action = s(td["policy"])
+            log.append(s.estimate[:, 0].clone())
+            return action, s.height_command() if s.adaptive else None
+
         with torch.no_grad():
-            runs[adaptive] = evaluate_friction(
-                env, lambda td: (student(td["policy"]), student.height_command() if student.adaptive else None),
-                vx=1.5, seconds=6.0)
+            runs[adaptive] = evaluate_friction(env, controller, vx=1.5, seconds=6.0)
+        mu_est[adaptive] = float(torch.stack(estimates[100:]).mean())  # from 1 s on (the 50-step history fills in 0.5 s)
     on, off = runs[True], runs[False]
-    assert on["falls"] == 0 and on["mean_speed"] > 1.2, on
-    assert on["height_change"] < -0.04 and on["slide_mean_cm"] < 0.8 * off["slide_mean_cm"], (on, off)
-    assert on["mean_speed"] > off["mean_speed"] + 0.15, (on, off)
+    assert on["falls"] == 0 and on["mean_speed"] > 1.3, on
+    assert on["height_change"] < -0.05 and on["slide_mean_cm"] < 0.6 * off["slide_mean_cm"], (on, off)
+    assert on["mean_speed"] > off["mean_speed"] + 0.3, (on, off)
+    assert mu_est[True] < 0.2, mu_est  # the estimator knows it is on ice (true mu 0.05)
 
 
 def test_committed_teacher_v3_follows_the_height_command():

@@ -171,6 +171,9 @@ def test_distill_student_recipe(tmp_path):
                                "--out", str(tmp_path / "t4")])
     assert [r["adaptive"] for r in rows] == ["adaptive", "fixed"]
     assert "--adapter-rule slide --adapter-gain 0.05" in (tmp_path / "t4" / "table4.md").read_text()
+    assert "μ_est" in (tmp_path / "t4" / "table4.md").read_text()
+    for r in rows:  # RMSE² = bias² + variance: never below the bias of the mean estimate
+        assert 0 <= r["mu_est_std"] and r["mu_rmse"] >= abs(r["mu_est_mean"] - 0.05) - 1e-6, r
     with pytest.raises(SystemExit):  # a plain bundle has no adapter to override
         eval_friction.main(["--policy", str(ROOT / "docs/results/models/trot_teacher"), "--adapter-rule", "friction"])
 
