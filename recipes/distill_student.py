@@ -86,6 +86,9 @@ def main(argv=None) -> Path:
                         "changing gait (0: keep it frozen)")
     p.add_argument("--ppo-estimator-samples", type=int, default=256,
                    help="labelled samples of each fine-tuning batch the estimator refit uses")
+    p.add_argument("--ppo-random-episode-start", action="store_true",
+                   help="spread the robots' episode clocks at the start of the fine-tuning, so that they do not all "
+                        "time out together (legged_gym's init_at_random_ep_len)")
     p.add_argument("--ppo-time-limit-min", type=float, default=0.0, help="stop the fine-tuning after this many minutes")
     add_dataclass_args(p, DistillConfig)
     args = p.parse_args(argv)
@@ -225,6 +228,7 @@ def _finetune(args, env, student, seed: int) -> dict:
     warmup = args.ppo_critic_warmup if args.ppo_critic_warmup is not None else (0 if critic_state is not None else 50)
     cfg = PPOConfig(iterations=args.ppo_iterations, learning_rate=args.ppo_learning_rate, init_std=args.ppo_init_std,
                     entropy_coeff=args.ppo_entropy_coeff, critic_warmup=warmup, time_limit_min=args.ppo_time_limit_min,
+                    random_episode_start=args.ppo_random_episode_start,
                     seed=seed, **base)
     print(f"PPO fine-tuning: {args.ppo_iterations} iterations, critic "
           + (f"from {source}" if critic_state is not None else f"fresh, {warmup} warm-up iterations"))

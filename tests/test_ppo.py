@@ -101,3 +101,16 @@ def test_exported_policy_equals_eager_actor(forward_env, tmp_path):
     (tmp_path / "export" / "policy.pt").write_bytes(b"not a policy")
     with pytest.raises(ValueError, match="sha256"):
         load_deployment(tmp_path / "export")
+
+
+def test_random_episode_start_spreads_the_time_outs(tmp_path):
+    env = TrotEnv(16, seed=0, episode_length_s=0.5)  # 50 control steps
+    trainer = PPOTrainer(env, PPOConfig(iterations=1, steps_per_env=8, random_episode_start=True, **SMALL), tmp_path)
+    batch_steps = []
+    trainer.train(on_iteration=lambda t, m: batch_steps.append(env.episode_step.clone()))
+    steps = batch_steps[0]
+    assert steps.unique().numel() >= 8, steps  # spread over the episode
+    assert bool((steps < env.max_episode_steps).all())
+    plain = TrotEnv(16, seed=0, episode_length_s=0.5)
+    PPOTrainer(plain, PPOConfig(iterations=1, steps_per_env=8, **SMALL), tmp_path / "plain").train()
+    assert plain.episode_step.unique().numel() <= 2, plain.episode_step  # all together (falls aside)

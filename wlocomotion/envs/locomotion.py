@@ -205,6 +205,20 @@ class LocomotionEnv(EnvBase):
         self._on_reset(mask)
         return self._reset_output()
 
+    def randomize_episode_steps(self, generator: torch.Generator | None = None) -> None:
+        """Spread the episode clocks: set every robot's ``episode_step`` to a uniform integer in
+        ``[0, max_episode_steps)``, so that the time-outs of robots reset together come at different steps.
+
+        Without it all robots of a fresh batch time out on the same step, and every
+        ``max_episode_steps`` the training batch is made of start-ups only (legged_gym's
+        ``init_at_random_ep_len`` does the same). Call it after a reset, outside CUDA-graph capture.
+
+        Args:
+            generator: Optional torch generator on the env's device (default: the global one).
+        """
+        self.episode_step.copy_(torch.randint(0, self.max_episode_steps, (self.num_envs,), device=self.device,
+                                              generator=generator))
+
     def _reset_world(self, mask: torch.Tensor) -> None:
         self.world.reset(mask)
 

@@ -76,6 +76,10 @@ class PPOConfig:
     distilled actor with a fresh critic, whose first advantages would otherwise be noise."""
     save_interval: int = 50
     """Write a checkpoint every this many iterations (and at the end)."""
+    random_episode_start: bool = False
+    """At the start of :meth:`PPOTrainer.train`, spread the robots' episode clocks over the episode
+    (:meth:`~wlocomotion.envs.locomotion.LocomotionEnv.randomize_episode_steps`, legged_gym's
+    ``init_at_random_ep_len``), so that they do not all time out on the same step."""
     time_limit_min: float = 0.0
     """Stop after this many minutes of training in this call (0: no limit); a checkpoint is written."""
     seed: int = 0
@@ -235,6 +239,8 @@ class PPOTrainer(Checkpointing):
         frames = env.num_envs * cfg.steps_per_env
         policy = self.actor if self.preprocess is None else TensorDictSequential(self.preprocess, self.actor)
         collector = Collector(env, policy, frames_per_batch=frames, total_frames=-1, trust_policy=True)
+        if cfg.random_episode_start:  # after the collector's reset, before its first rollout
+            env.randomize_episode_steps()
         bar = tqdm(total=target, initial=self.iteration, desc="PPO", unit="it", disable=not self.is_main)
         previous_sigterm = _sigterm_as_interrupt()
         t_start = t_prev = time.perf_counter()
