@@ -72,8 +72,9 @@ def main(argv=None) -> Path:
     p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
     p.add_argument("--ppo-iterations", type=int, default=0, help="PPO fine-tuning iterations after DAgger (0: none)")
     p.add_argument("--ppo-learning-rate", type=float, default=1e-4,
-                   help="initial PPO learning rate (KL-adaptive); 0 freezes actor and critic, so that with "
-                        "--ppo-estimator-lr > 0 only the estimator is refitted, on the student's own gait")
+                   help="initial PPO learning rate (KL-adaptive); 0 freezes the actor and critic weights (the observation "
+                        "normaliser still updates), so that with --ppo-estimator-lr > 0 only the estimator is refitted, "
+                        "on the student's own gait")
     p.add_argument("--ppo-init-std", type=float, default=0.5, help="initial exploration std of the fine-tuned actor")
     p.add_argument("--ppo-entropy-coeff", type=float, default=0.0, help="entropy bonus of the fine-tuning")
     p.add_argument("--ppo-critic-warmup", type=int, default=None,
