@@ -26,10 +26,10 @@ from wlocomotion.runtime import (
     encode_frame,
 )
 from wlocomotion.runtime.protocol import (
-    CRC16_TABLE,
+    CRC32_TABLE,
     START_BYTES,
-    crc16_ccitt_false,
-    crc16_ccitt_false_reference,
+    crc32,
+    crc32_reference,
 )
 
 EXAMPLES = [
@@ -48,31 +48,31 @@ EXAMPLES = [
 
 def _fix_crc(frame: bytes) -> bytes:
     """The frame's content with the CRC it should have."""
-    return frame[:-2] + struct.pack("<H", crc16_ccitt_false(frame[2:-2]))
+    return frame[:-4] + struct.pack("<I", crc32(frame[2:-4]))
 
 
 # --- CRC and frame layout -----------------------------------------------------------------------
 def test_crc_check_value_and_table():
-    assert crc16_ccitt_false(b"123456789") == 0x29B1  # the catalogue check value of CRC-16/CCITT-FALSE
-    assert crc16_ccitt_false_reference(b"123456789") == 0x29B1
-    assert crc16_ccitt_false(b"") == 0xFFFF
-    assert len(CRC16_TABLE) == 256 and CRC16_TABLE[1] == 0x1021
+    assert crc32(b"123456789") == 0xCBF43926  # the catalogue check value of CRC-32 (IEEE 802.3, zlib)
+    assert crc32_reference(b"123456789") == 0xCBF43926
+    assert crc32(b"") == 0
+    assert len(CRC32_TABLE) == 256 and CRC32_TABLE[1] == 0x77073096 and CRC32_TABLE[255] == 0x2D02EF8D
     data = np.random.default_rng(0).integers(0, 256, 2000, dtype=np.uint8).tobytes()
     for n in (1, 2, 7, 100, 2000):
-        assert crc16_ccitt_false(data[:n]) == crc16_ccitt_false_reference(data[:n])
+        assert crc32(data[:n]) == crc32_reference(data[:n])
 
 
 def test_frame_layout_byte_by_byte():
     frame = Heartbeat(0x01020304, DriveMode.HOLD, True, seq=7).encode()
     body = bytes([0x04, 7, 6, 0x04, 0x03, 0x02, 0x01, 1, 1])  # type, seq, len, u32 LE, mode, status
-    crc = crc16_ccitt_false_reference(body)
-    assert frame == b"\xaa\x55" + body + bytes([crc & 0xFF, crc >> 8])
+    crc = crc32_reference(body)
+    assert frame == b"\xaa\x55" + body + bytes([crc & 0xFF, (crc >> 8) & 0xFF, (crc >> 16) & 0xFF, crc >> 24])
     cmd = JointCommand(DriveMode.RUN, [1.0, -2.0], seq=0).encode()
     assert cmd[2:5] == bytes([0x01, 0, 10]) and cmd[5:7] == bytes([2, 2])
     assert struct.unpack("<2f", cmd[7:15]) == (1.0, -2.0)
     state = JointState(1, [0x1234], [0.5]).encode()
     assert state[4] == 12 and state[9] == 0x01 and state[10] == 1 and state[11:13] == b"\x34\x12"
-    assert len(ImuSample(0, (0, 0, 0), (0, 0, 0), 0).encode()) == 5 + 18 + 2
+    assert len(ImuSample(0, (0, 0, 0), (0, 0, 0), 0).encode()) == 5 + 18 + 4
 
 
 @pytest.mark.parametrize("msg", EXAMPLES, ids=lambda m: type(m).__name__)
@@ -147,7 +147,7 @@ def test_wrong_types_raise_type_error():
     (encode_frame(MessageType.JOINT_COMMAND, 0, struct.pack("<BB2f", 2, 1, 0, 0)), "says N=1"),
     (encode_frame(MessageType.HEARTBEAT, 0, struct.pack("<IBB", 0, 9, 0)), "mode=9"),
     (encode_frame(MessageType.HEARTBEAT, 0, struct.pack("<IBB", 0, 0, 2)), "reserved bits"),
-    (b"\xaa\x55", "shortest is 7"),
+    (b"\xaa\x55", "shortest is 9"),
 ])
 def test_decode_frame_rejects(frame, match):
     with pytest.raises(ValueError, match=match):
@@ -178,7 +178,7 @@ def test_decoder_recovers_frame_inside_truncated_frame():
     truncated = JointCommand(DriveMode.RUN, [0.0] * 12, seq=0).encode()[:20]
     after = Heartbeat(2, DriveMode.RUN, seq=2)
     dec = FrameDecoder()
-    # the truncated candidate claims 57 bytes: the decoder waits for them before it can reject it...
+    # the truncated candidate claims 59 bytes: the decoder waits for them before it can reject it...
     assert dec.feed(truncated + good.encode()) == []
     # ...then skips one byte at a time and finds the good frame that started inside it
     assert dec.feed(after.encode()) == [good, after]

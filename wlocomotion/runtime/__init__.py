@@ -2,7 +2,7 @@
 
 Nothing here imports Newton, Warp, MuJoCo, TorchRL or TensorDict (a test checks it).
 
-- :mod:`~wlocomotion.runtime.protocol` — frame format (start bytes, type, seq, length, CRC-16), the byte tables
+- :mod:`~wlocomotion.runtime.protocol` — frame format (start bytes, type, seq, length, CRC-32), the byte tables
 - :mod:`~wlocomotion.runtime.messages` — message dataclasses with ``encode()`` / ``decode()``
 - :mod:`~wlocomotion.runtime.framing` — :class:`FrameDecoder`, bytes → messages, resynchronising after garbage
 - :mod:`~wlocomotion.runtime.link` — :class:`SerialLink`, pyserial transport (UART, pty, ``loop://``)
@@ -54,7 +54,7 @@ from .protocol import (
     MAX_FRAME_SIZE,
     MAX_JOINTS,
     MessageType,
-    crc16_ccitt_false,
+    crc32,
     elapsed_us,
     encode_frame,
 )
@@ -102,7 +102,7 @@ __all__ = [
     "StartupRamp",
     "TargetLimiter",
     "TiltGuard",
-    "crc16_ccitt_false",
+    "crc32",
     "decode_frame",
     "elapsed_us",
     "encode_frame",

@@ -18,7 +18,7 @@ import struct
 from dataclasses import asdict, dataclass
 
 from .messages import MESSAGE_CLASSES, Message
-from .protocol import CRC_SIZE, HEADER_SIZE, START_BYTES, crc16_ccitt_false
+from .protocol import CRC_SIZE, HEADER_SIZE, START_BYTES, crc32
 
 __all__ = ["DecoderStats", "FrameDecoder"]
 
@@ -133,8 +133,8 @@ class FrameDecoder:
             end = i + HEADER_SIZE + length + CRC_SIZE
             if end > n:
                 break
-            (crc,) = struct.unpack_from("<H", buf, end - CRC_SIZE)
-            if crc != crc16_ccitt_false(bytes(buf[i + 2:end - CRC_SIZE])):
+            (crc,) = struct.unpack_from("<I", buf, end - CRC_SIZE)
+            if crc != crc32(bytes(buf[i + 2:end - CRC_SIZE])):
                 stats.crc_error_count += 1
                 stats.dropped_byte_count += 1
                 i += 1

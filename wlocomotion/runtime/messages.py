@@ -24,7 +24,7 @@ from .protocol import (
     START_BYTES,
     MessageType,
     check_uint,
-    crc16_ccitt_false,
+    crc32,
     encode_frame,
 )
 
@@ -378,10 +378,10 @@ def decode_frame(frame: bytes) -> Message:
         raise ValueError(f"unknown message type 0x{msg_type:02x}")
     if not cls.valid_length(length):
         raise ValueError(f"payload length {length} is invalid for {cls.TYPE.name}")
-    (crc,) = struct.unpack_from("<H", frame, HEADER_SIZE + length)
-    expected = crc16_ccitt_false(frame[2:HEADER_SIZE + length])
+    (crc,) = struct.unpack_from("<I", frame, HEADER_SIZE + length)
+    expected = crc32(frame[2:HEADER_SIZE + length])
     if crc != expected:
-        raise ValueError(f"CRC mismatch: frame carries 0x{crc:04x}, contents give 0x{expected:04x}")
+        raise ValueError(f"CRC mismatch: frame carries 0x{crc:08x}, contents give 0x{expected:08x}")
     return cls.decode_payload(frame[HEADER_SIZE:HEADER_SIZE + length], seq=seq)
 
 
