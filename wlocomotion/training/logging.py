@@ -1,10 +1,57 @@
-"""Learning-curve plots from a trainer's metric history."""
+"""The trainers' metric logs: the CSV files of TorchRL's ``CSVLogger`` and learning-curve plots.
+
+``CSVLogger(exp_name=<exp>, log_dir=<run_dir>)`` appends one ``step,value`` row per logged value to
+``<run_dir>/<exp>/scalars/<metric>.csv`` (PPO: step = iteration, TD3: step = env steps).
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
-__all__ = ["plot_history"]
+__all__ = ["plot_history", "metric_csvs", "truncate_metrics"]
+
+
+def metric_csvs(run_dir: Path) -> list[Path]:
+    """The metric CSVs of the runs in ``run_dir``: ``<exp>/scalars/*.csv`` and, for a nested run (e.g.
+    distill_student's ``finetune/``), ``*/<exp>/scalars/*.csv``."""
+    run_dir = Path(run_dir)
+    return sorted([*run_dir.glob("*/scalars/*.csv"), *run_dir.glob("*/*/scalars/*.csv")])
+
+
+def _row_step(line: str) -> float | None:
+    """The step of a complete ``step,value`` row (newline included), else None."""
+    if not line.endswith("\n"):
+        return None
+    step, _, value = line[:-1].partition(",")
+    try:
+        float(value)
+        return float(step)
+    except ValueError:
+        return None
+
+
+def truncate_metrics(log_dir: Path, last_step: int) -> int:
+    """Drop the rows after ``last_step`` (and any partly written row) from every ``log_dir/scalars/*.csv``.
+
+    On resume from a checkpoint, the iterations logged after it (a run killed between two saves) are
+    trained and logged again; without this they would appear twice. Each file is rewritten through a
+    temporary file and ``os.replace``, so an interrupted truncation leaves the old file.
+
+    Returns:
+        The number of rows dropped.
+    """
+    dropped = 0
+    for path in sorted((Path(log_dir) / "scalars").glob("*.csv")):
+        lines = path.read_text().splitlines(keepends=True)
+        kept = [line for line in lines if (step := _row_step(line)) is not None and step <= last_step]
+        if len(kept) == len(lines):
+            continue
+        dropped += len(lines) - len(kept)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_text("".join(kept))
+        os.replace(tmp, path)
+    return dropped
 
 
 def plot_history(history: list[dict], path: Path, keys=("reward", "lin_vel_error", "done_fraction", "learning_rate")) -> Path:
