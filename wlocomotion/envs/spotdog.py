@@ -40,6 +40,7 @@ from ..gait.trajectory import TrajectoryConfig, TrajectoryGenerator
 from ..robots import load_robot
 from ..sim import BatchedWorld, Terrain
 from ..sim.kinematics import quat_mul, quat_to_euler_xyz
+from .config_checks import check_fields
 from .locomotion import LocomotionEnv
 
 __all__ = ["SpotDogSlopeEnv", "SpotDogSlopeEnvConfig"]
@@ -84,6 +85,14 @@ class SpotDogSlopeEnvConfig:
     fall_tilt_deg: float = 40.0
     """|e_R| or |e_P| beyond which the robot has fallen [deg]."""
 
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming a numeric field out of range (NaN and ±Inf included)."""
+        check_fields(self, positive=("sim_dt", "substeps", "episode_length_s", "fall_tilt_deg"),
+                     non_negative=("friction", "reset_joint_noise", "fall_height"), finite=("slope_deg", "slope_heading"))
+
 
 class SpotDogSlopeEnv(LocomotionEnv):
     """Batched SpotDog slope-walking env (see the module docstring).
@@ -112,6 +121,7 @@ class SpotDogSlopeEnv(LocomotionEnv):
             if not hasattr(cfg, k):
                 raise ValueError(f"unknown SpotDogSlopeEnv option {k!r}")
             setattr(cfg, k, v)
+        cfg.validate()
         if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs <= 0:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
         self.cfg = cfg

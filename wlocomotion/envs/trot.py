@@ -38,6 +38,7 @@ import torch
 from ..robots import load_robot
 from ..sim import BatchedWorld, Terrain
 from ..sim.kinematics import quat_rotate_inv
+from .config_checks import check_fields
 from .locomotion import LocomotionEnv
 
 __all__ = ["TrotEnv", "TrotEnvConfig"]
@@ -77,6 +78,16 @@ class TrotEnvConfig:
     """Base height above the ground below which the robot has fallen [m]."""
     fall_tilt_deg: float = 60.0
     """Tilt (angle between base z and world z) beyond which the robot has fallen [deg]."""
+
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming a numeric field out of range (NaN and ±Inf included)."""
+        check_fields(self, positive=("sim_dt", "substeps", "action_scale", "action_clip", "episode_length_s",
+                                     "fall_tilt_deg"),
+                     non_negative=("friction", "reset_joint_noise", "reset_yaw_range", "fall_height"),
+                     finite=("slope_deg",))
 
 
 class TrotEnv(LocomotionEnv):
@@ -130,6 +141,7 @@ class TrotEnv(LocomotionEnv):
             if not hasattr(cfg, k):
                 raise ValueError(f"unknown TrotEnv option {k!r}")
             setattr(cfg, k, v)
+        cfg.validate()
         if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs <= 0:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
         self.cfg = cfg
