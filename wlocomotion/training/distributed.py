@@ -18,7 +18,7 @@ import os
 import torch
 import torch.distributed as dist
 
-__all__ = ["init_from_env", "is_distributed", "rank", "world_size", "broadcast_module", "all_reduce_grads",
+__all__ = ["init_from_env", "is_distributed", "rank", "world_size", "broadcast_module", "all_reduce_grads", "mean_tensor",
            "mean_scalars", "any_flag", "merged_moments"]
 
 
@@ -91,6 +91,15 @@ def mean_scalars(values: dict[str, float], device) -> dict[str, float]:
     dist.all_reduce(t)
     t /= dist.get_world_size()
     return dict(zip(keys, t.tolist()))
+
+
+def mean_tensor(t: torch.Tensor) -> torch.Tensor:
+    """``t`` averaged over the ranks (a new tensor; no host read)."""
+    if not is_distributed():
+        return t
+    out = t.clone()
+    dist.all_reduce(out)
+    return out / dist.get_world_size()
 
 
 def any_flag(flag: bool, device) -> bool:

@@ -5,6 +5,11 @@ mini-batches of num_envs × 6 (4 per epoch), 5 epochs, clip 0.2, entropy 0.01, �
 KL-adaptive learning rate targeting KL 0.01 (rsl_rl's rule: divide the rate by 1.5 when the
 mini-batch KL between the collecting and the current Gaussian policy exceeds 2× the target,
 multiply by 1.5 below half of it, within [1e-5, 1e-2]).
+
+The update runs by default as one device-side function per iteration (:class:`~.ppo_update.PPOUpdate`:
+fused Adam, the rate rule on the device, metrics read once per iteration), recorded as one CUDA graph
+on CUDA, and the collector replays the policy as a CUDA graph too; ``PPOConfig.fast_update=False``
+selects the per-mini-batch eager loop with host reads (the reference path of the benchmarks).
 """
 
 from __future__ import annotations
@@ -29,6 +34,8 @@ from torchrl.record.loggers import CSVLogger
 from ..modules import make_actor_critic, update_normalizers
 from . import distributed as ddp
 from .checkpoint import Checkpointing
+from .optim import make_adam
+from .ppo_update import GraphSafeClipPPOLoss, PPOUpdate
 
 __all__ = ["PPOConfig", "PPOTrainer"]
 
@@ -82,6 +89,13 @@ class PPOConfig:
     ``init_at_random_ep_len``), so that they do not all time out on the same step."""
     time_limit_min: float = 0.0
     """Stop after this many minutes of training in this call (0: no limit); a checkpoint is written."""
+    fast_update: bool = True
+    """Run each iteration's update as one device-side function (fused Adam with a tensor learning rate,
+    the KL rule on the device, mini-batches gathered by index, metrics read once per iteration). False:
+    the per-mini-batch eager loop with a host read of the KL and of every metric (the reference path)."""
+    cuda_graphs: bool = True
+    """With ``fast_update`` on CUDA: record the update and the collector's policy forward as CUDA graphs
+    (tensordict's ``CudaGraphModule``) and replay them. Ignored on the CPU and in data-parallel runs."""
     seed: int = 0
     """Seed of torch and of the env."""
 
@@ -121,14 +135,19 @@ class PPOTrainer(Checkpointing):
         )
         self.actor.to(env.device)
         self.critic.to(env.device)
-        self.loss = ClipPPOLoss(
+        self.fast = bool(config.fast_update)
+        self.loss = (GraphSafeClipPPOLoss if self.fast else ClipPPOLoss)(
             self.actor, self.critic, clip_epsilon=config.clip_epsilon, entropy_coeff=config.entropy_coeff,
             critic_coeff=config.critic_coeff, loss_critic_type="l2", normalize_advantage=True,
         )
         self._actor_in_keys = list(self.actor.module[0].in_keys)
         self.gae = GAE(gamma=config.gamma, lmbda=config.lmbda, value_network=self.critic, average_gae=False)
-        self.optim = torch.optim.Adam(self.loss.parameters(), lr=config.learning_rate)
-        self.lr = config.learning_rate
+        self._lr = torch.tensor(float(config.learning_rate), dtype=torch.float64, device=env.device)
+        if self.fast:
+            self.optim = make_adam(self.loss.parameters(), config.learning_rate, env.device)
+        else:
+            self.optim = torch.optim.Adam(self.loss.parameters(), lr=config.learning_rate)
+        self._updates: dict[bool, PPOUpdate] = {}
         self.iteration = 0
         self.env_steps = 0
         self.is_main = ddp.rank() == 0
@@ -141,6 +160,25 @@ class PPOTrainer(Checkpointing):
         """This rank's own batch metrics before averaging over ranks (equal to ``history`` on one process)."""
         if self.is_main:
             (self.run_dir / "config.json").write_text(json.dumps(asdict(config), indent=2, default=str))
+
+    @property
+    def lr(self) -> float:
+        """The current learning rate (the KL rule adapts it after every mini-batch)."""
+        return float(self._lr)
+
+    @lr.setter
+    def lr(self, value: float) -> None:
+        self._lr.fill_(float(value))
+        for group in self.optim.param_groups:
+            if torch.is_tensor(group["lr"]):
+                group["lr"].fill_(float(value))
+            else:
+                group["lr"] = float(value)
+
+    @property
+    def captured(self) -> bool:
+        """Whether the update and the collector's policy are replayed as CUDA graphs."""
+        return self.fast and self.cfg.cuda_graphs and self.env.device.type == "cuda" and not ddp.is_distributed()
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
@@ -169,18 +207,50 @@ class PPOTrainer(Checkpointing):
             for net in (self.actor.module[0], self.critic):
                 net.module.norm.discount(10 * self.env.num_envs * self.cfg.steps_per_env)
             return
+        lr_tensor = [g["lr"] for g in self.optim.param_groups]
         self.optim.load_state_dict(ckpt["optim"])
+        for group, tensor in zip(self.optim.param_groups, lr_tensor):  # keep this optimizer's kind of rate
+            group["lr"] = tensor
         if "auxiliary" in ckpt and hasattr(self.auxiliary, "load_state_dict"):
             self.auxiliary.load_state_dict(ckpt["auxiliary"])
-        self.lr, self.iteration, self.env_steps = ckpt["lr"], ckpt["iteration"], ckpt["env_steps"]
+        self.lr = float(ckpt["lr"])
+        self.iteration, self.env_steps = ckpt["iteration"], ckpt["env_steps"]
         self.history = ckpt["history"]
 
     # ------------------------------------------------------------------ training
     def _update(self, batch) -> dict:
+        return self._update_fast(batch) if self.fast else self._update_eager(batch)
+
+    def _loss_keys(self) -> list:
+        """The batch entries that the loss and the KL rule read."""
+        keys = set(self._actor_in_keys) | set(self.critic.in_keys) | {"loc", "scale", "action", "advantage", "value_target"}
+        keys.add(self.loss.tensor_keys.sample_log_prob)
+        return sorted(keys, key=str)
+
+    def _update_fast(self, batch) -> dict:
+        cfg = self.cfg
+        critic_only = self.iteration < cfg.critic_warmup
+        if critic_only not in self._updates:
+            distributed = ddp.is_distributed()
+            self._updates[critic_only] = PPOUpdate(
+                self.loss, self.actor, self.optim, self._lr, epochs=cfg.epochs, num_minibatches=cfg.num_minibatches,
+                desired_kl=cfg.desired_kl, max_grad_norm=cfg.max_grad_norm, critic_only=critic_only,
+                all_reduce_grads=ddp.all_reduce_grads if distributed else None,
+                all_reduce_mean=ddp.mean_tensor if distributed else None, capture=self.captured)
+        update = self._updates[critic_only]
+        with torch.no_grad():
+            self.gae(batch)
+        flat = batch.select(*self._loss_keys()).reshape(-1)
+        means = update(flat, update.permutations(flat.shape[0], flat.device))
+        update_normalizers(self.actor, self.critic, batch)
+        return dict(zip(means.keys(), torch.stack(list(means.values())).tolist()))  # the one host read
+
+    def _update_eager(self, batch) -> dict:
         cfg = self.cfg
         with torch.no_grad():
             self.gae(batch)
         flat = batch.reshape(-1)
+        lr = self.lr
         n = flat.shape[0]
         mb = n // cfg.num_minibatches
         sums: dict[str, float] = {}
@@ -208,11 +278,11 @@ class PPOTrainer(Checkpointing):
                 self.optim.step()
                 if not warmup:  # in the warm-up the actor does not move: no KL to adapt the rate to
                     if kl > 2.0 * cfg.desired_kl:
-                        self.lr = max(1e-5, self.lr / 1.5)
+                        lr = max(1e-5, lr / 1.5)
                     elif kl < 0.5 * cfg.desired_kl:
-                        self.lr = min(1e-2, self.lr * 1.5)
+                        lr = min(1e-2, lr * 1.5)
                 for g in self.optim.param_groups:
-                    g["lr"] = self.lr
+                    g["lr"] = lr
                 for k in ("loss_objective", "loss_critic", "loss_entropy", "kl", "kl_approx", "clip_fraction", "entropy"):
                     if k in out.keys():
                         sums[k] = sums.get(k, 0.0) + float(out[k].detach())
@@ -220,6 +290,7 @@ class PPOTrainer(Checkpointing):
         # Fold this batch into the observation statistics only now, so that the update above saw the
         # same normalisation as the policy that collected the batch (ratio 1 at the first step).
         update_normalizers(self.actor, self.critic, batch)
+        self._lr.fill_(lr)
         return {k: v / count for k, v in sums.items()}
 
     def train(self, iterations: int | None = None, on_iteration=None) -> list[dict]:
@@ -238,7 +309,8 @@ class PPOTrainer(Checkpointing):
         target = iterations or cfg.iterations
         frames = env.num_envs * cfg.steps_per_env
         policy = self.actor if self.preprocess is None else TensorDictSequential(self.preprocess, self.actor)
-        collector = Collector(env, policy, frames_per_batch=frames, total_frames=-1, trust_policy=True)
+        collector = Collector(env, policy, frames_per_batch=frames, total_frames=-1, trust_policy=True,
+                              cudagraph_policy=self.captured)
         if cfg.random_episode_start:  # after the collector's reset, before its first rollout
             env.randomize_episode_steps()
         bar = tqdm(total=target, initial=self.iteration, desc="PPO", unit="it", disable=not self.is_main)

@@ -9,6 +9,11 @@ per step is ``updates_per_step = 1``; batched worlds make cheaper ratios worthwh
 ``init_random_steps`` transitions use uniform random actions; afterwards the actor acts with
 Gaussian exploration noise (σ = ``exploration_noise``).
 
+By default the updates run in chunks of ``updates_per_graph``, each one device-side function
+(:class:`~.td3_update.TD3Update`: sampling by index on the device, fused Adam, losses summed on the
+device) replayed as a CUDA graph on CUDA; ``fast_update=False`` selects the eager loop of one
+``ReplayBuffer.sample`` and one Python-driven update at a time (the reference path of the benchmarks).
+
 Episode returns are tracked per env from the collected rewards and done flags (an episode's return
 is logged when it ends), so the reward / moving-average curves match the thesis' Figures 20–22.
 """
@@ -35,7 +40,9 @@ from tqdm import tqdm
 from ..modules.td3 import action_mask, make_td3_actor, make_td3_critic
 from . import distributed as ddp
 from .checkpoint import Checkpointing
+from .optim import make_adam
 from .ppo import _sigterm_as_interrupt
+from .td3_update import TD3Update
 
 __all__ = ["TD3Config", "TD3Trainer"]
 
@@ -127,6 +134,16 @@ class TD3Config:
     ``EvalCallback``, the TD3 paper's evaluation protocol)."""
     time_limit_min: float = 0.0
     """Stop after this many minutes in this call (0: no limit); a checkpoint is written."""
+    fast_update: bool = True
+    """Run the updates in chunks of ``updates_per_graph`` as device-side functions (sampling by index on
+    the device, fused Adam, losses read once per batch). False: one ``ReplayBuffer.sample`` and one
+    eager update at a time (the reference path)."""
+    updates_per_graph: int = 32
+    """Updates per chunk with ``fast_update`` (a multiple of ``policy_delay``); a batch runs the whole
+    chunks its update credit allows and carries the rest over to the next batch."""
+    cuda_graphs: bool = True
+    """With ``fast_update`` on CUDA: record each chunk as a CUDA graph and replay it. Ignored on the CPU
+    and in data-parallel runs."""
     seed: int = 0
     """Seed of torch and of the env."""
 
@@ -191,8 +208,18 @@ class TD3Trainer(Checkpointing):
         torch.manual_seed(config.seed + 1000 * ddp.rank())  # each rank its own exploration noise and sampling
         self._actor_params = list(self.loss.actor_network_params.flatten_keys().values())
         self._critic_params = list(self.loss.qvalue_network_params.flatten_keys().values())
-        self.optim_actor = torch.optim.Adam(self._actor_params, lr=config.learning_rate)
-        self.optim_critic = torch.optim.Adam(self._critic_params, lr=config.learning_rate)
+        self.fast = bool(config.fast_update)
+        if self.fast:
+            if config.updates_per_graph <= 0 or config.updates_per_graph % config.policy_delay:
+                raise ValueError(f"updates_per_graph={config.updates_per_graph} must be a positive multiple of "
+                                 f"policy_delay={config.policy_delay}")
+            self.optim_actor = make_adam(self._actor_params, config.learning_rate, dev)
+            self.optim_critic = make_adam(self._critic_params, config.learning_rate, dev)
+        else:
+            self.optim_actor = torch.optim.Adam(self._actor_params, lr=config.learning_rate)
+            self.optim_critic = torch.optim.Adam(self._critic_params, lr=config.learning_rate)
+        self._chunk: TD3Update | None = None
+        self._size = torch.zeros((), dtype=torch.long, device=dev)
         self.buffer = ReplayBuffer(storage=LazyTensorStorage(config.buffer_size, device=dev), batch_size=config.batch_size)
         self.env_steps = self.updates = self.batches = 0
         self.history: list[dict] = []
@@ -267,11 +294,51 @@ class TD3Trainer(Checkpointing):
                 self._ep_return.masked_fill_(ended, 0.0)
                 self._ep_length.masked_fill_(ended, 0)
 
+    @property
+    def captured(self) -> bool:
+        """Whether the update chunks are replayed as CUDA graphs."""
+        return self.fast and self.cfg.cuda_graphs and self.env.device.type == "cuda" and not ddp.is_distributed()
+
+    def _actor_penalty(self, sample) -> torch.Tensor:
+        u = self.policy_module().pre_activation(sample["observation"])
+        return self.cfg.preactivation_penalty * (u**2).mean()
+
     def _update(self) -> dict[str, float]:
         cfg = self.cfg
         self._update_credit += cfg.updates_per_step * self.env.num_envs * cfg.steps_per_env
-        n = int(self._update_credit)
+        step = cfg.updates_per_graph if self.fast else 1
+        n = int(self._update_credit // step) * step
         self._update_credit -= n
+        if self.fast:
+            return self._update_fast(n)
+        return self._update_eager(n)
+
+    def _update_fast(self, n: int) -> dict[str, float]:
+        cfg = self.cfg
+        if self._chunk is None:
+            distributed = ddp.is_distributed()
+            self._chunk = TD3Update(
+                self.loss, self.target_update, self.optim_critic, self.optim_actor,
+                self.buffer.storage._storage,  # the preallocated (capacity,) tensors that TorchRL's storage writes
+                batch_size=cfg.batch_size, chunk=cfg.updates_per_graph, policy_delay=cfg.policy_delay,
+                actor_penalty=self._actor_penalty if cfg.preactivation_penalty > 0 else None,
+                all_reduce_grads=ddp.all_reduce_grads if distributed else None, capture=self.captured)
+        misaligned = (-self.updates) % cfg.policy_delay
+        if n and misaligned:  # a resumed eager run stopped between two actor updates: realign first
+            self._update_eager(misaligned)
+        self._size.fill_(len(self.buffer))
+        q_sum = torch.zeros((), device=self.env.device)
+        a_sum = torch.zeros((), device=self.env.device)
+        for _ in range(n // cfg.updates_per_graph):
+            out = self._chunk(self._size)
+            q_sum += out["loss_qvalue"]
+            a_sum += out["loss_actor"]
+        self.updates += n
+        q, a = torch.stack([q_sum, a_sum]).tolist()  # the one host read of the batch
+        return {"loss_qvalue": q / max(n, 1), "loss_actor": a / max(n // cfg.policy_delay, 1), "updates": self.updates}
+
+    def _update_eager(self, n: int) -> dict[str, float]:
+        cfg = self.cfg
         # losses are summed on the device and read once per batch: a float() per update would stall
         # the GPU queue hundreds of times per batch
         q_sum = torch.zeros((), device=self.env.device)
@@ -289,8 +356,7 @@ class TD3Trainer(Checkpointing):
             if self.updates % cfg.policy_delay == 0:
                 a_loss, _ = self.loss.actor_loss(sample)
                 if cfg.preactivation_penalty > 0:
-                    u = self.policy_module().pre_activation(sample["observation"])
-                    a_loss = a_loss + cfg.preactivation_penalty * (u**2).mean()
+                    a_loss = a_loss + self._actor_penalty(sample)
                 self.optim_actor.zero_grad(set_to_none=True)
                 a_loss.backward()
                 ddp.all_reduce_grads(self._actor_params)

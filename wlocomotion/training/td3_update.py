@@ -1,0 +1,88 @@
+"""TD3 gradient steps in chunks, each chunk one device-side function, captured as a CUDA graph on CUDA.
+
+A chunk of ``k`` updates (``k`` a multiple of the policy delay) samples ``k`` mini-batches from the
+replay storage by index on the device, steps the twin critics ``k`` times and the actor and the target
+networks ``k / policy_delay`` times, and sums the losses on the device: no host read, no Python per
+update once recorded. TorchRL's ``ReplayBuffer`` still owns the storage and its writes; the sampler
+here reads the storage's preallocated tensors directly, because an index drawn inside a CUDA graph
+must address the whole capacity (``ReplayBuffer.sample`` slices the filled part on the host, which
+fixes the slice at capture time).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import CudaGraphModule
+
+__all__ = ["TD3Update", "uniform_indices"]
+
+
+def uniform_indices(size: torch.Tensor, batch_size: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    """``(batch_size,)`` int64 indices drawn uniformly with replacement from ``[0, size)``, with
+    ``size`` a 0-dim device tensor (the filled length of the buffer): ``floor(u · size)``, ``u ~ U[0, 1)``.
+    The same distribution as TorchRL's ``RandomSampler`` (``torch.randint(0, len, ...)``)."""
+    u = torch.rand(batch_size, device=size.device, generator=generator, dtype=torch.float64)
+    return (u * size).long().clamp_(max=size - 1)
+
+
+class TD3Update:
+    """``chunk`` TD3 updates as one function of the replay storage (see the module docstring).
+
+    Args:
+        loss: TorchRL's ``TD3Loss``.
+        target_update: Its ``SoftUpdate``.
+        optim_critic: Optimizer of the twin critics (capturable on CUDA).
+        optim_actor: Optimizer of the actor (capturable on CUDA).
+        storage: The replay storage's ``TensorDict`` of full capacity ``(capacity,)``.
+        batch_size: Transitions per mini-batch.
+        chunk: Critic updates per call (a multiple of ``policy_delay``).
+        policy_delay: Critic updates per actor and target update.
+        actor_penalty: Optional ``f(sample) -> tensor`` added to the actor loss (the pre-activation penalty).
+        all_reduce_grads: Optional ``f(params)`` averaging gradients over data-parallel ranks.
+        capture: Record the function as a CUDA graph (CUDA only).
+    """
+
+    def __init__(self, loss, target_update, optim_critic, optim_actor, storage: TensorDictBase, *, batch_size: int,
+                 chunk: int, policy_delay: int, actor_penalty=None, all_reduce_grads=None, capture: bool = True):
+        if chunk <= 0 or chunk % policy_delay:
+            raise ValueError(f"chunk={chunk} must be a positive multiple of policy_delay={policy_delay}")
+        self.loss, self.target_update = loss, target_update
+        self.optim_critic, self.optim_actor, self.storage = optim_critic, optim_actor, storage
+        self.batch_size, self.chunk, self.policy_delay = int(batch_size), int(chunk), int(policy_delay)
+        self.actor_penalty, self.all_reduce_grads = actor_penalty, all_reduce_grads
+        self.critic_params = [p for g in optim_critic.param_groups for p in g["params"]]
+        self.actor_params = [p for g in optim_actor.param_groups for p in g["params"]]
+        self.captured = bool(capture) and storage.device is not None and storage.device.type == "cuda"
+        """Whether calls replay a CUDA graph (the first call runs eagerly, the second records)."""
+        self._fn = CudaGraphModule(self._run, warmup=2, device=storage.device) if self.captured else self._run
+
+    def __call__(self, size: torch.Tensor) -> TensorDictBase:
+        """Run ``chunk`` updates sampling from the first ``size`` (0-dim device tensor) transitions;
+        returns the summed ``loss_qvalue`` (``chunk`` terms) and ``loss_actor`` (``chunk / policy_delay``)."""
+        return self._fn(size)
+
+    def _run(self, size: torch.Tensor) -> TensorDictBase:
+        q_sum = torch.zeros((), device=size.device)
+        a_sum = torch.zeros((), device=size.device)
+        for j in range(self.chunk):
+            sample = self.storage[uniform_indices(size, self.batch_size)]
+            q_loss, _ = self.loss.value_loss(sample)
+            self.optim_critic.zero_grad(set_to_none=True)
+            q_loss.backward()
+            if self.all_reduce_grads is not None:
+                self.all_reduce_grads(self.critic_params)
+            self.optim_critic.step()
+            q_sum = q_sum + q_loss.detach()
+            if (j + 1) % self.policy_delay == 0:
+                a_loss, _ = self.loss.actor_loss(sample)
+                if self.actor_penalty is not None:
+                    a_loss = a_loss + self.actor_penalty(sample)
+                self.optim_actor.zero_grad(set_to_none=True)
+                a_loss.backward()
+                if self.all_reduce_grads is not None:
+                    self.all_reduce_grads(self.actor_params)
+                self.optim_actor.step()
+                self.target_update.step()
+                a_sum = a_sum + a_loss.detach()
+        return TensorDict({"loss_qvalue": q_sum, "loss_actor": a_sum}, batch_size=[])
