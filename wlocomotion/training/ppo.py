@@ -293,6 +293,13 @@ class PPOTrainer(Checkpointing):
         self._lr.fill_(lr)
         return {k: v / count for k, v in sums.items()}
 
+    def make_collector(self) -> Collector:
+        """TorchRL's ``Collector`` of this trainer: batches of ``num_envs × steps_per_env`` from the
+        (preprocess +) actor, the policy replayed as a CUDA graph when :attr:`captured`."""
+        policy = self.actor if self.preprocess is None else TensorDictSequential(self.preprocess, self.actor)
+        return Collector(self.env, policy, frames_per_batch=self.env.num_envs * self.cfg.steps_per_env, total_frames=-1,
+                         trust_policy=True, cudagraph_policy=self.captured)
+
     def train(self, iterations: int | None = None, on_iteration=None) -> list[dict]:
         """Run PPO up to ``iterations`` (default ``config.iterations``) total; returns the metric history.
 
@@ -308,9 +315,7 @@ class PPOTrainer(Checkpointing):
         cfg, env = self.cfg, self.env
         target = iterations or cfg.iterations
         frames = env.num_envs * cfg.steps_per_env
-        policy = self.actor if self.preprocess is None else TensorDictSequential(self.preprocess, self.actor)
-        collector = Collector(env, policy, frames_per_batch=frames, total_frames=-1, trust_policy=True,
-                              cudagraph_policy=self.captured)
+        collector = self.make_collector()
         if cfg.random_episode_start:  # after the collector's reset, before its first rollout
             env.randomize_episode_steps()
         bar = tqdm(total=target, initial=self.iteration, desc="PPO", unit="it", disable=not self.is_main)

@@ -388,6 +388,21 @@ class TD3Trainer(Checkpointing):
             module.load_state_dict(self.best["actor"])
         return module
 
+    def make_collector(self) -> Collector:
+        """TorchRL's ``Collector`` of this trainer: batches of ``num_envs × steps_per_env`` from the
+        exploring actor, uniform random actions for the first ``init_random_steps`` transitions."""
+        cfg = self.cfg
+        # the OU noise keeps its state per env and restarts it where "is_init" is set (InitTracker)
+        source = TransformedEnv(self.env, InitTracker()) if cfg.exploration == "ou" else self.env
+        return Collector(source, self.explore, frames_per_batch=self.env.num_envs * cfg.steps_per_env, total_frames=-1,
+                         trust_policy=True, init_random_frames=max(0, cfg.init_random_steps - self.env_steps))
+
+    def store(self, batch) -> None:
+        """Append a collected batch to the replay buffer (rewards scaled by ``reward_scale``)."""
+        stored = batch.reshape(-1).select(*_KEYS)
+        stored["next", "reward"] = stored["next", "reward"] * self.cfg.reward_scale
+        self.buffer.extend(stored)
+
     def train(self, total_steps: int | None = None) -> list[dict]:
         """Collect and learn until ``total_steps`` transitions (default ``config.total_steps``); returns the history.
 
@@ -396,11 +411,7 @@ class TD3Trainer(Checkpointing):
         cfg, env = self.cfg, self.env
         target = total_steps or cfg.total_steps
         frames = env.num_envs * cfg.steps_per_env
-        random_left = max(0, cfg.init_random_steps - self.env_steps)
-        # the OU noise keeps its state per env and restarts it where "is_init" is set (InitTracker)
-        source = TransformedEnv(env, InitTracker()) if cfg.exploration == "ou" else env
-        collector = Collector(source, self.explore, frames_per_batch=frames, total_frames=-1, trust_policy=True,
-                              init_random_frames=random_left)
+        collector = self.make_collector()
         bar = tqdm(total=target, initial=self.env_steps, desc="TD3", unit="step", unit_scale=True, disable=not self.is_main)
         previous_sigterm = _sigterm_as_interrupt()
         t_start = t_prev = time.perf_counter()
@@ -413,9 +424,7 @@ class TD3Trainer(Checkpointing):
                 self.env_steps += frames
                 self.batches += 1
                 self._track_episodes(batch)
-                stored = batch.reshape(-1).select(*_KEYS)
-                stored["next", "reward"] = stored["next", "reward"] * cfg.reward_scale
-                self.buffer.extend(stored)
+                self.store(batch)
                 metrics = self._update() if self.env_steps >= cfg.init_random_steps else {}
                 metrics.update(env.batch_metrics(batch) if hasattr(env, "batch_metrics") else {})
                 metrics["reward"] = float(batch["next", "reward"].mean())

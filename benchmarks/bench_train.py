@@ -1,0 +1,201 @@
+"""Throughput of the learning loops, the eager reference path against the fast path, side by side.
+
+For the PPO teacher (GaitTrotEnv, the recipe's settings: 4096 envs × 24 steps on CUDA, Table 3's
+update) and for TD3 (SpotDogSlopeEnv on 9°, the recipe's settings: 256 envs × 8 steps, mini-batch 256,
+0.25 updates per transition) it times every iteration split into collection and update, each closed
+by a device synchronisation, after warm-up iterations (which include the CUDA-graph capture), and
+reports the median iteration:
+
+* ``collect ms`` / ``update ms`` — the collector's batch / the update (PPO: GAE + 5 epochs × 4
+  mini-batches; TD3: the batch's critic, actor and target updates);
+* ``env-steps/s`` — batch size / (collect + update), end to end;
+* ``updates/s`` — gradient steps per second of update time (PPO: mini-batch steps; TD3: critic updates);
+* ``peak MiB`` — peak CUDA memory allocated during the path (CUDA only).
+
+Each path runs on the same env, one after the other, in one process, so the ratio compares like
+with like on one card. ``eager`` is ``fast_update=False`` (the per-mini-batch loop with host reads,
+one ``ReplayBuffer.sample`` per TD3 update); ``fast`` is the default (device-side updates, CUDA graphs
+on CUDA). ``--profile`` adds a ``torch.profiler`` summary of the fast path's iterations.
+
+Usage::
+
+    python benchmarks/bench_train.py --device cpu --num-envs 64 --td3-envs 16 --iterations 3
+    python benchmarks/bench_train.py --device cuda --out docs/results/bench_train_h100.md --profile
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+PATHS = ("eager", "fast")
+
+
+def _sync(device) -> None:
+    import torch
+
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def _time_loop(trainer, collector, update, warmup: int, iterations: int, profile=None) -> dict:
+    """Median collection and update seconds over ``iterations`` after ``warmup`` iterations."""
+    import torch
+
+    dev = trainer.env.device
+    it = iter(collector)
+    collect, learn = [], []
+    for i in range(warmup + iterations):
+        if i == warmup and profile is not None:
+            profile.__enter__()
+        _sync(dev)
+        t0 = time.perf_counter()
+        batch = next(it)
+        _sync(dev)
+        t1 = time.perf_counter()
+        update(batch)
+        _sync(dev)
+        t2 = time.perf_counter()
+        if i >= warmup:
+            collect.append(t1 - t0)
+            learn.append(t2 - t1)
+    if profile is not None:
+        profile.__exit__(None, None, None)
+    collector.shutdown()
+    peak = torch.cuda.max_memory_allocated(dev) / 2**20 if dev.type == "cuda" else float("nan")
+    return {"collect_s": statistics.median(collect), "update_s": statistics.median(learn), "peak_mib": peak}
+
+
+def bench_ppo(env, path: str, steps_per_env: int, warmup: int, iterations: int, profile=None) -> dict:
+    from wlocomotion.training import PPOConfig, PPOTrainer
+
+    cfg = PPOConfig(steps_per_env=steps_per_env, fast_update=path == "fast", save_interval=10**9)
+    trainer = PPOTrainer(env, cfg, Path(tempfile.mkdtemp(prefix="bench_ppo_")))
+    out = _time_loop(trainer, trainer.make_collector(), trainer._update, warmup, iterations, profile)
+    out["frames"] = env.num_envs * steps_per_env
+    out["updates"] = cfg.epochs * cfg.num_minibatches
+    return out
+
+
+def bench_td3(env, path: str, steps_per_env: int, warmup: int, iterations: int, profile=None) -> dict:
+    from wlocomotion.training.td3 import TD3Config, TD3Trainer
+
+    frames = env.num_envs * steps_per_env
+    cfg = TD3Config(steps_per_env=steps_per_env, init_random_steps=frames, fast_update=path == "fast", save_interval=10**9)
+    trainer = TD3Trainer(env, cfg, Path(tempfile.mkdtemp(prefix="bench_td3_")))
+    counts = []
+
+    def update(batch):
+        trainer.env_steps += frames
+        trainer.store(batch)
+        before = trainer.updates
+        trainer._update()
+        counts.append(trainer.updates - before)
+
+    out = _time_loop(trainer, trainer.make_collector(), update, warmup, iterations, profile)
+    out["frames"] = frames
+    out["updates"] = statistics.median(counts[warmup:])
+    return out
+
+
+def _row(algo: str, path: str, r: dict) -> dict:
+    total = r["collect_s"] + r["update_s"]
+    return {"algo": algo, "path": path, "collect_ms": 1e3 * r["collect_s"], "update_ms": 1e3 * r["update_s"],
+            "sps": r["frames"] / total, "ups": r["updates"] / r["update_s"], "peak_mib": r["peak_mib"],
+            "frames": r["frames"], "updates": r["updates"]}
+
+
+def table(rows: list[dict], device: str, settings: str) -> str:
+    import torch
+    import warp as wp
+
+    name = torch.cuda.get_device_name() if device.startswith("cuda") else platform.processor() or platform.machine()
+    lines = [f"device: {device} ({name}), torch {torch.__version__}, warp {wp.__version__}; {settings}", "",
+             "| loop | path | batch | collect ms | update ms | env-steps/s | updates/iter | updates/s | peak MiB | speed-up |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    base = {}
+    for r in rows:
+        base.setdefault(r["algo"], r)
+        ref = base[r["algo"]]
+        lines.append(f"| {r['algo']} | {r['path']} | {r['frames']:,} | {r['collect_ms']:.1f} | {r['update_ms']:.1f} | "
+                     f"{r['sps']:,.0f} | {r['updates']:.0f} | {r['ups']:,.0f} | {r['peak_mib']:,.0f} | "
+                     f"{r['sps'] / ref['sps']:.2f}× steps, {r['ups'] / ref['ups']:.2f}× updates |")
+    return "\n".join(lines)
+
+
+def _profiler(device):
+    import torch
+
+    acts = [torch.profiler.ProfilerActivity.CPU] + ([torch.profiler.ProfilerActivity.CUDA] if device.type == "cuda" else [])
+    return torch.profiler.profile(activities=acts)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--algos", nargs="+", default=["ppo", "td3"], choices=("ppo", "td3"))
+    p.add_argument("--paths", nargs="+", default=list(PATHS), choices=PATHS)
+    p.add_argument("--num-envs", type=int, default=None, help="PPO envs (default: 4096 on CUDA, 64 on CPU)")
+    p.add_argument("--steps-per-env", type=int, default=24, help="PPO steps per env per iteration (Table 3: 24)")
+    p.add_argument("--td3-envs", type=int, default=None, help="TD3 envs (default: 256 on CUDA, 16 on CPU)")
+    p.add_argument("--td3-steps-per-env", type=int, default=8)
+    p.add_argument("--warmup", type=int, default=3, help="untimed iterations first (compile, graph capture)")
+    p.add_argument("--iterations", type=int, default=10, help="timed iterations per path (the median is reported)")
+    p.add_argument("--profile", action="store_true", help="print a torch.profiler summary of the fast path")
+    p.add_argument("--out", type=Path, default=None, help="also write the markdown table (and profile) here")
+    args = p.parse_args(argv)
+    for name in ("num_envs", "td3_envs", "steps_per_env", "td3_steps_per_env", "iterations"):
+        value = getattr(args, name)
+        if value is not None and value <= 0:
+            p.error(f"--{name.replace('_', '-')} must be positive, got {value}")
+    if args.warmup < 1:
+        p.error(f"--warmup must be >= 1 (the first iterations record the CUDA graphs), got {args.warmup}")
+
+    import torch
+    import warp as wp
+
+    wp.config.quiet = True
+    from wlocomotion.envs import GaitTrotEnv, SpotDogSlopeEnv
+
+    cuda = args.device.startswith("cuda")
+    dev = torch.device(args.device)
+    rows, profiles = [], []
+    n_ppo = args.num_envs or (4096 if cuda else 64)
+    n_td3 = args.td3_envs or (256 if cuda else 16)
+    for algo in args.algos:
+        env = GaitTrotEnv(n_ppo, device=args.device, seed=0) if algo == "ppo" else \
+            SpotDogSlopeEnv(n_td3, device=args.device, seed=0, slope_deg=9.0)
+        fn, steps = (bench_ppo, args.steps_per_env) if algo == "ppo" else (bench_td3, args.td3_steps_per_env)
+        for path in args.paths:
+            if cuda:
+                torch.cuda.reset_peak_memory_stats(dev)
+            prof = _profiler(dev) if args.profile and path == "fast" else None
+            rows.append(_row(algo, path, fn(env, path, steps, args.warmup, args.iterations, prof)))
+            r = rows[-1]
+            print(f"{algo} {path}: collect {r['collect_ms']:.1f} ms, update {r['update_ms']:.1f} ms, "
+                  f"{r['sps']:,.0f} env-steps/s, {r['ups']:,.0f} updates/s", file=sys.stderr)
+            if prof is not None:
+                key = "self_cuda_time_total" if cuda else "self_cpu_time_total"
+                profiles.append(f"### {algo} fast path: torch.profiler, {args.iterations} iterations\n\n```\n"
+                                f"{prof.key_averages().table(sort_by=key, row_limit=25)}\n```")
+        del env
+    settings = (f"PPO {n_ppo} envs × {args.steps_per_env} steps, TD3 {n_td3} envs × {args.td3_steps_per_env} steps; "
+                f"median of {args.iterations} iterations after {args.warmup} warm-up")
+    text = table(rows, args.device, settings)
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n" + "".join("\n" + s + "\n" for s in profiles))
+
+
+if __name__ == "__main__":
+    main()

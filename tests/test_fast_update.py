@@ -1,0 +1,129 @@
+"""The device-side PPO and TD3 updates equal the eager reference loops.
+
+On the CPU the fast paths run as plain functions (CUDA graphs need CUDA): these tests check the
+function that the graphs record — same parameters after the same mini-batch steps, the same
+learning-rate sequence, the same sampling distribution.
+"""
+
+import math
+
+import pytest
+import torch
+
+from conftest import DEVICE
+from wlocomotion.envs import SpotDogSlopeEnv, TrotEnv
+from wlocomotion.training import PPOConfig, PPOTrainer
+from wlocomotion.training.ppo_update import LR_FACTOR, LR_MAX, LR_MIN, adapt_learning_rate
+from wlocomotion.training.td3 import TD3Config, TD3Trainer
+from wlocomotion.training.td3_update import uniform_indices
+
+SMALL = dict(actor_hidden=(64, 64), critic_hidden=(64, 64), steps_per_env=8, save_interval=1000)
+ATOL = 2e-6
+"""Parameter tolerance: fused and single-tensor Adam round differently (~1e-8 per step here)."""
+
+
+def host_rule(lr: float, kl: float, desired: float) -> float:
+    """The eager trainer's rule on Python floats."""
+    if kl > 2.0 * desired:
+        return max(LR_MIN, lr / LR_FACTOR)
+    if kl < 0.5 * desired:
+        return min(LR_MAX, lr * LR_FACTOR)
+    return lr
+
+
+def test_device_kl_rule_gives_the_host_rules_learning_rate_sequence():
+    g = torch.Generator().manual_seed(0)
+    kls = torch.rand(400, generator=g, dtype=torch.float32) * 0.05  # around the thresholds 0.005 and 0.02
+    kls[50:120] = 1.0  # long enough to pin the rate at its floor
+    kls[200:300] = 0.0  # and at its ceiling
+    lr_host, lr_dev = 1e-3, torch.tensor(1e-3, dtype=torch.float64)
+    seen = set()
+    for kl in kls:
+        lr_host = host_rule(lr_host, float(kl), 0.01)
+        adapt_learning_rate(lr_dev, kl, 0.01)
+        assert float(lr_dev) == lr_host  # bit-identical: both in float64
+        seen.add(lr_host)
+    assert LR_MIN in seen and LR_MAX in seen and len(seen) > 10
+
+
+@pytest.fixture(scope="module")
+def trot_env():
+    return TrotEnv(16, device=DEVICE, seed=0, command_ranges={"vx": (0.0, 1.0), "vy": (0.0, 0.0), "wz": (0.0, 0.0)})
+
+
+@pytest.mark.parametrize("critic_warmup", [0, 5])
+def test_fast_ppo_update_equals_the_eager_update(trot_env, tmp_path, critic_warmup):
+    eager = PPOTrainer(trot_env, PPOConfig(fast_update=False, critic_warmup=critic_warmup, **SMALL), tmp_path / "e")
+    fast = PPOTrainer(trot_env, PPOConfig(fast_update=True, critic_warmup=critic_warmup, **SMALL), tmp_path / "f")
+    for p, q in zip(eager.loss.parameters(), fast.loss.parameters()):
+        assert torch.equal(p, q)  # same seed, same initial networks
+    collector = eager.make_collector()
+    batches = iter(collector)
+    for it in range(3):  # 3 iterations × 20 mini-batch steps, the rate adapting after each
+        batch = next(batches)
+        torch.manual_seed(it)
+        m_eager = eager._update(batch.clone())
+        torch.manual_seed(it)
+        m_fast = fast._update(batch.clone())
+        assert fast.lr == eager.lr  # the same rate sequence ends at the same value
+        diff = max(float((p - q).detach().abs().max()) for p, q in zip(eager.loss.parameters(), fast.loss.parameters()))
+        assert diff < ATOL, (it, diff)
+        for k in ("loss_objective", "loss_critic", "kl", "clip_fraction", "entropy"):
+            assert m_fast[k] == pytest.approx(m_eager[k], rel=1e-4, abs=1e-6), k
+        eager.iteration += 1
+        fast.iteration += 1
+    collector.shutdown()
+    if critic_warmup:  # the warm-up moves only the critic and keeps the rate
+        assert fast.lr == 1e-3
+    else:
+        assert fast.lr != 1e-3
+
+
+def test_uniform_indices_draw_the_replay_samplers_distribution():
+    """The index sampler against TorchRL's ``RandomSampler`` rule (``torch.randint(0, len)``), seeded:
+    both uniform over the filled part, never past it; counts within chi-square bounds."""
+    size, draws, bins = 1000, 200_000, 20
+    g = torch.Generator().manual_seed(0)
+    new = uniform_indices(torch.tensor(size), draws, generator=g)
+    old = torch.randint(0, size, (draws,), generator=g)
+    assert new.dtype == torch.long and int(new.min()) == 0 and int(new.max()) == size - 1
+    expected = draws / bins
+    for idx in (new, old):
+        counts = torch.bincount(idx // (size // bins), minlength=bins).double()
+        chi2 = float(((counts - expected) ** 2 / expected).sum())
+        assert chi2 < 43.8, chi2  # 99.9 % quantile of chi-square with 19 degrees of freedom
+    # the two samplers agree in mean and spread (uniform on 0..999: mean 499.5, std 288.7)
+    for idx in (new, old):
+        assert float(idx.double().mean()) == pytest.approx(499.5, abs=2.0)
+        assert float(idx.double().std()) == pytest.approx(math.sqrt((size**2 - 1) / 12), rel=0.01)
+    # a buffer of one transition: always index 0
+    assert torch.equal(uniform_indices(torch.tensor(1), 64), torch.zeros(64, dtype=torch.long))
+
+
+def test_fast_td3_chunk_equals_eager_updates_on_the_same_samples(tmp_path, monkeypatch):
+    env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
+    cfg = dict(steps_per_env=8, init_random_steps=16, batch_size=8, actor_hidden=(16,), critic_hidden=(16,),
+               updates_per_step=0.5, updates_per_graph=4, preactivation_penalty=0.01)
+    eager = TD3Trainer(env, TD3Config(fast_update=False, **cfg), tmp_path / "e")
+    fast = TD3Trainer(env, TD3Config(fast_update=True, **cfg), tmp_path / "f")
+    collector = eager.make_collector()
+    batch = next(iter(collector))
+    collector.shutdown()
+    eager.store(batch)
+    fast.store(batch)
+    g = torch.Generator(device=DEVICE).manual_seed(3)
+    indices = [torch.randint(0, 16, (8,), generator=g, device=DEVICE) for _ in range(4)]
+    draws = iter(indices)
+    monkeypatch.setattr(eager.buffer, "sample", lambda: eager.buffer.storage[indices[eager.updates]])
+    monkeypatch.setattr("wlocomotion.training.td3_update.uniform_indices", lambda size, n: next(draws))
+    torch.manual_seed(0)
+    m_eager = eager._update_eager(4)
+    torch.manual_seed(0)
+    m_fast = fast._update_fast(4)
+    assert eager.updates == fast.updates == 4
+    assert m_fast["loss_qvalue"] == pytest.approx(m_eager["loss_qvalue"], rel=1e-5)
+    assert m_fast["loss_actor"] == pytest.approx(m_eager["loss_actor"], rel=1e-5)
+    for (k, v), w in zip(eager.loss.state_dict().items(), fast.loss.state_dict().values()):
+        assert float((v.float() - w.float()).abs().max()) < ATOL, k  # networks, targets (2 soft updates)
+    with pytest.raises(ValueError, match="updates_per_graph=3"):
+        TD3Trainer(env, TD3Config(updates_per_graph=3), tmp_path / "x")
