@@ -37,8 +37,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def main(argv=None) -> Path:
-    from wlocomotion.training.config import add_dataclass_args, dataclass_from_args
-    from wlocomotion.training.distill import DistillConfig
+    from wlocomotion.training.config import add_dataclass_args, check_args, dataclass_from_args, prepare_run_dir
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--teacher", type=Path, default=ROOT / "docs/results/models/trot_teacher", help="exported teacher bundle")
@@ -50,6 +49,8 @@ def main(argv=None) -> Path:
     p.add_argument("--num-envs", type=int, default=None, help="default: 4096 on CUDA, 32 on CPU")
     p.add_argument("--device", default="cpu")
     p.add_argument("--run-dir", type=Path, default=Path("runs/student"))
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run in --run-dir (its student.pt, checkpoints and metric CSVs are deleted first)")
     p.add_argument("--friction-range", type=float, nargs=2, default=(0.05, 1.0), help="training friction range")
     p.add_argument("--heldout-friction", type=float, nargs="+", default=(0.1, 0.5, 0.9),
                    help="friction values of the held-out estimator test")
@@ -91,8 +92,14 @@ def main(argv=None) -> Path:
                    help="spread the robots' episode clocks at the start of the fine-tuning, so that they do not all "
                         "time out together (legged_gym's init_at_random_ep_len)")
     p.add_argument("--ppo-time-limit-min", type=float, default=0.0, help="stop the fine-tuning after this many minutes")
-    add_dataclass_args(p, DistillConfig)
+    add_dataclass_args(p, "wlocomotion.training.distill:DistillConfig")  # read from the source: no torch yet
     args = p.parse_args(argv)
+    check_args(p, args, positive=("steps_per_iteration", "epochs", "batch_size", "max_samples", "estimator_steps",
+                                  "estimator_record_every", "estimator_epochs", "history_length", "eval_seconds",
+                                  "ppo_estimator_samples"),
+               non_negative=("iterations", "heldout_friction", "ppo_critic_warmup", "ppo_time_limit_min"))
+    if not (args.teacher / "deploy.json").is_file():
+        p.error(f"--teacher {args.teacher}: no deploy.json (an exported bundle folder)")
     if args.ppo_iterations < 0:
         p.error(f"--ppo-iterations must be >= 0, got {args.ppo_iterations}")
     if args.ppo_learning_rate < 0:
@@ -107,7 +114,14 @@ def main(argv=None) -> Path:
         p.error("--init-student is a warm start of the student (step 2); it cannot be combined with --estimator-only")
     if args.init_student is not None and not (args.init_student / "student.pt").is_file():
         p.error(f"--init-student: no student.pt in {args.init_student}")
+    for flag, path in (("--estimator", args.estimator), ("--ppo-critic", args.ppo_critic)):
+        if path is not None and not path.is_file():
+            p.error(f"{flag}: no such file {path}")
+    prepare_run_dir(p, args.run_dir, overwrite=args.overwrite, sources=[
+        args.estimator, args.ppo_critic, args.init_student and args.init_student / "student.pt"])
     cuda = args.device.startswith("cuda")
+    from wlocomotion.training.distill import DistillConfig
+
     cfg = dataclass_from_args(DistillConfig, args, **({} if cuda else {"iterations": 8, "steps_per_iteration": 100}))
     n = args.num_envs or (4096 if cuda else 32)
     est_steps = args.estimator_steps or (1000 if cuda else 300)

@@ -57,6 +57,9 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", type=Path, default=Path("runs/table4"))
     args = p.parse_args(argv)
+    from wlocomotion.training.config import check_args
+
+    check_args(p, args, positive=("seconds",), non_negative=("frictions", "obs_noise"), output="out")
     overrides = {n: getattr(args, f"adapter_{n}") for n in ("rule", "gain", "mu_ref")}
     overrides = {n: v for n, v in overrides.items() if v is not None}
     if overrides and not args.student:

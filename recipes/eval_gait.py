@@ -36,6 +36,9 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", type=Path, default=Path("runs/gait_similarity"))
     args = p.parse_args(argv)
+    from wlocomotion.training.config import check_args
+
+    check_args(p, args, positive=("seconds",), output="out")
 
     import torch
     import warp as wp

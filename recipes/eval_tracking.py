@@ -7,7 +7,9 @@ Usage::
 Loads ``policy.pt`` + ``deploy.json`` (checked by ``load_deployment``), runs ``--num-envs`` standing
 robots with the fixed command for ``--seconds`` (the metrics of
 :mod:`wlocomotion.training.evaluate`: time-averaged ``|v_x - v_cmd|`` after 1 s of start-up, mean
-speed, falls, yaw drift) and writes them to ``<out>/eval_vx<vx>_mu<friction>.json``.
+speed, falls, yaw drift) and writes them to ``<out>/eval_vx<vx>_mu<friction>.json`` (default ``--out``:
+``runs/eval_tracking/<bundle folder name>/``; the bundle folder itself is never written to unless
+given as ``--out``).
 """
 
 from __future__ import annotations
@@ -31,8 +33,14 @@ def main(argv=None) -> dict:
     p.add_argument("--num-envs", type=int, default=16)
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=None, help="output folder (default: the deploy folder)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/eval_tracking/<deploy folder name>)")
     args = p.parse_args(argv)
+    from wlocomotion.training.config import check_args
+
+    if not (args.deploy / "deploy.json").is_file():
+        p.error(f"--deploy {args.deploy}: no deploy.json (an exported bundle folder)")
+    args.out = args.out or Path("runs/eval_tracking") / args.deploy.resolve().name
+    check_args(p, args, positive=("seconds",), output="out")
 
     import torch
     import warp as wp
@@ -51,9 +59,8 @@ def main(argv=None) -> dict:
     with torch.no_grad():
         result = evaluate_tracking(env, policy, keys, vx=args.vx, seconds=args.seconds)
     result.update(vx=args.vx, friction=args.friction, seconds=args.seconds, num_envs=args.num_envs, device=args.device)
-    out = args.out or args.deploy
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"eval_vx{args.vx:g}_mu{args.friction:g}.json"
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / f"eval_vx{args.vx:g}_mu{args.friction:g}.json"
     path.write_text(json.dumps(result, indent=2))
     print(f"speed error {result['speed_error']:.3f} m/s, mean speed {result['mean_speed']:.3f} m/s "
           f"(command {args.vx}), falls {result['falls']}, |yaw rate| {result['yaw_rate']:.3f} rad/s -> {path}")

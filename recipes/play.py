@@ -7,7 +7,9 @@ Usage::
 Reads ``policy.pt`` + ``deploy.json`` from ``--deploy`` (checked by ``load_deployment``), steps one
 env with the policy's deterministic action, renders every ``--frame-every``-th step with MuJoCo's
 offscreen renderer on the same MJCF (MUJOCO_GL=egl on a headless machine) into ``play.gif``, and
-plots roll/pitch/yaw and forward speed against the command into ``play.png``.
+plots roll/pitch/yaw and forward speed against the command into ``play.png``, both in ``--out``
+(default ``runs/play/<bundle folder name>/``; the bundle folder itself is never written to unless
+given as ``--out``).
 """
 
 from __future__ import annotations
@@ -20,9 +22,6 @@ from pathlib import Path
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-import torch  # noqa: E402
-from tqdm import tqdm  # noqa: E402
 
 _FLOOR = (
     '<texture name="wl_grid" type="2d" builtin="checker" rgb1=".25 .27 .3" rgb2=".35 .37 .4" width="256" height="256"/>'
@@ -68,10 +67,18 @@ def main(argv=None) -> Path:
     p.add_argument("--seconds", type=float, default=5.0)
     p.add_argument("--friction", type=float, default=1.0)
     p.add_argument("--frame-every", type=int, default=4, help="render every n-th control step (100 Hz)")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default: the deploy folder)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/play/<deploy folder name>)")
     args = p.parse_args(argv)
+    from wlocomotion.training.config import check_args
 
+    if not (args.deploy / "deploy.json").is_file():
+        p.error(f"--deploy {args.deploy}: no deploy.json (an exported bundle folder)")
+    args.out = args.out or Path("runs/play") / args.deploy.resolve().name
+    check_args(p, args, positive=("seconds", "frame_every"), output="out")
+
+    import torch
     import warp as wp
+    from tqdm import tqdm
 
     wp.config.quiet = True
     from wlocomotion.envs import GaitTrotEnv, GaitTrotEnvConfig
@@ -101,7 +108,7 @@ def main(argv=None) -> Path:
         speed.append(float(stepped["next", "privileged"][0, 13]))
         if i % args.frame_every == 0:
             frames.append(renderer.frame(env.world))
-    out = args.out or args.deploy
+    out = args.out
     out.mkdir(parents=True, exist_ok=True)
     _save_gif(frames, out / "play.gif", fps=meta["control_rate_hz"] / args.frame_every)
     _plot(out / "play.png", torch.stack(rpy), torch.tensor(speed), args.vx, 1.0 / meta["control_rate_hz"])
@@ -119,6 +126,7 @@ def _save_gif(frames, path: Path, fps: float) -> None:
 
 def _plot(path: Path, rpy, speed, vx_cmd: float, dt: float) -> None:
     import matplotlib
+    import torch
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

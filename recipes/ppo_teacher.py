@@ -5,6 +5,7 @@ Usage::
     python recipes/ppo_teacher.py                                  # CPU default: 64 envs, forward-only, ~7-10 min
     python recipes/ppo_teacher.py --device cuda                    # paper scale: 4096 envs x 24 steps
     python recipes/ppo_teacher.py --iterations 50 --run-dir runs/t --resume   # continue a run
+    python recipes/ppo_teacher.py --run-dir runs/t --overwrite               # replace it (without: refused)
     python recipes/ppo_teacher.py --init-from docs/results/models/trot_teacher --friction-range 0.05 1.0  # fine-tune
 
 Every PPO field is a flag too (``--entropy-coeff 0.005``, ``--actor-hidden 256 128``).
@@ -25,15 +26,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
 def main(argv=None) -> Path:
-    from wlocomotion.training import PPOConfig
-    from wlocomotion.training.checkpoint import resume
-    from wlocomotion.training.config import add_dataclass_args, dataclass_from_args
+    from wlocomotion.training.config import add_dataclass_args, check_args, dataclass_from_args, prepare_run_dir
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--num-envs", type=int, default=None, help="default: 4096 on CUDA, 64 on CPU")
     p.add_argument("--device", default="cpu")
     p.add_argument("--run-dir", type=Path, default=Path("runs/ppo_teacher"))
     p.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run in --run-dir (its checkpoint and metric CSVs are deleted first)")
     p.add_argument("--init-from", type=Path, default=None,
                    help="warm start: load the actor and critic of this checkpoint.pt (or run folder holding one) "
                         "and train them afresh on this run's task, e.g. a mu = 1 teacher on randomized friction")
@@ -60,8 +61,11 @@ def main(argv=None) -> Path:
     p.add_argument("--target-error", type=float, default=0.1,
                    help="tracking target [m/s]: the first evaluation with speed_error <= this and no fall is "
                         "reported as time-to-target in summary.json")
-    add_dataclass_args(p, PPOConfig)
+    add_dataclass_args(p, "wlocomotion.training.ppo:PPOConfig")  # read from the source: torch is not imported yet
     args = p.parse_args(argv)
+    check_args(p, args, positive=("iterations", "steps_per_env", "save_interval", "num_minibatches", "epochs",
+                                  "eval_envs", "eval_seconds"),
+               non_negative=("eval_interval", "critic_warmup", "time_limit_min", "obs_noise"))
     cuda = args.device.startswith("cuda")
     # CPU: a forward-only first training that finishes in ~7-10 min on 2 cores and visibly learns
     # (docs/results/ppo_teacher_cpu.md); CUDA: the paper's scale with the full command ranges.
@@ -71,7 +75,8 @@ def main(argv=None) -> Path:
     if args.init_from is not None:
         init_from = source = args.init_from / "checkpoint.pt" if args.init_from.is_dir() else args.init_from
         if not init_from.is_file():
-            raise SystemExit(f"--init-from: no checkpoint at {init_from}")
+            p.error(f"--init-from: no checkpoint at {init_from}")
+    prepare_run_dir(p, args.run_dir, resume=args.resume, overwrite=args.overwrite, sources=[init_from])
     if args.resume and (args.run_dir / "checkpoint.pt").is_file():
         source = args.run_dir / "checkpoint.pt"
     if source is not None:  # a warm start's or a resumed run's networks have the checkpoint's sizes
@@ -84,6 +89,9 @@ def main(argv=None) -> Path:
         given = getattr(args, f"{k}_range")
         if given is not None:
             ranges[k] = tuple(given)
+    from wlocomotion.training import PPOConfig
+    from wlocomotion.training.checkpoint import resume
+
     cfg = dataclass_from_args(PPOConfig, args, **base)
     num_envs = args.num_envs or (4096 if cuda else 64)
     eval_interval = args.eval_interval if args.eval_interval is not None else (25 if cuda else 0)

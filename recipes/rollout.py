@@ -19,9 +19,6 @@ from pathlib import Path
 
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
 
-import torch  # noqa: E402
-from tqdm import tqdm  # noqa: E402
-
 
 def main(argv=None) -> Path:
     p = argparse.ArgumentParser(description="Roll out TrotEnv and plot base height, velocity and foot forces.")
@@ -34,8 +31,13 @@ def main(argv=None) -> Path:
     p.add_argument("--action-noise", type=float, default=0.0, help="std of random actions (0 = stand still)")
     p.add_argument("--run-dir", type=Path, default=Path("runs/rollout"))
     args = p.parse_args(argv)
+    from wlocomotion.training.config import check_args
 
+    check_args(p, args, positive=("seconds",), non_negative=("friction", "action_noise"), output="run_dir")
+
+    import torch
     import warp as wp
+    from tqdm import tqdm
 
     wp.config.quiet = True
     from wlocomotion.envs import TrotEnv
@@ -70,6 +72,7 @@ def main(argv=None) -> Path:
 
 def _plot(path: Path, env, heights, vx, fz) -> None:
     import matplotlib
+    import torch
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

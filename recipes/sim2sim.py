@@ -212,6 +212,9 @@ def main(argv=None) -> dict:
                    help="also run native variants (MuJoCo's default solver options, elliptic cone, Euler) and "
                         "deliberately broken models (unchecked) and print a second table")
     args = p.parse_args(argv)
+    from wlocomotion.training.config import check_args
+
+    check_args(p, args, non_negative=("settle", "friction"), output="out")
     if not (math.isfinite(args.seconds) and args.seconds > args.settle):
         raise SystemExit(f"--seconds {args.seconds} must exceed --settle {args.settle}")
 

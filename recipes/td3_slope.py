@@ -6,6 +6,7 @@ Usage::
     python recipes/td3_slope.py --slope-deg 5 --run-dir runs/td3_5deg
     python recipes/td3_slope.py --device cuda                     # 256 envs, 600k steps = 150k updates (thesis scale)
     python recipes/td3_slope.py --run-dir runs/td3_slope --steps 300000 --resume   # continue a run
+    python recipes/td3_slope.py --run-dir runs/td3_slope --overwrite              # replace it (without: refused)
     python recipes/td3_slope.py --run-dir runs/td3_slope --resume --eval-only --hill-seconds 90  # re-evaluate only
     # what learned the committed 9° policy on the CPU (docs/results/spotdog.md): correlated noise, γ 0.99
     python recipes/td3_slope.py --gamma 0.99 --exploration ou --exploration-noise 0.3 --updates-per-step 1.0 \
@@ -33,9 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
 def main(argv=None) -> Path:
-    from wlocomotion.training.checkpoint import resume
-    from wlocomotion.training.config import add_dataclass_args, dataclass_from_args
-    from wlocomotion.training.td3 import TD3Config
+    from wlocomotion.training.config import add_dataclass_args, check_args, dataclass_from_args, prepare_run_dir
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--slope-deg", type=float, nargs="+", default=[9.0],
@@ -47,6 +46,8 @@ def main(argv=None) -> Path:
     p.add_argument("--device", default="cpu")
     p.add_argument("--run-dir", type=Path, default=Path("runs/td3_slope"))
     p.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run in --run-dir (its checkpoint, replay buffer and metric CSVs are deleted first)")
     p.add_argument("--init-from", type=Path, default=None,
                    help="warm start (curriculum): actor and critics of another run's checkpoint.pt (a run folder or the "
                         "file), e.g. the 9° policy to start the flat-ground run; counters and replay start fresh")
@@ -60,8 +61,11 @@ def main(argv=None) -> Path:
     p.add_argument("--eval-only", action="store_true",
                    help="with --resume: no training; evaluate, export and trace the hill course with the checkpoint's actors")
     p.add_argument("--hill-seconds", type=float, default=60.0, help="time limit of the hill-course walk [s]")
-    add_dataclass_args(p, TD3Config)
+    add_dataclass_args(p, "wlocomotion.training.td3:TD3Config")  # read from the source: torch is not imported yet
     args = p.parse_args(argv)
+    check_args(p, args, positive=("steps", "total_steps", "steps_per_env", "save_interval", "batch_size", "buffer_size",
+                                  "policy_delay", "hill_seconds"),
+               non_negative=("init_random_steps", "updates_per_step", "eval_interval", "time_limit_min"))
     if args.eval_seconds <= 1.0:
         p.error(f"--eval-seconds {args.eval_seconds} must exceed the 1 s settling time of the evaluation")
     if args.init_from is not None and args.resume:
@@ -76,6 +80,9 @@ def main(argv=None) -> Path:
     if args.periodic_eval_seconds <= 1.0:
         p.error(f"--periodic-eval-seconds {args.periodic_eval_seconds} must exceed the 1 s settling time of the evaluation")
     cuda = args.device.startswith("cuda")
+    from wlocomotion.training.checkpoint import resume
+    from wlocomotion.training.td3 import TD3Config
+
     cfg = dataclass_from_args(TD3Config, args, total_steps=600_000 if cuda else 100_000, eval_interval=20 if cuda else 0)
     if args.steps is not None:
         cfg.total_steps = args.steps
@@ -83,6 +90,7 @@ def main(argv=None) -> Path:
     slopes = list(args.slope_deg)
     if len(slopes) > num_envs:
         p.error(f"--slope-deg has {len(slopes)} values but there are only {num_envs} envs")
+    prepare_run_dir(p, args.run_dir, resume=args.resume, overwrite=args.overwrite, sources=[init_from])
 
     import torch
     import warp as wp
