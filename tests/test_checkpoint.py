@@ -107,3 +107,28 @@ def test_resume_after_a_kill_between_saves_gives_contiguous_metric_logs(tmp_path
         assert _steps(c) == list(range(1, 8)), c.name
     rewards = [float(line.split(",")[1]) for line in (tmp_path / "ppo" / "scalars" / "reward.csv").read_text().splitlines()]
     assert rewards == pytest.approx([h["reward"] for h in history])  # the log is the checkpoint's history
+
+
+def test_resume_truncates_by_env_steps_for_a_trainer_without_iterations(tmp_path):
+    from torchrl.record.loggers import CSVLogger
+
+    class EnvStepTrainer(Checkpointing):  # like TD3Trainer: logs at step = env steps, no iteration counter
+        def __init__(self):
+            self.run_dir, self.is_main, self.env_steps = tmp_path, True, 0
+            self.logger = CSVLogger(exp_name="td3", log_dir=str(tmp_path))
+
+        def state_dict(self):
+            return {"env_steps": self.env_steps}
+
+        def load(self, path):
+            self.env_steps = torch.load(path, weights_only=True)["env_steps"]
+
+    killed = EnvStepTrainer()
+    for batch in range(1, 4):
+        killed.env_steps = 16 * batch
+        killed.logger.log_scalar("reward", 0.5, step=killed.env_steps)
+        if batch == 2:
+            killed.save()
+    resumed = EnvStepTrainer()
+    resume(resumed, tmp_path)
+    assert resumed.env_steps == 32 and _steps(tmp_path / "td3" / "scalars" / "reward.csv") == [16, 32]
