@@ -216,10 +216,26 @@ def test_joint_limit_and_rate_clamps(bundle):
     assert min(counts) > 0
 
 
+class NanAfter(nn.Module):
+    """Returns zeros for its first ``calls`` calls (the contract's dry calls pass), NaN afterwards."""
+
+    def __init__(self, calls: int):
+        super().__init__()
+        self.limit = calls
+        self.register_buffer("count", torch.zeros(1))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        self.count.add_(1.0)
+        value = float("nan") if bool(self.count[0] > self.limit) else 0.0
+        return torch.full((obs.shape[0], 12), value)
+
+
 def test_nonfinite_action_stops_without_sending_it(bundle):
     _, meta = bundle
     clock = FakeClock()
-    ctl, robot = _controller(meta, torch.jit.script(ConstantPolicy(float("nan"))), clock)
+    with pytest.raises(ValueError, match="policy returns non-finite actions"):  # refused by the dry call
+        _controller(meta, torch.jit.script(ConstantPolicy(float("nan"))), clock)
+    ctl, robot = _controller(meta, torch.jit.script(NanAfter(3)), clock)
     _advance(ctl, clock, 1.6)
     assert ctl.phase is Phase.STOPPED and ctl.stop_mode == DriveMode.LIMP and "non-finite" in ctl.stop_reason
     assert all(np.isfinite(c.targets).all() for _, c in robot.commands)

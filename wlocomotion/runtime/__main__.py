@@ -1,11 +1,8 @@
-"""``python -m wlocomotion.runtime``: see :mod:`wlocomotion.runtime.cli`."""
+"""``python -m wlocomotion.runtime``: see :mod:`wlocomotion.runtime.cli` (exit statuses there)."""
 
 import sys
 
-from .cli import main
+from .cli import run_cli
 
 if __name__ == "__main__":
-    try:
-        main()
-    except ValueError as err:  # a refused bundle, bad limits or calibration: say why, no traceback
-        sys.exit(f"error: {err}")
+    sys.exit(run_cli())

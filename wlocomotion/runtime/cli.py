@@ -13,27 +13,61 @@ Three ways to run the same :class:`~wlocomotion.runtime.controller.Controller`:
   in a child process on a pseudo-terminal (needs the simulation stack; for the desktop).
 
 The run lasts ``--seconds`` (default: until Ctrl-C; dry runs default to ramp + settle + 2 s) and
-ends in HOLD; ``--log`` writes the per-cycle log (``.npz`` or ``.jsonl``). The last line printed is
-a JSON summary (phase, stop reason, loop timing, link counters).
+ends in the safe stop (HOLD, HOLD for ``stop_hold_s``, LIMP); ``--log`` writes the per-cycle log
+(``.npz`` or ``.jsonl``). While it runs, a status line is printed every ``--status-every`` seconds;
+at the end one line ``stopped: <reason> ...`` and, last, a JSON summary (phase, stop reason, error,
+loop timing, link counters).
+
+Exit status (``python -m wlocomotion.runtime``): **0** the run ended (time up or Ctrl-C, safe stop
+sent); **1** a safety stop (watchdog, tilt, driver fault, implausible sensors) or an error in the
+loop (a policy that raises, a link error) — the reason is printed; **2** refused before any command
+was sent (bad arguments, a bundle that breaks the deployment contract, an unreadable calibration or
+limits file, a port that does not open); **130** Ctrl-C before the loop started. No traceback is
+printed for any of these.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from .contract import BundleError
 from .controller import Controller, ControllerConfig
 from .deployment import DEFAULT_IMU_SCALE, load_bundle, mid_travel_calibration
 from .imu import Mpu6050Scale
 from .messages import JointCommand
 from .sensors import EncoderCalibration
 
-__all__ = ["main", "parse_args"]
+__all__ = ["exit_status", "main", "parse_args", "run_cli"]
+
+
+def _number(kind, *, lo: float = 0.0, allow_zero: bool = False):
+    """argparse type: a finite number > lo (or >= lo)."""
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a{'n integer' if kind is int else ' number'}") from None
+        if not math.isfinite(value) or value < lo or (value == lo and not allow_zero):
+            raise argparse.ArgumentTypeError(f"{text} must be {'>=' if allow_zero else '>'} {lo:g}")
+        return value
+    return parse
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text} must be finite")
+    return value
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -45,24 +79,28 @@ def parse_args(argv=None) -> argparse.Namespace:
     where.add_argument("--port", help="serial device of the drivers, e.g. /dev/ttyTHS1 (or any pyserial URL)")
     where.add_argument("--dry-run", action="store_true", help="run against in-process fake drivers (no port)")
     where.add_argument("--virtual", action="store_true", help="run against the simulator on a pty")
-    p.add_argument("--baud", type=int, default=1_000_000, help="UART rate [bit/s]")
-    p.add_argument("--seconds", type=float, default=None, help="run time [s] (default: until Ctrl-C)")
-    p.add_argument("--vx", type=float, default=0.0, help="forward velocity command [m/s]")
-    p.add_argument("--vy", type=float, default=0.0, help="lateral velocity command [m/s]")
-    p.add_argument("--wz", type=float, default=0.0, help="yaw-rate command [rad/s]")
+    p.add_argument("--baud", type=_number(int), default=1_000_000, help="UART rate [bit/s]")
+    p.add_argument("--seconds", type=_number(float), default=None, help="run time [s] (default: until Ctrl-C)")
+    p.add_argument("--vx", type=_finite, default=0.0, help="forward velocity command [m/s]")
+    p.add_argument("--vy", type=_finite, default=0.0, help="lateral velocity command [m/s]")
+    p.add_argument("--wz", type=_finite, default=0.0, help="yaw-rate command [rad/s]")
     p.add_argument("--stand", action="store_true", help="ramp to the default pose and stand; no policy")
-    p.add_argument("--ramp", type=float, default=2.0, help="start-up ramp time [s]")
-    p.add_argument("--settle", type=float, default=1.0, help="hold the default pose this long before the policy [s]")
-    p.add_argument("--tilt-limit", type=float, default=0.7, help="roll/pitch stop limit [rad]")
-    p.add_argument("--max-step", type=float, default=0.2, help="largest joint-target change per cycle [rad]")
+    p.add_argument("--ramp", type=_number(float, allow_zero=True), default=2.0, help="start-up ramp time [s]")
+    p.add_argument("--settle", type=_number(float, allow_zero=True), default=1.0,
+                   help="hold the default pose this long before the policy [s]")
+    p.add_argument("--tilt-limit", type=_number(float), default=0.7, help="roll/pitch stop limit [rad]")
+    p.add_argument("--max-step", type=_number(float), default=0.2, help="largest joint-target change per cycle [rad]")
     p.add_argument("--calibration", type=Path, help="encoder calibration JSON (EncoderCalibration.save)")
     p.add_argument("--joint-limits", type=Path, help='JSON {"joint_lower": [...], "joint_upper": [...]} [rad]')
     p.add_argument("--imu-accel-range", type=int, default=DEFAULT_IMU_SCALE.accel_range_g, help="MPU6050 ±g")
     p.add_argument("--imu-gyro-range", type=int, default=DEFAULT_IMU_SCALE.gyro_range_dps, help="MPU6050 ±°/s")
     p.add_argument("--log", type=Path, help="per-cycle log file (.npz or .jsonl)")
-    p.add_argument("--echo", type=int, default=None, metavar="N",
-                   help="print every N-th command sent and every mode change (dry runs: 50)")
-    p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority for the loop (0: none)")
+    p.add_argument("--echo", type=_number(int, allow_zero=True), default=None, metavar="N",
+                   help="print every N-th command sent and every mode change (dry runs: 50; 0: none)")
+    p.add_argument("--status-every", type=_number(float, allow_zero=True), default=1.0, metavar="S",
+                   help="print a status line every S seconds (0: none)")
+    p.add_argument("--rt-priority", type=_number(int, allow_zero=True), default=0,
+                   help="SCHED_FIFO priority for the loop (0: none)")
     return p.parse_args(argv)
 
 
@@ -103,66 +141,140 @@ def _set_realtime(priority: int) -> None:
         print(f"warning: cannot set SCHED_FIFO priority {priority} ({err}); running with normal priority")
 
 
-def main(argv=None) -> dict:
-    """Run the controller as the command line says; returns (and prints) the summary."""
+def _read_limits(path: Path, names) -> dict:
+    try:
+        data = json.loads(path.read_text())
+        limits = {"joint_lower": tuple(float(v) for v in data["joint_lower"]),
+                  "joint_upper": tuple(float(v) for v in data["joint_upper"])}
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+        raise BundleError(f"{path}: not a joint-limits file {{\"joint_lower\": [...], \"joint_upper\": [...]}} "
+                          f"[rad] ({type(err).__name__}: {err})") from None
+    for key, values in limits.items():
+        if len(values) != len(names) or not all(math.isfinite(v) for v in values):
+            raise BundleError(f"{path}: '{key}' = {list(values)}: must be {len(names)} finite angles [rad]")
+    return limits
+
+
+def _read_calibration(path: Path) -> EncoderCalibration:
+    try:
+        return EncoderCalibration.load(path)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+        raise BundleError(f"{path}: not a usable encoder calibration ({type(err).__name__}: {err})") from None
+
+
+def main(argv=None, *, out=None) -> dict:
+    """Run the controller as the command line says; returns (and prints) the summary.
+
+    Raises:
+        BundleError: (a ``ValueError``) refused before any command was sent: the bundle, limits or
+            calibration file, naming the file and the field.
+        SystemExit: Bad arguments (argparse, status 2).
+    """
+    out = sys.stdout if out is None else out
     args = parse_args(argv)
     policy, meta = load_bundle(args.deploy)
     names = meta["joint_names"]
-    limits = {}
-    if args.joint_limits:
-        data = json.loads(args.joint_limits.read_text())
-        limits = {"joint_lower": tuple(data["joint_lower"]), "joint_upper": tuple(data["joint_upper"])}
+    limits = _read_limits(args.joint_limits, names) if args.joint_limits else {}
     config = ControllerConfig(ramp_s=args.ramp, settle_s=args.settle, stand_only=args.stand,
                               max_target_step=args.max_step, tilt_limit_rad=args.tilt_limit,
                               imu_scale=Mpu6050Scale(args.imu_accel_range, args.imu_gyro_range),
                               log_path=str(args.log) if args.log else None, **limits)
     seconds = args.seconds
-    robot = link = None
-    if args.dry_run:
-        from .loopback import LoopbackRobot
-
-        calibration = EncoderCalibration.load(args.calibration) if args.calibration else mid_travel_calibration(names)
-        start = np.asarray(meta["default_joint_pos"]) + np.array([0.0, 0.3, -0.4] * (len(names) // 3))
-        link = LoopbackRobot(calibration, config.imu_scale, start)
-        seconds = config.ramp_s + config.settle_s + 2.0 if seconds is None else seconds
-        echo = 50 if args.echo is None else args.echo
-    else:
-        from .link import SerialLink
-
-        if args.virtual:
-            from .virtual_process import VirtualRobotProcess
-
-            robot = VirtualRobotProcess()
-            port, calibration = robot.port, robot.calibration
-            robot.start()
-        else:
-            port = args.port
-            calibration = EncoderCalibration.load(args.calibration) if args.calibration else None
-            if calibration is None:
-                print("warning: no --calibration; assuming joint zero at mid travel of 12-bit 360° potentiometers")
-                calibration = mid_travel_calibration(names)
-        link = SerialLink(port, baudrate=args.baud)
-        echo = args.echo
-    if echo:
-        link = _EchoLink(link, echo)
-    controller = Controller(link, policy, meta, config=config, calibration=calibration)
-    controller.command = (args.vx, args.vy, args.wz)
-    _set_realtime(args.rt_priority)
-    print(f"{'dry run' if args.dry_run else 'running'}: {args.deploy} at {controller.rate_hz:g} Hz, "
-          f"command {controller.command}, {'until Ctrl-C' if seconds is None else f'{seconds:g} s'}", flush=True)
+    robot = link = controller = None
     try:
-        summary = controller.run(seconds)
+        if args.dry_run:
+            from .loopback import LoopbackRobot
+
+            calibration = _read_calibration(args.calibration) if args.calibration else mid_travel_calibration(names)
+            start = np.asarray(meta["default_joint_pos"]) + np.array([0.0, 0.3, -0.4] * (len(names) // 3))
+            link = LoopbackRobot(calibration, config.imu_scale, start)
+            seconds = config.ramp_s + config.settle_s + 2.0 if seconds is None else seconds
+            echo = 50 if args.echo is None else args.echo
+        else:
+            import serial
+
+            from .link import SerialLink
+
+            if args.virtual:
+                from .virtual_process import VirtualRobotProcess
+
+                robot = VirtualRobotProcess()
+                port, calibration = robot.port, robot.calibration
+                robot.start()
+            else:
+                port = args.port
+                calibration = _read_calibration(args.calibration) if args.calibration else None
+                if calibration is None:
+                    print("warning: no --calibration; assuming joint zero at mid travel of 12-bit 360° potentiometers",
+                          file=out)
+                    calibration = mid_travel_calibration(names)
+            try:
+                link = SerialLink(port, baudrate=args.baud)
+            except (OSError, ValueError, serial.SerialException) as err:
+                raise BundleError(f"port {port}: cannot be opened ({err})") from None
+            echo = args.echo
+        if echo:
+            link = _EchoLink(link, echo, out=out)
+        controller = Controller(link, policy, meta, config=config, calibration=calibration)
+        controller.command = (args.vx, args.vy, args.wz)
+        _set_realtime(args.rt_priority)
+        print(f"{'dry run' if args.dry_run else 'running'}: {args.deploy} at {controller.rate_hz:g} Hz, "
+              f"command {controller.command}, {'until Ctrl-C' if seconds is None else f'{seconds:g} s'}",
+              file=out, flush=True)
+        status = (lambda line: print(line, file=out, flush=True)) if args.status_every > 0 else None
+        summary = controller.run(seconds, on_status=status, status_every_s=args.status_every or 1.0)
+        controller.safe_stop("run ended")  # HOLD for stop_hold_s, then LIMP: the process is going away
+        summary = controller.summary()
     finally:
-        controller.close()
-        if hasattr(link, "close"):
+        if controller is not None:
+            controller.close()
+        if link is not None and hasattr(link, "close"):
             link.close()
+        snap = None
         if robot is not None:
-            snap = robot.snapshot()
+            try:
+                snap = robot.snapshot()
+            except (RuntimeError, EOFError, OSError):
+                snap = None
             robot.close()
-    if robot is not None:
+    if snap is not None:
         summary["virtual_robot"] = {"sim_time_s": snap.sim_time, "base_pos_m": np.round(snap.base_pos, 3).tolist(),
                                     "mode": snap.mode.name}
     if args.log:
         summary["log"] = str(args.log)
-    print(json.dumps(summary, default=str))
+    timing = summary["timing"]
+    print(f"stopped: {summary['error'] or summary['stop_reason']} -- {summary['phase']} {summary['stop_mode']}, "
+          f"{summary['cycles']} cycles, compute p99 {timing.get('compute_ms_p99', math.nan):.2f} ms, "
+          f"{summary['send_errors']} failed writes; exit {exit_status(summary)}", file=out, flush=True)
+    print(json.dumps(summary, default=str), file=out, flush=True)
     return summary
+
+
+_NORMAL_ENDS = ("run ended", "interrupted (Ctrl-C)")
+
+
+def exit_status(summary: dict) -> int:
+    """0 for a run that ended by time or Ctrl-C, 1 for a safety stop or an error (module docstring)."""
+    if summary.get("error"):
+        return 1
+    return 0 if summary.get("stop_reason") in _NORMAL_ENDS else 1
+
+
+def run_cli(argv=None) -> int:
+    """``python -m wlocomotion.runtime``: :func:`main` with the exit statuses of the module docstring,
+    a one-line reason on stderr for every refusal and no traceback."""
+    try:
+        summary = main(argv)
+    except KeyboardInterrupt:
+        print("interrupted before the control loop started: no command was sent by the loop", file=sys.stderr)
+        return 130
+    except (BundleError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except (OSError, RuntimeError) as err:  # e.g. the virtual robot's process did not start
+        print(f"error: {type(err).__name__}: {err}", file=sys.stderr)
+        return 2
+    status = exit_status(summary)
+    if status:
+        print(f"error: stopped by {summary['error'] or summary['stop_reason']}", file=sys.stderr)
+    return status

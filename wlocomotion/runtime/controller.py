@@ -19,14 +19,28 @@ then held for ``settle_s``) → ``POLICY`` (or ``STAND``: the default pose, with
 - *tilt stop*: |roll| or |pitch| beyond ``tilt_limit_rad`` → ``tilt_action`` (LIMP);
 - *driver faults* (FAULT frames other than PROTOCOL_ERROR), encoder readings outside the
   calibration's valid range, or a non-finite policy output → ``fault_action`` (LIMP);
+- *plausibility*: JOINT_STATE / IMU_SAMPLE frames repeating their stream's previous time stamp and
+  all-zero IMU samples are not fresh data (the watchdog above stops the robot when only such frames
+  arrive); the accelerometer's own tilt beyond the limit while the filter's is within it for
+  ``accel_tilt_timeout_s`` (1 s) → ``tilt_action``;
+- *errors*: any exception in the loop (a policy that raises, a link error such as ``EIO`` from a
+  vanished serial device) ends in :meth:`Controller.safe_stop` — HOLD, HOLD re-sent for
+  ``stop_hold_s``, LIMP; each write best-effort — logged with its reason (:attr:`Controller.error`);
 - *target clamps* on every RUN command: at most ``max_target_step`` rad change per cycle, then the
   joint limits (``deploy.json``'s, else the robot's constants, else ``joint_lower``/``joint_upper``).
   ``last_action`` in the observation stays the policy's clipped action, as in training.
 
+**Contract.** The constructor checks the whole ``deploy.json`` contract
+(:func:`~wlocomotion.runtime.contract.validate_deployment`) and dry-calls the policy with the declared
+observation size (:func:`~wlocomotion.runtime.contract.check_policy`) before anything is sent.
+
 **Timing.** :class:`~wlocomotion.runtime.scheduler.FixedRateLoop` starts cycles at ``t0 + k / rate``
 on ``time.perf_counter``; between cycles the controller blocks in ``select`` on the port (waking for
 arriving bytes, which it drains) or in 1 ms sleeps, and the loop spins the last ``spin_s``. Start
-errors, compute times and periods are kept (:meth:`Controller.timing`).
+errors, compute times and periods are kept (:meth:`Controller.timing`). :meth:`Controller.run` collects
+garbage once and freezes what exists (``gc.freeze``) before the loop: a full collection of a
+process with torch loaded otherwise pauses everything for ~0.1 s (measured: 110 ms), long enough to
+trip the 30 ms sensor watchdog; afterwards a collection only scans objects made during the run.
 
 **Estimator slot.** :meth:`Controller.set_estimator` registers a hook run every ``rate / 10`` cycles
 during ``POLICY`` (the paper's 10 Hz terrain estimator + CoM-height adapter, from another issue):
@@ -36,6 +50,7 @@ Nothing is estimated unless a hook is set.
 
 from __future__ import annotations
 
+import gc
 import math
 import select
 import time
@@ -47,6 +62,7 @@ import serial
 import torch
 
 from .attitude import AttitudeKalmanFilter
+from .contract import BundleError, check_policy, describe_error, validate_deployment
 from .controller_config import ControllerConfig, EstimatorHook, EstimatorInput, Phase
 from .cyclelog import CycleLog
 from .deployment import joint_limits, mid_travel_calibration
@@ -81,17 +97,16 @@ class Controller:
         clock: Time source [s] (``time.perf_counter``).
 
     Raises:
-        ValueError: The bundle needs privileged inputs, limits or calibration do not fit its joints.
+        BundleError: (a ``ValueError``) ``meta`` breaks the deployment contract or the policy's dry call
+            fails (:mod:`~wlocomotion.runtime.contract`).
+        ValueError: Limits or calibration do not fit the bundle's joints.
     """
 
     def __init__(self, link, policy, meta: dict, *, config: ControllerConfig | None = None,
                  calibration: EncoderCalibration | None = None, clock: Callable[[], float] = time.perf_counter):
         self.config = cfg = config or ControllerConfig()
         self.link, self.policy, self.meta, self._clock = link, policy, meta, clock
-        kind = (meta.get("output") or {}).get("kind", "action")
-        if kind != "action":
-            raise ValueError(f"deploy.json output kind {kind!r}: this controller runs policies whose output is an "
-                             f"action (target = default_joint_pos + action_scale * clip(action))")
+        validate_deployment(meta)
         self.builder = ObservationBuilder(meta)
         # a stateful bundle (the student: history, estimator, centroid adapter inside) is reset when the
         # policy phase starts; its height command is logged
@@ -110,18 +125,36 @@ class Controller:
         self.default_joint_pos = np.asarray(meta["default_joint_pos"], dtype=np.float64)
         self.action_scale = float(meta["action_scale"])
         lower, upper = joint_limits(meta, lower=cfg.joint_lower, upper=cfg.joint_upper)
+        outside = np.flatnonzero((self.default_joint_pos < lower) | (self.default_joint_pos > upper))
+        if outside.size:
+            i = int(outside[0])
+            raise BundleError(f"deploy.json: 'default_joint_pos[{i}]' = {self.default_joint_pos[i]} is outside the "
+                              f"joint limits in use [{lower[i]}, {upper[i]}] of {self.joint_names[i]}")
         self.limiter = TargetLimiter(lower, upper, cfg.max_target_step)
         self.watchdog = SensorWatchdog(("joint_state", "imu"), cfg.sensor_timeout_s, cfg.limp_timeout_s)
         self.tilt = TiltGuard(cfg.tilt_limit_rad)
         self.sensors = SensorState(self.calibration, cfg.imu_scale, cfg.attitude,
                                    velocity_cutoff_hz=cfg.velocity_cutoff_hz,
-                                   gyro_calibration_s=cfg.gyro_calibration_s, use_driver_angles=cfg.use_driver_angles)
+                                   gyro_calibration_s=cfg.gyro_calibration_s, use_driver_angles=cfg.use_driver_angles,
+                                   accel_smoothing_s=cfg.accel_tilt_smoothing_s)
         """Joint angles, joint-velocity estimate and attitude from the sensor streams."""
         self.drivers_mode: DriveMode | None = None
         """Mode in the drivers' latest HEARTBEAT."""
         self.faults: list[Fault] = []
         self.send_timeout_count = 0
         """Commands whose write hit the link's ``write_timeout`` (counted, logged; the loop goes on)."""
+        self.send_error_count = 0
+        """Best-effort safe-stop writes that failed (the link was gone)."""
+        self.error: str | None = None
+        """``"<kind>: <Type>: <message>"`` of the exception that ended :meth:`run`, or ``None``."""
+        self.interrupted = False
+        """Whether :meth:`run` ended on Ctrl-C."""
+        self.implausible = {"joint_state_repeated": 0, "imu_repeated": 0, "imu_all_zero": 0}
+        """Frames not taken as fresh data, by cause (see ``ControllerConfig.reject_*``)."""
+        self._consecutive = {"joint_state": 0, "imu": 0}
+        self._last_stamp: dict[str, int | None] = {"joint_state": None, "imu": None}
+        self._stale_cause: dict[str, str] = {}
+        self._disagree_since: float | None = None
         self.events: list[dict] = []
         """``{"t": s since start, "kind", "text"}`` of phase changes, stops, faults, calibration."""
         self.phase = Phase.WAITING
@@ -138,9 +171,7 @@ class Controller:
         self.loop = FixedRateLoop(self.period, spin_s=cfg.spin_s, clock=clock)
         """The scheduler of :meth:`run` (its ``stats()`` are :meth:`timing`)."""
         self.cycle_count = 0
-        with torch.no_grad():  # TorchScript optimises on the first calls: do them before the loop
-            for _ in range(3):
-                policy(torch.zeros(1, self.builder.obs_dim))
+        check_policy(policy, meta, self.builder.obs_dim)  # also the TorchScript warm-up, before the loop
         self.log: CycleLog | None = None
         if cfg.log_path:
             schema = {"t": (), "scheduled": (), "period_error": (), "compute": (), "phase": (), "mode": (),
@@ -213,7 +244,32 @@ class Controller:
             elif isinstance(msg, Heartbeat):
                 self.drivers_mode = msg.mode
 
+    def _stale(self, stream: str, msg, now: float) -> bool:
+        """Whether ``msg`` is not fresh data (repeated time stamp, all-zero IMU sample); counts it."""
+        cfg = self.config
+        if stream == "imu" and cfg.reject_zero_imu and not any(msg.accel) and not any(msg.gyro):
+            self.implausible["imu_all_zero"] += 1
+            cause = "all-zero IMU samples"
+        elif cfg.reject_repeated_stamps and msg.timestamp_us == self._last_stamp[stream]:
+            self.implausible[f"{stream}_repeated"] += 1
+            cause = f"{stream} frames repeating time stamp {msg.timestamp_us} us"
+        else:
+            self._last_stamp[stream] = msg.timestamp_us
+            self._consecutive[stream] = 0
+            return False
+        if self._consecutive[stream] == 0:
+            self._event(now, "implausible", cause)
+        self._consecutive[stream] += 1
+        self._stale_cause[stream] = cause
+        return True
+
+    def _stale_note(self) -> str:
+        notes = [f"{self._consecutive[s]} {self._stale_cause[s]}" for s in ("joint_state", "imu") if self._consecutive[s]]
+        return f"; last frames not fresh: {', '.join(notes)}" if notes else ""
+
     def _on_joint_state(self, msg: JointState, now: float) -> None:
+        if self._stale("joint_state", msg, now):
+            return
         problem = self.sensors.on_joint_state(msg)
         if problem is not None:
             self._stop(self.config.fault_action, problem, now)
@@ -221,20 +277,69 @@ class Controller:
             self.watchdog.feed("joint_state", now)
 
     def _on_imu(self, msg: ImuSample, now: float) -> None:
+        if self._stale("imu", msg, now):
+            return
         note = self.sensors.on_imu(msg)
         if note is not None:
             self._event(now, "calibrated", note)
         self.watchdog.feed("imu", now)
 
     # --- safety ------------------------------------------------------------------------------------
-    def _stop(self, mode: DriveMode, reason: str, now: float) -> None:
-        """Latch ``STOPPED`` in ``mode`` and send it at once (a later, stricter stop still escalates)."""
+    def _stop(self, mode: DriveMode, reason: str, now: float, *, best_effort: bool = False) -> bool:
+        """Latch ``STOPPED`` in ``mode`` and send it at once (a later, stricter stop still escalates).
+
+        Returns:
+            Whether a command was written (``best_effort``: a failed write is counted, not raised).
+        """
         if self.phase is Phase.STOPPED and not (mode == DriveMode.LIMP and self.stop_mode == DriveMode.HOLD):
-            return
+            return False
         self.phase, self.stop_mode, self.stop_reason = Phase.STOPPED, DriveMode(mode), reason
         self.stop_time = now if self.stop_time is None else self.stop_time
         self._event(now, f"stop_{DriveMode(mode).name.lower()}", reason)
+        if best_effort:
+            return self._send_best_effort(self.stop_mode)
         self._send(self.stop_mode, self._hold_targets())
+        return True
+
+    def _send_best_effort(self, mode: DriveMode) -> bool:
+        """Write a stop command; any failure (the link is gone) is counted and logged, never raised."""
+        try:
+            self._send(mode, self._hold_targets())
+            return True
+        except Exception as err:  # noqa: BLE001 — on the way down every write is best-effort
+            self.send_error_count += 1
+            self._event(self._clock(), "send_error", f"{DriveMode(mode).name}: {type(err).__name__}: {err}")
+            return False
+
+    def safe_stop(self, reason: str, *, hold_s: float | None = None) -> None:
+        """HOLD now, HOLD re-sent every cycle for ``hold_s`` (``config.stop_hold_s``), then LIMP.
+
+        Every write is best-effort: when one fails (the link is gone), LIMP is tried at once. An earlier
+        stop keeps its reason (it is what stopped the robot); a robot already LIMP gets LIMP once more.
+        A second Ctrl-C during the hold goes LIMP at once.
+        """
+        hold_s = self.config.stop_hold_s if hold_s is None else float(hold_s)
+        now = self._clock()
+        if self.phase is Phase.STOPPED and self.stop_mode == DriveMode.LIMP:
+            self._send_best_effort(DriveMode.LIMP)
+            return
+        if self.phase is Phase.STOPPED:
+            ok = self._send_best_effort(DriveMode.HOLD)
+        else:
+            ok = self._stop(DriveMode.HOLD, reason, now, best_effort=True)
+        reason = self.stop_reason
+        try:
+            for _ in range(round(hold_s * self.rate_hz) if ok else 0):
+                time.sleep(self.period)
+                try:
+                    self._drain(self._clock())  # keep the port drained; faults are still recorded
+                except Exception:  # noqa: BLE001 — reading is optional here
+                    pass
+                if not self._send_best_effort(DriveMode.HOLD):
+                    break
+        except KeyboardInterrupt:
+            self.interrupted = True
+        self._stop(DriveMode.LIMP, reason, self._clock(), best_effort=True)
 
     def _check_watchdog(self, now: float) -> None:
         active = self.phase in (Phase.RAMP, Phase.STAND, Phase.POLICY) or (
@@ -244,7 +349,21 @@ class Controller:
         demanded = self.watchdog.check(now)
         if demanded is not None:
             ages = {k: round(v * 1e3, 1) for k, v in self.watchdog.ages(now).items()}
-            self._stop(demanded, f"sensor watchdog: stream ages {ages} ms", now)
+            self._stop(demanded, f"sensor watchdog: stream ages {ages} ms{self._stale_note()}", now)
+
+    def _check_accel_tilt(self, roll: float, pitch: float, now: float) -> None:
+        """The accelerometer alone beyond the tilt limit while the filter is within it, for too long → stop."""
+        acc_roll, acc_pitch = self.sensors.accel_tilt
+        if not self.tilt.check(acc_roll, acc_pitch) or math.isnan(acc_roll):
+            self._disagree_since = None
+            return
+        if self._disagree_since is None:
+            self._disagree_since = now
+        elif now - self._disagree_since > self.config.accel_tilt_timeout_s:
+            self._stop(self.config.tilt_action,
+                       f"tilt (accelerometer): roll {acc_roll:.3f} rad, pitch {acc_pitch:.3f} rad beyond "
+                       f"{self.tilt.limit:g} rad for {now - self._disagree_since:.2f} s while the attitude filter "
+                       f"reads roll {roll:.3f}, pitch {pitch:.3f} (it ignores its accelerometer)", now)
 
     def _safety_deadline(self) -> float:
         """Clock time at which the watchdog would next act (HOLD while running, LIMP while holding)."""
@@ -291,11 +410,13 @@ class Controller:
                     self._start_ramp(now)
             elif now - self._t0 > self.config.startup_timeout_s and self.stop_time is None:
                 self._stop(DriveMode.LIMP, f"no sensor data within {self.config.startup_timeout_s} s "
-                           f"(ages {self.watchdog.ages(now)})", now)
+                           f"(ages {self.watchdog.ages(now)}){self._stale_note()}", now)
         if self.phase in (Phase.RAMP, Phase.STAND, Phase.POLICY):
             roll, pitch, _ = self.attitude.attitude
             if self.tilt.check(roll, pitch):
                 self._stop(self.config.tilt_action, f"tilt: roll {roll:.3f} rad, pitch {pitch:.3f} rad", now)
+            else:
+                self._check_accel_tilt(roll, pitch, now)
         target = action = obs = None
         rate_n = limit_n = 0
         if self.phase is Phase.RAMP:
@@ -330,6 +451,7 @@ class Controller:
             self._log_cycle(now, scheduled, compute, target, action, obs, rate_n, limit_n)
 
     def _start_ramp(self, now: float) -> None:
+        self._disagree_since = None
         self._ramp = StartupRamp(self.joint_pos, self.default_joint_pos, self.config.ramp_s)
         self._ramp_t0 = now
         self.limiter.reset(self.joint_pos)
@@ -390,26 +512,69 @@ class Controller:
             self._drain(now)
             self._check_watchdog(now)
 
-    def run(self, duration: float | None = None, *, hold_at_end: bool = True) -> dict:
+    def run(self, duration: float | None = None, *, hold_at_end: bool = True,
+            on_status: Callable[[str], None] | None = None, status_every_s: float = 1.0) -> dict:
         """Run cycles at the control rate until ``duration`` [s] elapsed, :meth:`request_stop` or Ctrl-C.
+
+        Ctrl-C and every exception (a policy that raises, a link error such as ``OSError: [Errno 5]``
+        from a vanished serial device) end in :meth:`safe_stop`; an exception is not re-raised: its
+        reason is :attr:`error` and the summary's ``"error"``.
 
         Args:
             duration: Seconds to run (``None``: until stopped).
             hold_at_end: Send HOLD when the loop ends while the robot is still running.
+            on_status: Called with :meth:`status_line` every ``status_every_s`` seconds.
+            status_every_s: Status period [s].
 
         Returns:
             :meth:`summary`.
         """
         if self._t0 is None:
             self._t0 = self._clock()
+        next_status = [self._clock() + status_every_s]
+
+        def cycle(now: float, scheduled: float) -> None:
+            self.step(now, scheduled=scheduled)
+            if on_status is not None and now >= next_status[0]:
+                next_status[0] = now + status_every_s
+                on_status(self.status_line(now))
+
+        gc.collect()
+        gc.freeze()  # later collections scan only what the loop allocates (see the module docstring)
         try:
-            self.loop.run(lambda now, scheduled: self.step(now, scheduled=scheduled), duration=duration,
-                          wait=self._wait_until)
+            self.loop.run(cycle, duration=duration, wait=self._wait_until)
         except KeyboardInterrupt:
-            self._stop(DriveMode.HOLD, "interrupted (Ctrl-C)", self._clock())
+            self.interrupted = True
+            self._event(self._clock(), "interrupt", "Ctrl-C")
+            self.safe_stop("interrupted (Ctrl-C)")
+        except Exception as err:  # noqa: BLE001 — every failure must end in the safe stop
+            kind = "link error" if isinstance(err, (OSError, serial.SerialException)) else "controller error"
+            self.error = f"{kind}: {describe_error(err)}"
+            self._event(self._clock(), "error", self.error)
+            self.safe_stop(self.error)
+        finally:
+            gc.unfreeze()
         if hold_at_end and not self.stopped:
-            self._stop(DriveMode.HOLD, "run ended", self._clock())
+            self._stop(DriveMode.HOLD, "run ended", self._clock(), best_effort=True)
         return self.summary()
+
+    def status_line(self, now: float | None = None) -> str:
+        """One line: time, phase, last mode sent, command, attitude, sensor ages, loop timing, link counters."""
+        now = self._clock() if now is None else now
+        t = now - (self._t0 if self._t0 is not None else now)
+        roll, pitch, _ = self.attitude.attitude
+        ages = self.watchdog.ages(now)
+        age = " ".join(f"{k.split('_')[0]} {min(v * 1e3, 9999):.0f}" for k, v in ages.items())
+        recent = self.loop.recent_stats(int(self.rate_hz))
+        line = (f"t {t:7.1f} s  {self.phase.name:7s}  cmd ({', '.join(f'{v:+.2f}' for v in self.builder.command)})  "
+                f"roll {roll:+.3f} pitch {pitch:+.3f} rad  ages [ms] {age}  "
+                f"compute p99 {recent.get('compute_ms_p99', math.nan):.2f} ms  late {recent.get('late', 0)}")
+        stats = getattr(self.link, "decoder_stats", None)
+        if stats is not None:
+            line += f"  rx {stats.message_count} msgs, {stats.error_count} bad"
+        if self.stop_reason:
+            line += f"  stop {self.stop_mode.name}: {self.stop_reason}"
+        return line
 
     def request_stop(self) -> None:
         """Make :meth:`run` return after the current cycle (thread-safe)."""
@@ -422,8 +587,10 @@ class Controller:
     def summary(self) -> dict:
         """Phase, stop reason, timing and link counters."""
         out = {"phase": self.phase.name, "stop_mode": None if self.stop_mode is None else self.stop_mode.name,
-               "stop_reason": self.stop_reason, "cycles": self.cycle_count, "timing": self.timing(),
-               "faults": len(self.faults), "send_timeouts": self.send_timeout_count}
+               "stop_reason": self.stop_reason, "error": self.error, "interrupted": self.interrupted,
+               "cycles": self.cycle_count, "timing": self.timing(), "faults": len(self.faults),
+               "send_timeouts": self.send_timeout_count, "send_errors": self.send_error_count,
+               "implausible": dict(self.implausible)}
         stats = getattr(self.link, "decoder_stats", None)
         if stats is not None:
             out["decoder"] = stats.as_dict()

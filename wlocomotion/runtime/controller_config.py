@@ -50,6 +50,33 @@ class ControllerConfig:
     """Still silent this long → LIMP [s]."""
     startup_timeout_s: float = 2.0
     """No sensor data this long after the start → LIMP (stopped) [s]."""
+    reject_repeated_stamps: bool = True
+    """A JOINT_STATE or IMU_SAMPLE that repeats the time stamp of the previous one of its stream is not
+    fresh data and does not feed the sensor watchdog: a driver (or IMU board) stuck re-sending its
+    last sample stops the robot like a silent stream — HOLD after ``sensor_timeout_s`` (30 ms, 6
+    frames at 200 Hz) of repeats, LIMP after ``limp_timeout_s``. Every sender stamps each sample with
+    its free-running µs clock, so two samples with one stamp are the same sample; a single repeat
+    (a retransmission) is tolerated while a fresh sample follows within the timeout."""
+    reject_zero_imu: bool = True
+    """An IMU_SAMPLE whose six raw readings (accelerometer and gyro) are all exactly 0 is not fresh
+    data: an MPU6050 at rest reads ≈ 4096 counts of gravity (±8 g) plus noise on the accelerometer,
+    so an all-zero sample is the IMU board sending a buffer it never read (I²C failure); such
+    samples neither feed the attitude filter nor the watchdog, which stops the robot after
+    ``sensor_timeout_s`` / ``limp_timeout_s`` of them (reason: "... all-zero IMU samples")."""
+    accel_tilt_timeout_s: float = 1.0
+    """The accelerometer's own tilt (low-passed, below) beyond ``tilt_limit_rad`` while the attitude
+    filter reads a tilt within it, continuously this long → ``tilt_action`` [s]. Foot impacts and
+    trotting push the accelerometer tilt past the limit for tens of milliseconds; a disagreement
+    lasting 1 s is not motion but a filter that ignores its accelerometer (its gate rejects every
+    reading of a mis-scaled or failing accelerometer, or a stuck gyro integrates a wrong angle), so
+    the tilt stop could not be trusted."""
+    accel_tilt_smoothing_s: float = 0.1
+    """Time constant of the first-order low-pass on the accelerometer used for that check [s]."""
+    stop_hold_s: float = 0.5
+    """Safe stop after an error, a link failure, Ctrl-C or the end of a command-line run: HOLD at
+    once, HOLD re-sent every cycle for this long, then LIMP [s] — the sensor watchdog's HOLD → LIMP
+    sequence (``limp_timeout_s``); the joints brake and hold the pose before the motors are switched
+    off. When the link cannot write, LIMP is tried at once (each write best-effort)."""
     tilt_limit_rad: float = 0.7
     """|roll| or |pitch| beyond this stops the robot [rad] (0.7 ≈ 40°)."""
     tilt_action: DriveMode = DriveMode.LIMP

@@ -1,7 +1,8 @@
 """What the robot side needs besides the link: the exported bundle, joint limits, sensor calibrations.
 
-- :func:`load_bundle` — ``policy.pt`` + ``deploy.json`` through :func:`wlocomotion.export.load_deployment`
-  (hash-checked; torch only), policy on one CPU thread.
+- :func:`load_bundle` — ``policy.pt`` + ``deploy.json``, the whole deployment contract checked
+  (:mod:`~wlocomotion.runtime.contract`: schema, limits, layout, hash, a dry call of the policy;
+  torch only), policy on one CPU thread.
 - :func:`joint_limits` — from ``deploy.json`` (``joint_lower``/``joint_upper``) when the exporter
   wrote them, else from ``robots/<robot>/constants.py`` of this checkout (a plain-Python file, run
   with :mod:`runpy`; no simulator), else an error asking for explicit limits.
@@ -35,16 +36,25 @@ ROBOTS_DIR = Path(__file__).resolve().parents[2] / "robots"
 def load_bundle(path: str | Path, *, threads: int = 1):
     """Load ``(policy, meta)`` from an export folder and pin torch to ``threads`` CPU threads.
 
-    Raises:
-        ValueError: Missing files, unknown format, or a policy whose hash differs from deploy.json.
-    """
-    from ..export import (
-        load_deployment,  # torch only; the runtime may use it on the robot
-    )
+    Everything is checked before anything is returned (:mod:`~wlocomotion.runtime.contract`):
+    ``deploy.json`` parses to an object and satisfies the schema, ``policy.pt`` matches its hash and
+    loads, and a dry call with the declared observation size gives a finite ``(1, action_dim)``.
 
+    Raises:
+        BundleError: (a ``ValueError``) naming the file and the field.
+    """
+    from .contract import BundleError, check_policy, load_policy_file, read_deploy_json, validate_deployment
+
+    folder = Path(path)
+    if not folder.is_dir():
+        raise BundleError(f"{folder}: not a folder (an export folder holds policy.pt and deploy.json)")
+    meta_file = folder / "deploy.json"
+    meta = read_deploy_json(meta_file)
+    info = validate_deployment(meta, source=str(meta_file))
     torch.set_num_threads(int(threads))
-    policy, meta = load_deployment(Path(path))
+    policy = load_policy_file(folder, meta)
     policy.eval()
+    check_policy(policy, meta, info["obs_dim"], source=str(folder / "policy.pt"))
     return policy, meta
 
 

@@ -99,6 +99,15 @@ class FixedRateLoop:
             out["period_error_ms_p99"] = float(np.percentile(np.abs(periods - self.period * 1e3), 99))
         return out
 
+    def recent_stats(self, cycles: int) -> dict[str, float]:
+        """Compute-time p99 [ms] and late starts (> 1 period) over the last ``cycles`` cycles (cheap: for status lines)."""
+        comp = np.asarray(self._computes[-cycles:]) * 1e3
+        err = np.asarray(self._errors[-cycles:])
+        out: dict[str, float] = {"late": int(np.count_nonzero(err > self.period))}
+        if comp.size:
+            out["compute_ms_p99"] = float(np.percentile(comp, 99))
+        return out
+
     def start_errors(self) -> np.ndarray:
         """``(cycles,)`` start errors [s]."""
         return np.asarray(self._errors)

@@ -7,6 +7,11 @@ This class runs the virtual robot in a ``spawn``-ed child process and forwards t
 a pipe, so the controller under test has its interpreter to itself. Times it reports
 (:attr:`last_sensor_write`, :meth:`first_command_time`) are ``time.perf_counter()`` of the child,
 which on Linux is the system-wide ``CLOCK_MONOTONIC``, comparable with the parent's.
+
+The child ignores SIGINT (it is started with SIGINT ignored, which a new interpreter keeps): a
+Ctrl-C in the terminal reaches the whole process group, and it is the parent's to handle — it sends
+the safe stop over the pty, then closes the child. (A child dying on the same Ctrl-C took the pty
+away before the stop was written and printed its own traceback.)
 """
 
 from __future__ import annotations
@@ -14,6 +19,8 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import os
+import signal
+import threading
 
 from .messages import DriveMode
 
@@ -22,6 +29,7 @@ __all__ = ["VirtualRobotProcess"]
 
 def _serve(config, conn) -> None:
     """Child side: build the robot, report its port, answer calls until ``close``."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     try:
         from .virtual_robot import VirtualRobot
 
@@ -69,7 +77,13 @@ class VirtualRobotProcess:
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(target=_serve, args=(config, child), name="VirtualRobot", daemon=True)
-        self._proc.start()
+        in_main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main else None
+        try:
+            self._proc.start()  # the child inherits "SIGINT ignored" from its very start
+        finally:
+            if in_main:
+                signal.signal(signal.SIGINT, previous)
         child.close()
         if not self._conn.poll(start_timeout):
             self._proc.kill()
