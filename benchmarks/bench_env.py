@@ -8,6 +8,8 @@ world = ``substeps`` physics steps) of:
 * ``env_inner``  ``TrotEnv._step``: the env's own work (action processing, observations, reward, done
                  flags, output TensorDict) without TorchRL's ``EnvBase.step`` wrapper;
 * ``env``        ``TrotEnv.step``, what users call (the wrapper adds key checks and the "next" nesting);
+* ``env_eager``  (CUDA) ``TrotEnv.step`` with ``compile_step=False``: the env's torch work recorded as
+                 its eager kernels instead of ``torch.compile``'s fused ones (the path before compiling);
 * ``collector``  a torchrl ``Collector`` with a zero-action policy over ``TrotEnv`` (incl. partial resets).
 
 All robots stand on flat ground with zero action (the reference setting of shared/DESIGN.md).
@@ -80,6 +82,15 @@ def bench(num_worlds: int, device: str, steps: int, repeats: int = REPEATS) -> d
     def env_step():
         holder["td"] = env.step(holder["td"])["next"].set("action", zero)
 
+    eager = None
+    if dev.type == "cuda":  # the same env with its step's torch work recorded uncompiled
+        eager = TrotEnv(num_worlds, device=device, seed=0, episode_length_s=1e6)
+        eager.compile_step = False
+        holder["eager"] = eager.reset().set("action", zero)
+
+    def eager_step():
+        holder["eager"] = eager.step(holder["eager"])["next"].set("action", zero)
+
     policy = TensorDictModule(lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device), ["policy"], ["action"])
     frames = num_worlds * max(steps // 4, 1)
     collector = Collector(
@@ -92,6 +103,7 @@ def bench(num_worlds: int, device: str, steps: int, repeats: int = REPEATS) -> d
         # the env's work without TorchRL's EnvBase.step wrapper, to attribute the env's overhead
         "env_inner": (lambda: env._step(holder["td"]), steps, num_worlds),
         "env": (env_step, steps, num_worlds),
+        **({"env_eager": (eager_step, steps, num_worlds)} if eager is not None else {}),
         "collector": (lambda: next(batches), 1, frames),
     }
     out = {"worlds": num_worlds, **{k: 0.0 for k in layers}}
@@ -112,17 +124,21 @@ def bench(num_worlds: int, device: str, steps: int, repeats: int = REPEATS) -> d
 
 def table(rows: list[dict], device: str) -> str:
     name = torch.cuda.get_device_name() if device.startswith("cuda") else platform.processor() or platform.machine()
+    eager = "env_eager" in rows[0]
     lines = [
         f"device: {device} ({name}), torch {torch.__version__}, warp {wp.__version__}; "
         f"world-steps/s (one world-step = one 100 Hz control step = 2 physics steps of 5 ms)",
         "",
-        "| worlds | raw Newton | BatchedWorld.step | TrotEnv._step | TrotEnv.step | Collector | world/raw | env/raw | collector/raw |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| worlds | raw Newton | BatchedWorld.step | TrotEnv._step | TrotEnv.step |" + (" TrotEnv.step uncompiled |" if eager else "")
+        + " Collector | world/raw | env/raw |" + (" uncompiled/raw |" if eager else "") + " collector/raw |",
+        "|---:|---:|---:|---:|---:|" + ("---:|" if eager else "") + "---:|---:|---:|" + ("---:|" if eager else "") + "---:|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['worlds']} | {r['raw']:,.0f} | {r['world']:,.0f} | {r['env_inner']:,.0f} | {r['env']:,.0f} | {r['collector']:,.0f} "
-            f"| {r['world'] / r['raw']:.3f} | {r['env'] / r['raw']:.3f} | {r['collector'] / r['raw']:.3f} |"
+            f"| {r['worlds']} | {r['raw']:,.0f} | {r['world']:,.0f} | {r['env_inner']:,.0f} | {r['env']:,.0f} |"
+            + (f" {r['env_eager']:,.0f} |" if eager else "") + f" {r['collector']:,.0f} "
+            f"| {r['world'] / r['raw']:.3f} | {r['env'] / r['raw']:.3f} |"
+            + (f" {r['env_eager'] / r['raw']:.3f} |" if eager else "") + f" {r['collector'] / r['raw']:.3f} |"
         )
     return "\n".join(lines)
 

@@ -103,7 +103,7 @@ def test_uniform_indices_draw_the_replay_samplers_distribution():
 def test_fast_td3_chunk_equals_eager_updates_on_the_same_samples(tmp_path, monkeypatch):
     env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
     cfg = dict(steps_per_env=8, init_random_steps=16, batch_size=8, actor_hidden=(16,), critic_hidden=(16,),
-               updates_per_step=0.5, updates_per_graph=4, preactivation_penalty=0.01)
+               updates_per_step=0.5, updates_per_graph=2, preactivation_penalty=0.01)
     eager = TD3Trainer(env, TD3Config(fast_update=False, **cfg), tmp_path / "e")
     fast = TD3Trainer(env, TD3Config(fast_update=True, **cfg), tmp_path / "f")
     collector = eager.make_collector()
@@ -112,18 +112,20 @@ def test_fast_td3_chunk_equals_eager_updates_on_the_same_samples(tmp_path, monke
     eager.store(batch)
     fast.store(batch)
     g = torch.Generator(device=DEVICE).manual_seed(3)
-    indices = [torch.randint(0, 16, (8,), generator=g, device=DEVICE) for _ in range(4)]
+    indices = [torch.randint(0, 16, (8,), generator=g, device=DEVICE) for _ in range(8)]
     draws = iter(indices)
     monkeypatch.setattr(eager.buffer, "sample", lambda: eager.buffer.storage[indices[eager.updates]])
     monkeypatch.setattr("wlocomotion.training.td3_update.uniform_indices", lambda size, n: next(draws))
-    torch.manual_seed(0)
-    m_eager = eager._update_eager(4)
-    torch.manual_seed(0)
-    m_fast = fast._update_fast(4)
-    assert eager.updates == fast.updates == 4
-    assert m_fast["loss_qvalue"] == pytest.approx(m_eager["loss_qvalue"], rel=1e-5)
-    assert m_fast["loss_actor"] == pytest.approx(m_eager["loss_actor"], rel=1e-5)
+    # 5 then 3 updates in chunks of 2: chunk, chunk, remainder; then realignment (odd start), chunk
+    for n in (5, 3):
+        torch.manual_seed(n)
+        m_eager = eager._update_eager(n)
+        torch.manual_seed(n)
+        m_fast = fast._update_fast(n)
+        assert m_fast["loss_qvalue"] == pytest.approx(m_eager["loss_qvalue"], rel=1e-5)
+        assert m_fast["loss_actor"] == pytest.approx(m_eager["loss_actor"], rel=1e-5)
+    assert eager.updates == fast.updates == 8
     for (k, v), w in zip(eager.loss.state_dict().items(), fast.loss.state_dict().values()):
-        assert float((v.float() - w.float()).abs().max()) < ATOL, k  # networks, targets (2 soft updates)
+        assert float((v.float() - w.float()).abs().max()) < ATOL, k  # networks, targets (4 soft updates)
     with pytest.raises(ValueError, match="updates_per_graph=3"):
         TD3Trainer(env, TD3Config(updates_per_graph=3), tmp_path / "x")

@@ -127,7 +127,7 @@ def test_tiny_td3_run_and_resume(tmp_path):
 
     env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
     cfg = TD3Config(total_steps=96, steps_per_env=8, init_random_steps=32, batch_size=16, actor_hidden=(16,),
-                    critic_hidden=(16,), updates_per_step=0.5, updates_per_graph=2)
+                    critic_hidden=(16,), updates_per_step=0.5)
     a = TD3Trainer(env, cfg, tmp_path)
     a.train()
     assert a.env_steps == 96 and a.updates == int(0.5 * (96 - 32 + 16))  # from the batch that reaches 32 on

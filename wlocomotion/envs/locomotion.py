@@ -11,6 +11,7 @@ every robot's env follows the same contract: reward ``(N, 1)``, ``done``/``termi
 from __future__ import annotations
 
 import abc
+import warnings
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -23,6 +24,12 @@ __all__ = ["LocomotionEnv"]
 
 
 class LocomotionEnv(EnvBase):
+    compile_step: bool = True
+    """With CUDA graphs: compile the torch work before and after the physics with ``torch.compile``
+    before recording it, so that its ~150 small elementwise kernels become a few fused ones (each tiny
+    kernel costs microseconds of GPU time even inside a graph). Set it to False on an instance before its
+    first step to record the eager kernels; if compiling fails (no Triton), the eager kernels are kept."""
+
     """Base class: a batched TorchRL env with ``batch_size=[num_envs]`` over one :class:`BatchedWorld`.
 
     Args:
@@ -145,29 +152,43 @@ class LocomotionEnv(EnvBase):
         Each env step is then three graph launches (pre, Warp physics, post) instead of a few hundred
         small kernel launches; the state it reads lives in static buffers updated in place.
         """
+        pre, post = self._pre_physics, self._post_physics
+        if self.compile_step:
+            pre, post = torch.compile(pre, dynamic=False), torch.compile(post, dynamic=False)
         side = torch.cuda.Stream(self.device)
         side.wait_stream(torch.cuda.current_stream(self.device))
-        with torch.cuda.stream(side):  # warm-up, as torch.cuda.graph requires
-            self._without_advancing(self._warm_up)
+        with torch.cuda.stream(side):  # warm-up (and compilation), as torch.cuda.graph requires
+            try:
+                self._without_advancing(lambda: self._warm_up(pre, post))
+            except Exception as e:  # torch.compile needs Triton on CUDA: record the eager kernels instead
+                if not self.compile_step:
+                    raise
+                warnings.warn(f"torch.compile of the env step failed ({type(e).__name__}: {e}); recording the "
+                              "eager kernels", RuntimeWarning, stacklevel=2)
+                pre, post = self._pre_physics, self._post_physics
+                self._without_advancing(lambda: self._warm_up(pre, post))
         torch.cuda.current_stream(self.device).wait_stream(side)
         self._pre_graph, self._post_graph = torch.cuda.CUDAGraph(), torch.cuda.CUDAGraph()
         with torch.cuda.graph(self._pre_graph):
-            self._pre_physics()
+            pre()
         with torch.cuda.graph(self._post_graph):
-            self._post_out = self._post_physics()
+            self._post_out = post()
 
-    def _warm_up(self) -> None:
+    @staticmethod
+    def _warm_up(pre, post) -> None:
         for _ in range(2):
-            self._pre_physics()
-            self._post_physics()
+            pre()
+            post()
 
     def _without_advancing(self, fn) -> None:
         """Run ``fn`` and restore :meth:`_step_state` afterwards (the physics state is not touched)."""
         state = self._step_state()
         saved = [t.clone() for t in state]
-        fn()
-        for t, v in zip(state, saved):
-            t.copy_(v)
+        try:
+            fn()
+        finally:
+            for t, v in zip(state, saved):
+                t.copy_(v)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")

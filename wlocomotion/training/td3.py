@@ -139,8 +139,8 @@ class TD3Config:
     the device, fused Adam, losses read once per batch). False: one ``ReplayBuffer.sample`` and one
     eager update at a time (the reference path)."""
     updates_per_graph: int = 32
-    """Updates per chunk with ``fast_update`` (a multiple of ``policy_delay``); a batch runs the whole
-    chunks its update credit allows and carries the rest over to the next batch."""
+    """Updates per recorded chunk with ``fast_update`` (a multiple of ``policy_delay``); a batch's
+    updates run as whole chunks, the rest with the same function unrecorded."""
     cuda_graphs: bool = True
     """With ``fast_update`` on CUDA: record each chunk as a CUDA graph and replay it. Ignored on the CPU
     and in data-parallel runs."""
@@ -306,12 +306,9 @@ class TD3Trainer(Checkpointing):
     def _update(self) -> dict[str, float]:
         cfg = self.cfg
         self._update_credit += cfg.updates_per_step * self.env.num_envs * cfg.steps_per_env
-        step = cfg.updates_per_graph if self.fast else 1
-        n = int(self._update_credit // step) * step
+        n = int(self._update_credit)
         self._update_credit -= n
-        if self.fast:
-            return self._update_fast(n)
-        return self._update_eager(n)
+        return self._update_fast(n) if self.fast else self._update_eager(n)
 
     def _update_fast(self, n: int) -> dict[str, float]:
         cfg = self.cfg
@@ -323,19 +320,23 @@ class TD3Trainer(Checkpointing):
                 batch_size=cfg.batch_size, chunk=cfg.updates_per_graph, policy_delay=cfg.policy_delay,
                 actor_penalty=self._actor_penalty if cfg.preactivation_penalty > 0 else None,
                 all_reduce_grads=ddp.all_reduce_grads if distributed else None, capture=self.captured)
-        misaligned = (-self.updates) % cfg.policy_delay
-        if n and misaligned:  # a resumed eager run stopped between two actor updates: realign first
-            self._update_eager(misaligned)
         self._size.fill_(len(self.buffer))
+        # eager until the count is a multiple of the policy delay, then whole (graph) chunks, then the rest
+        head = min(n, (-self.updates) % cfg.policy_delay)
+        chunks, tail = divmod(n - head, cfg.updates_per_graph)
+        counts = ([head] if head else []) + [cfg.updates_per_graph] * chunks + ([tail] if tail else [])
         q_sum = torch.zeros((), device=self.env.device)
         a_sum = torch.zeros((), device=self.env.device)
-        for _ in range(n // cfg.updates_per_graph):
-            out = self._chunk(self._size)
+        start, actor_updates = self.updates, 0
+        for count in counts:
+            out = self._chunk(self._size, count, start)
             q_sum += out["loss_qvalue"]
             a_sum += out["loss_actor"]
-        self.updates += n
+            actor_updates += (start + count) // cfg.policy_delay - start // cfg.policy_delay
+            start += count
+        self.updates = start
         q, a = torch.stack([q_sum, a_sum]).tolist()  # the one host read of the batch
-        return {"loss_qvalue": q / max(n, 1), "loss_actor": a / max(n // cfg.policy_delay, 1), "updates": self.updates}
+        return {"loss_qvalue": q / max(n, 1), "loss_actor": a / max(actor_updates, 1), "updates": self.updates}
 
     def _update_eager(self, n: int) -> dict[str, float]:
         cfg = self.cfg

@@ -27,7 +27,7 @@ def uniform_indices(size: torch.Tensor, batch_size: int, generator: torch.Genera
 
 
 class TD3Update:
-    """``chunk`` TD3 updates as one function of the replay storage (see the module docstring).
+    """TD3 updates in chunks of ``chunk``, each one function of the replay storage (module docstring).
 
     Args:
         loss: TorchRL's ``TD3Loss``.
@@ -57,15 +57,21 @@ class TD3Update:
         """Whether calls replay a CUDA graph (the first call runs eagerly, the second records)."""
         self._fn = CudaGraphModule(self._run, warmup=2, device=storage.device) if self.captured else self._run
 
-    def __call__(self, size: torch.Tensor) -> TensorDictBase:
-        """Run ``chunk`` updates sampling from the first ``size`` (0-dim device tensor) transitions;
-        returns the summed ``loss_qvalue`` (``chunk`` terms) and ``loss_actor`` (``chunk / policy_delay``)."""
-        return self._fn(size)
+    def __call__(self, size: torch.Tensor, count: int | None = None, start: int = 0) -> TensorDictBase:
+        """Run ``count`` updates (default ``chunk``) sampling from the first ``size`` (0-dim device tensor)
+        transitions; returns the summed ``loss_qvalue`` and ``loss_actor``.
 
-    def _run(self, size: torch.Tensor) -> TensorDictBase:
+        ``start`` is the number of updates done before (the actor steps after every ``policy_delay``-th
+        critic update in all). A whole chunk starting on a multiple of ``policy_delay`` replays the
+        graph; other counts run the same function eagerly (a batch's remainder, a realignment)."""
+        if count is None or (count == self.chunk and start % self.policy_delay == 0):
+            return self._fn(size)
+        return self._run(size, count, start)
+
+    def _run(self, size: torch.Tensor, count: int | None = None, start: int = 0) -> TensorDictBase:
         q_sum = torch.zeros((), device=size.device)
         a_sum = torch.zeros((), device=size.device)
-        for j in range(self.chunk):
+        for j in range(self.chunk if count is None else count):
             sample = self.storage[uniform_indices(size, self.batch_size)]
             q_loss, _ = self.loss.value_loss(sample)
             self.optim_critic.zero_grad(set_to_none=True)
@@ -74,7 +80,7 @@ class TD3Update:
                 self.all_reduce_grads(self.critic_params)
             self.optim_critic.step()
             q_sum = q_sum + q_loss.detach()
-            if (j + 1) % self.policy_delay == 0:
+            if (start + j + 1) % self.policy_delay == 0:
                 a_loss, _ = self.loss.actor_loss(sample)
                 if self.actor_penalty is not None:
                     a_loss = a_loss + self.actor_penalty(sample)
