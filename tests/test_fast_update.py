@@ -5,6 +5,7 @@ function that the graphs record — same parameters after the same mini-batch st
 learning-rate sequence, the same sampling distribution.
 """
 
+import contextlib
 import math
 
 import pytest
@@ -20,6 +21,26 @@ from wlocomotion.training.td3_update import uniform_indices
 SMALL = dict(actor_hidden=(64, 64), critic_hidden=(64, 64), steps_per_env=8, save_interval=1000)
 ATOL = 2e-6
 """Parameter tolerance: fused and single-tensor Adam round differently (~1e-8 per step here)."""
+
+
+@contextlib.contextmanager
+def no_host_reads():
+    """Make every Python-level read of a tensor's value raise: inside a CUDA graph each would be a
+    device synchronisation that the capture cannot record (on CUDA, a failed capture)."""
+    saved = {name: getattr(torch.Tensor, name) for name in ("__bool__", "item", "tolist", "__float__", "__int__")}
+
+    def refuse(name):
+        def read(self, *args, **kwargs):
+            raise RuntimeError(f"host read: Tensor.{name}")
+        return read
+
+    for name in saved:
+        setattr(torch.Tensor, name, refuse(name))
+    try:
+        yield
+    finally:
+        for name, fn in saved.items():
+            setattr(torch.Tensor, name, fn)
 
 
 def host_rule(lr: float, kl: float, desired: float) -> float:
@@ -77,6 +98,42 @@ def test_fast_ppo_update_equals_the_eager_update(trot_env, tmp_path, critic_warm
         assert fast.lr == 1e-3
     else:
         assert fast.lr != 1e-3
+
+
+def test_the_recorded_functions_read_nothing_back_to_the_host(trot_env, tmp_path):
+    from torchrl.objectives import ClipPPOLoss
+
+    from wlocomotion.training.ppo_update import PPOUpdate
+
+    trainer = PPOTrainer(trot_env, PPOConfig(**SMALL), tmp_path / "p")
+    collector = trainer.make_collector()
+    batch = next(iter(collector))
+    collector.shutdown()
+    with torch.no_grad():
+        trainer.gae(batch)
+    flat = batch.select(*trainer._loss_keys()).reshape(-1)
+    update = PPOUpdate(trainer.loss, trainer.actor, trainer.optim, trainer._lr, epochs=2, num_minibatches=2,
+                       desired_kl=0.01, max_grad_norm=1.0, capture=False)
+    perms = update.permutations(flat.shape[0], flat.device)
+    with no_host_reads():
+        metrics = update(flat, perms)
+    assert torch.isfinite(torch.stack(list(metrics.values()))).all()
+    # the check catches what it is for: TorchRL's own loss reads its entropy's finiteness on the host
+    plain = ClipPPOLoss(trainer.actor, trainer.critic, entropy_coeff=0.01)
+    with no_host_reads(), pytest.raises(RuntimeError, match="host read"):
+        plain(flat[:8])
+    # TD3: one chunk of updates, sampling on the device
+    env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
+    td3 = TD3Trainer(env, TD3Config(steps_per_env=8, batch_size=8, actor_hidden=(16,), critic_hidden=(16,),
+                                    preactivation_penalty=0.01, updates_per_graph=4), tmp_path / "t")
+    collector = td3.make_collector()
+    td3.store(next(iter(collector)))
+    collector.shutdown()
+    td3._update_fast(0)  # builds the chunk function
+    td3._size.fill_(len(td3.buffer))
+    with no_host_reads():
+        out = td3._chunk._run(td3._size)
+    assert float(out["loss_qvalue"]) > 0
 
 
 def test_uniform_indices_draw_the_replay_samplers_distribution():
