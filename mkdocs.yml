@@ -11,6 +11,7 @@ nav:
       - 4 · SpotDog on a slope with TD3: tutorials/04_spotdog_td3.md
       - 5 · Deploy on the Jetson (digital twin): tutorials/05_deploy_jetson.md
   - Robots: robots.md
+  - Safety (robot runtime): safety.md
   - Performance: performance.md
   - Results:
       - PPO teacher (H100): results/ppo_teacher_gpu.md

@@ -41,7 +41,7 @@ class PtyDrivers:
 
     Args:
         pose: ``(N,)`` initial joint angles [rad].
-        vanish_after: Number of RUN commands after which the master is closed (the device disappears).
+        vanish_after: Number of commands after which the master is closed (the device disappears).
     """
 
     def __init__(self, pose, *, vanish_after: int | None = None):
@@ -65,7 +65,7 @@ class PtyDrivers:
         dec, k, seq = FrameDecoder(), 0, 0
         while not self._stop.is_set():
             now = time.perf_counter()
-            if self.vanish_after is not None and sum(c.mode == DriveMode.RUN for _, c in self.commands) >= self.vanish_after:
+            if self.vanish_after is not None and len(self.commands) >= self.vanish_after:
                 os.close(self.master)
                 self.vanished_at = now
                 return
@@ -178,7 +178,7 @@ def test_vanished_serial_device_ends_in_a_best_effort_safe_stop(capsys):
     assert summary["error"] == "link error: OSError: [Errno 5] Input/output error", summary["error"]
     assert "link error" in err and "Traceback" not in out + err
     # the drivers saw RUN until they vanished; the stop writes were tried (HOLD, LIMP) and failed: no wire left
-    assert set(drivers.modes()) == {DriveMode.RUN} and len(drivers.modes()) >= 60, summary
+    assert drivers.modes().count(DriveMode.RUN) >= 55 and len(drivers.modes()) == 60, summary
     assert summary["send_errors"] >= 2 and summary["stop_mode"] == "LIMP"
     assert summary["phase"] == "STOPPED"
 

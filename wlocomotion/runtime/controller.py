@@ -37,8 +37,8 @@ observation size (:func:`~wlocomotion.runtime.contract.check_policy`) before any
 **Timing.** :class:`~wlocomotion.runtime.scheduler.FixedRateLoop` starts cycles at ``t0 + k / rate``
 on ``time.perf_counter``; between cycles the controller blocks in ``select`` on the port (waking for
 arriving bytes, which it drains) or in 1 ms sleeps, and the loop spins the last ``spin_s``. Start
-errors, compute times and periods are kept (:meth:`Controller.timing`). :meth:`Controller.run` collects
-garbage once and freezes what exists (``gc.freeze``) before the loop: a full collection of a
+errors, compute times and periods are kept (:meth:`Controller.timing`). :meth:`Controller.run` freezes
+the objects that exist (``gc.freeze``) before the loop: a full collection of a
 process with torch loaded otherwise pauses everything for ~0.1 s (measured: 110 ms), long enough to
 trip the 30 ms sensor watchdog; afterwards a collection only scans objects made during the run.
 
@@ -539,7 +539,6 @@ class Controller:
                 next_status[0] = now + status_every_s
                 on_status(self.status_line(now))
 
-        gc.collect()
         gc.freeze()  # later collections scan only what the loop allocates (see the module docstring)
         try:
             self.loop.run(cycle, duration=duration, wait=self._wait_until)
