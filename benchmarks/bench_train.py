@@ -32,6 +32,7 @@ import statistics
 import sys
 import tempfile
 import time
+import traceback
 from pathlib import Path
 
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
@@ -179,7 +180,12 @@ def main(argv=None) -> None:
             if cuda:
                 torch.cuda.reset_peak_memory_stats(dev)
             prof = _profiler(dev) if args.profile and path == "fast" else None
-            rows.append(_row(algo, path, fn(env, path, steps, args.warmup, args.iterations, prof)))
+            try:
+                rows.append(_row(algo, path, fn(env, path, steps, args.warmup, args.iterations, prof)))
+            except Exception:  # report the failure and go on with the other paths
+                traceback.print_exc()
+                print(f"{algo} {path}: FAILED", file=sys.stderr)
+                continue
             r = rows[-1]
             print(f"{algo} {path}: collect {r['collect_ms']:.1f} ms, update {r['update_ms']:.1f} ms, "
                   f"{r['sps']:,.0f} env-steps/s, {r['ups']:,.0f} updates/s", file=sys.stderr)

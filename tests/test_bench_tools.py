@@ -1,0 +1,38 @@
+"""The learning-speed benchmark and its plot run end to end on the CPU (tiny sizes)."""
+
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+
+def test_bench_train_times_both_paths_of_both_loops(tmp_path):
+    import bench_train
+
+    out = tmp_path / "bench.md"
+    bench_train.main(["--device", "cpu", "--num-envs", "8", "--steps-per-env", "4", "--td3-envs", "2",
+                      "--td3-steps-per-env", "8", "--iterations", "1", "--warmup", "1", "--out", str(out)])
+    rows = [line.split("|")[1:-1] for line in out.read_text().splitlines() if line.startswith("| ppo") or line.startswith("| td3")]
+    assert [(r[0].strip(), r[1].strip()) for r in rows] == [("ppo", "eager"), ("ppo", "fast"), ("td3", "eager"), ("td3", "fast")]
+    for r in rows:
+        batch, collect_ms, update_ms, sps, updates = (float(c.replace(",", "")) for c in r[2:7])
+        assert collect_ms > 0 and update_ms > 0 and sps > 0
+        # PPO: 5 epochs x 4 mini-batches; TD3: 0.25 updates per transition of the 16-transition batch
+        assert (batch, updates) == ((32, 20) if r[0].strip() == "ppo" else (16, 4))
+
+
+def test_plot_learning_speed_marks_the_first_evaluation_on_target(tmp_path):
+    import json
+
+    import plot_learning_speed as pls
+
+    hist = [{"iteration": i, "wall_s": 0.5 * i, "reward": 0.1 * i, "lin_vel_error": 1.0 / i} for i in range(1, 31)]
+    for i, err, falls in ((10, 0.3, 0), (20, 0.08, 1), (30, 0.05, 0)):  # the second meets the error but falls
+        hist[i - 1].update({"eval/speed_error": err, "eval/falls": falls})
+    assert pls.time_to_target(hist, 0.1)["iteration"] == 30
+    runs = tmp_path / "a.json"
+    runs.write_text(json.dumps(hist))
+    out = tmp_path / "curves.png"
+    pls.main([str(runs), str(runs), "--labels", "eager", "fast", "--out", str(out)])
+    assert out.stat().st_size > 10_000
