@@ -16,6 +16,8 @@ Nothing here imports Newton, Warp, MuJoCo, TorchRL or TensorDict (a test checks 
 - :mod:`~wlocomotion.runtime.scheduler` — :class:`FixedRateLoop`, perf_counter scheduling with jitter statistics
 - :mod:`~wlocomotion.runtime.controller` — :class:`Controller`, the 100 Hz loop on the robot
 - :mod:`~wlocomotion.runtime.cyclelog` — per-cycle logs (.npz / .jsonl), :func:`load_log`
+- :mod:`~wlocomotion.runtime.contract` — the deployment contract checked at load (:class:`BundleError` naming
+  the file and the field), the policy's dry call
 - :mod:`~wlocomotion.runtime.deployment` — bundle loading, joint limits, default calibrations
 - :mod:`~wlocomotion.runtime.loopback` — :class:`LoopbackRobot`, in-process fake drivers (``--dry-run``)
 - :mod:`~wlocomotion.runtime.cli` — ``python -m wlocomotion.runtime --deploy DIR --port /dev/ttyTHS1``
@@ -26,6 +28,7 @@ Nothing here imports Newton, Warp, MuJoCo, TorchRL or TensorDict (a test checks 
 """
 
 from .attitude import Attitude, AttitudeFilterConfig, AttitudeKalmanFilter
+from .contract import BundleError, validate_deployment
 from .controller import Controller, ControllerConfig, EstimatorInput, Phase
 from .cyclelog import CycleLog, load_log
 from .deployment import (
@@ -69,6 +72,7 @@ __all__ = [
     "MAX_JOINTS",
     "STANDARD_GRAVITY",
     "Attitude",
+    "BundleError",
     "AttitudeFilterConfig",
     "AttitudeKalmanFilter",
     "Controller",
@@ -110,4 +114,5 @@ __all__ = [
     "load_bundle",
     "load_log",
     "mid_travel_calibration",
+    "validate_deployment",
 ]

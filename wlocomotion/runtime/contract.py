@@ -268,7 +268,7 @@ def load_policy_file(folder: str | Path, meta: dict):
     try:
         return torch.jit.load(str(policy_file), map_location="cpu")
     except Exception as err:  # noqa: BLE001 — torch raises RuntimeError, ValueError, ... for a damaged archive
-        raise BundleError(f"{policy_file}: cannot be loaded as TorchScript ({_last_line(err)})") from None
+        raise BundleError(f"{policy_file}: cannot be loaded as TorchScript ({describe_error(err)})") from None
 
 
 def describe_error(err: BaseException) -> str:
@@ -280,8 +280,6 @@ def describe_error(err: BaseException) -> str:
         return f"{inner.group(1)}: {inner.group(2)}"
     return f"{type(err).__name__}: {last}"
 
-
-_last_line = describe_error
 
 
 def check_policy(policy, meta: dict, obs_dim: int, *, source: str = "policy.pt", calls: int = 3) -> None:
@@ -309,7 +307,7 @@ def check_policy(policy, meta: dict, obs_dim: int, *, source: str = "policy.pt",
                 out = policy(obs)
         except Exception as err:  # noqa: BLE001 — any failure of the network on the declared input is a refusal
             raise BundleError(f"{source}: the policy fails on a (1, {obs_dim}) observation, the size deploy.json's "
-                              f"'observation' declares ({_last_line(err)})") from None
+                              f"'observation' declares ({describe_error(err)})") from None
         if not isinstance(out, torch.Tensor):
             raise BundleError(f"{source}: the policy returns a {type(out).__name__}, expected a tensor "
                               f"(1, {adim}) ('action_dim')")
