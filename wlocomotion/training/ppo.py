@@ -295,10 +295,11 @@ class PPOTrainer(Checkpointing):
 
     def make_collector(self) -> Collector:
         """TorchRL's ``Collector`` of this trainer: batches of ``num_envs × steps_per_env`` from the
-        (preprocess +) actor, the policy replayed as a CUDA graph when :attr:`captured`."""
+        (preprocess +) actor; without a preprocess the policy is replayed as a CUDA graph when :attr:`captured`."""
         policy = self.actor if self.preprocess is None else TensorDictSequential(self.preprocess, self.actor)
+        # a preprocess keeps its own state between calls, which a replayed graph would not see rebound
         return Collector(self.env, policy, frames_per_batch=self.env.num_envs * self.cfg.steps_per_env, total_frames=-1,
-                         trust_policy=True, cudagraph_policy=self.captured)
+                         trust_policy=True, cudagraph_policy=self.captured and self.preprocess is None)
 
     def train(self, iterations: int | None = None, on_iteration=None) -> list[dict]:
         """Run PPO up to ``iterations`` (default ``config.iterations``) total; returns the metric history.
