@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import math
 import signal
-import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -34,6 +33,7 @@ from torchrl.record.loggers import CSVLogger
 from ..modules import make_actor_critic, update_normalizers
 from . import distributed as ddp
 from .checkpoint import Checkpointing
+from .interrupts import sigterm_as_interrupt
 from .optim import make_adam
 from .ppo_update import GraphSafeClipPPOLoss, PPOUpdate
 
@@ -320,7 +320,7 @@ class PPOTrainer(Checkpointing):
         if cfg.random_episode_start:  # after the collector's reset, before its first rollout
             env.randomize_episode_steps()
         bar = tqdm(total=target, initial=self.iteration, desc="PPO", unit="it", disable=not self.is_main)
-        previous_sigterm = _sigterm_as_interrupt()
+        previous_sigterm = sigterm_as_interrupt()
         t_start = t_prev = time.perf_counter()
         wall0 = self.history[-1]["wall_s"] if self.history else 0.0
         paused = 0.0  # seconds spent in on_iteration
@@ -373,13 +373,3 @@ class PPOTrainer(Checkpointing):
         self.save()
         return self.history
 
-
-def _sigterm_as_interrupt():
-    """Turn SIGTERM into KeyboardInterrupt (main thread only); returns the previous handler or None."""
-    if threading.current_thread() is not threading.main_thread():
-        return None
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    return signal.signal(signal.SIGTERM, handler)

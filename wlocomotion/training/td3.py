@@ -41,7 +41,7 @@ from ..modules.td3 import action_mask, make_td3_actor, make_td3_critic
 from . import distributed as ddp
 from .checkpoint import Checkpointing
 from .optim import make_adam
-from .ppo import _sigterm_as_interrupt
+from .interrupts import sigterm_as_interrupt
 from .td3_update import TD3Update
 
 __all__ = ["TD3Config", "TD3Trainer"]
@@ -414,7 +414,7 @@ class TD3Trainer(Checkpointing):
         frames = env.num_envs * cfg.steps_per_env
         collector = self.make_collector()
         bar = tqdm(total=target, initial=self.env_steps, desc="TD3", unit="step", unit_scale=True, disable=not self.is_main)
-        previous_sigterm = _sigterm_as_interrupt()
+        previous_sigterm = sigterm_as_interrupt()
         t_start = t_prev = time.perf_counter()
         eval_s = 0.0  # evaluation time, excluded from the training wall-clock
         wall0 = self.history[-1]["wall_s"] if self.history else 0.0
