@@ -26,6 +26,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import statistics
@@ -115,6 +116,10 @@ def _row(algo: str, path: str, r: dict) -> dict:
             "frames": r["frames"], "updates": r["updates"]}
 
 
+def _mib(value: float) -> str:
+    return "–" if math.isnan(value) else f"{value:,.0f}"
+
+
 def table(rows: list[dict], device: str, settings: str) -> str:
     import torch
     import warp as wp
@@ -128,7 +133,7 @@ def table(rows: list[dict], device: str, settings: str) -> str:
         base.setdefault(r["algo"], r)
         ref = base[r["algo"]]
         lines.append(f"| {r['algo']} | {r['path']} | {r['frames']:,} | {r['collect_ms']:.1f} | {r['update_ms']:.1f} | "
-                     f"{r['sps']:,.0f} | {r['updates']:.0f} | {r['ups']:,.0f} | {r['peak_mib']:,.0f} | "
+                     f"{r['sps']:,.0f} | {r['updates']:.0f} | {r['ups']:,.0f} | {_mib(r['peak_mib'])} | "
                      f"{r['sps'] / ref['sps']:.2f}× steps, {r['ups'] / ref['ups']:.2f}× updates |")
     return "\n".join(lines)
 
