@@ -15,7 +15,7 @@ reports the median iteration:
 Each path runs on the same env, one after the other, in one process, so the ratio compares like
 with like on one card. ``eager`` is ``fast_update=False`` (the per-mini-batch loop with host reads,
 one ``ReplayBuffer.sample`` per TD3 update); ``fast`` is the default (device-side updates, CUDA graphs
-on CUDA). ``--profile`` adds a ``torch.profiler`` summary of the fast path's iterations.
+on CUDA); ``fast_tf32`` is the fast path with TF32 matrix products (not a default). ``--profile`` adds a ``torch.profiler`` summary of the fast path's iterations.
 
 Usage::
 
@@ -39,7 +39,7 @@ from pathlib import Path
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-PATHS = ("eager", "fast")
+PATHS = ("eager", "fast", "fast_tf32")
 
 
 def _sync(device) -> None:
@@ -80,7 +80,7 @@ def _time_loop(trainer, collector, update, warmup: int, iterations: int, profile
 def bench_ppo(env, path: str, steps_per_env: int, warmup: int, iterations: int, profile=None) -> dict:
     from wlocomotion.training import PPOConfig, PPOTrainer
 
-    cfg = PPOConfig(steps_per_env=steps_per_env, fast_update=path == "fast", save_interval=10**9)
+    cfg = PPOConfig(steps_per_env=steps_per_env, fast_update=path != "eager", save_interval=10**9)
     trainer = PPOTrainer(env, cfg, Path(tempfile.mkdtemp(prefix="bench_ppo_")))
     out = _time_loop(trainer, trainer.make_collector(), trainer._update, warmup, iterations, profile)
     out["frames"] = env.num_envs * steps_per_env
@@ -92,7 +92,7 @@ def bench_td3(env, path: str, steps_per_env: int, warmup: int, iterations: int, 
     from wlocomotion.training.td3 import TD3Config, TD3Trainer
 
     frames = env.num_envs * steps_per_env
-    cfg = TD3Config(steps_per_env=steps_per_env, init_random_steps=frames, fast_update=path == "fast", save_interval=10**9)
+    cfg = TD3Config(steps_per_env=steps_per_env, init_random_steps=frames, fast_update=path != "eager", save_interval=10**9)
     trainer = TD3Trainer(env, cfg, Path(tempfile.mkdtemp(prefix="bench_td3_")))
     counts = []
 
@@ -149,7 +149,8 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--device", default="cpu")
     p.add_argument("--algos", nargs="+", default=["ppo", "td3"], choices=("ppo", "td3"))
-    p.add_argument("--paths", nargs="+", default=list(PATHS), choices=PATHS)
+    p.add_argument("--paths", nargs="+", default=["eager", "fast"], choices=PATHS,
+                   help="fast_tf32: the fast path with TF32 matrix products (CUDA; float32 storage, 10-bit mantissa products)")
     p.add_argument("--num-envs", type=int, default=None, help="PPO envs (default: 4096 on CUDA, 64 on CPU)")
     p.add_argument("--steps-per-env", type=int, default=24, help="PPO steps per env per iteration (Table 3: 24)")
     p.add_argument("--td3-envs", type=int, default=None, help="TD3 envs (default: 256 on CUDA, 16 on CPU)")
@@ -185,12 +186,15 @@ def main(argv=None) -> None:
             if cuda:
                 torch.cuda.reset_peak_memory_stats(dev)
             prof = _profiler(dev) if args.profile and path == "fast" else None
+            torch.backends.cuda.matmul.allow_tf32 = path == "fast_tf32"
             try:
                 rows.append(_row(algo, path, fn(env, path, steps, args.warmup, args.iterations, prof)))
             except Exception:  # report the failure and go on with the other paths
                 traceback.print_exc()
                 print(f"{algo} {path}: FAILED", file=sys.stderr)
                 continue
+            finally:
+                torch.backends.cuda.matmul.allow_tf32 = False
             r = rows[-1]
             print(f"{algo} {path}: collect {r['collect_ms']:.1f} ms, update {r['update_ms']:.1f} ms, "
                   f"{r['sps']:,.0f} env-steps/s, {r['ups']:,.0f} updates/s", file=sys.stderr)
