@@ -183,6 +183,8 @@ def main(argv=None) -> None:
             SpotDogSlopeEnv(n_td3, device=args.device, seed=0, slope_deg=9.0)
         fn, steps = (bench_ppo, args.steps_per_env) if algo == "ppo" else (bench_td3, args.td3_steps_per_env)
         for path in args.paths:
+            if algo == "td3" and path == "fast_tf32":  # TD3's small networks are launch-bound, not FLOP-bound
+                continue
             if cuda:
                 torch.cuda.reset_peak_memory_stats(dev)
             prof = _profiler(dev) if args.profile and path == "fast" else None
