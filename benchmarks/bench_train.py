@@ -12,9 +12,10 @@ reports the median iteration:
 * ``updates/s`` — gradient steps per second of update time (PPO: mini-batch steps; TD3: critic updates);
 * ``peak MiB`` — peak CUDA memory allocated during the path (CUDA only).
 
-Each path runs on the same env, one after the other, in one process, so the ratio compares like
-with like on one card. ``eager`` is ``fast_update=False`` (the per-mini-batch loop with host reads,
-one ``ReplayBuffer.sample`` per TD3 update); ``fast`` is the default (device-side updates, CUDA graphs
+Each path runs on a fresh env of the same settings, one after the other, in one process, so the ratio
+compares like with like on one card. ``eager`` is the code before: ``fast_update=False`` (the
+per-mini-batch loop with host reads, one ``ReplayBuffer.sample`` per TD3 update) and the env step's
+torch work recorded uncompiled (``compile_step=False``); ``fast`` is the default (device-side updates, CUDA graphs
 on CUDA); ``fast_tf32`` is the fast path with TF32 matrix products (not a default). ``--profile`` adds a ``torch.profiler`` summary of the fast path's iterations.
 
 Usage::
@@ -179,12 +180,13 @@ def main(argv=None) -> None:
     n_ppo = args.num_envs or (4096 if cuda else 64)
     n_td3 = args.td3_envs or (256 if cuda else 16)
     for algo in args.algos:
-        env = GaitTrotEnv(n_ppo, device=args.device, seed=0) if algo == "ppo" else \
-            SpotDogSlopeEnv(n_td3, device=args.device, seed=0, slope_deg=9.0)
         fn, steps = (bench_ppo, args.steps_per_env) if algo == "ppo" else (bench_td3, args.td3_steps_per_env)
         for path in args.paths:
             if algo == "td3" and path == "fast_tf32":  # TD3's small networks are launch-bound, not FLOP-bound
                 continue
+            env = GaitTrotEnv(n_ppo, device=args.device, seed=0) if algo == "ppo" else \
+                SpotDogSlopeEnv(n_td3, device=args.device, seed=0, slope_deg=9.0)
+            env.compile_step = path != "eager"  # the eager path is the code before: env step uncompiled too
             if cuda:
                 torch.cuda.reset_peak_memory_stats(dev)
             prof = _profiler(dev) if args.profile and path == "fast" else None
@@ -197,6 +199,7 @@ def main(argv=None) -> None:
                 continue
             finally:
                 torch.backends.cuda.matmul.allow_tf32 = False
+                del env
             r = rows[-1]
             print(f"{algo} {path}: collect {r['collect_ms']:.1f} ms, update {r['update_ms']:.1f} ms, "
                   f"{r['sps']:,.0f} env-steps/s, {r['ups']:,.0f} updates/s", file=sys.stderr)
@@ -204,7 +207,6 @@ def main(argv=None) -> None:
                 key = "self_cuda_time_total" if cuda else "self_cpu_time_total"
                 profiles.append(f"### {algo} fast path: torch.profiler, {args.iterations} iterations\n\n```\n"
                                 f"{prof.key_averages().table(sort_by=key, row_limit=25)}\n```")
-        del env
     settings = (f"PPO {n_ppo} envs × {args.steps_per_env} steps, TD3 {n_td3} envs × {args.td3_steps_per_env} steps; "
                 f"median of {args.iterations} iterations after {args.warmup} warm-up")
     text = table(rows, args.device, settings)
