@@ -236,7 +236,7 @@ def render(machine: str, policies, loops, frames, args, student=None) -> str:
                    "loop (p99 in µs), and what remains in the max is the host descheduling the vCPU. Compute = "
                    "one cycle: draining 3–5 frames, attitude and velocity updates, observation, policy, clamps, "
                    "one command frame. On the robot, run the loop with `--rt-priority` (and ideally its own core)."),
-              "", "## Frames", "", "Per message [µs] (pure Python + the C CRC of `binascii`).", "",
+              "", "## Frames", "", "Per message [µs] (pure Python + the C CRC-32 of `zlib`).", "",
               "| message | encode [µs] | decode [µs] |", "|---|---:|---:|"]
     for name, enc, dec in frames:
         lines.append(f"| {name} | {'—' if np.isnan(enc) else f'{enc:.1f}'} | {dec:.1f} |")
