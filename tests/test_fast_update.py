@@ -186,3 +186,13 @@ def test_fast_td3_chunk_equals_eager_updates_on_the_same_samples(tmp_path, monke
         assert float((v.float() - w.float()).abs().max()) < ATOL, k  # networks, targets (4 soft updates)
     with pytest.raises(ValueError, match="updates_per_graph=3"):
         TD3Trainer(env, TD3Config(updates_per_graph=3), tmp_path / "x")
+
+
+def test_trainer_configs_are_checked_before_anything_is_built(trot_env, tmp_path):
+    for bad, match in ((dict(save_interval=0), "save_interval = 0"), (dict(epochs=-1), "epochs = -1"),
+                       (dict(learning_rate=float("nan")), "learning_rate = nan"), (dict(actor_hidden=(64, 0)), "actor_hidden")):
+        with pytest.raises(ValueError, match=match):
+            PPOTrainer(trot_env, PPOConfig(**{**SMALL, **bad}), tmp_path / "bad")
+    with pytest.raises(ValueError, match="batch_size = 0"):
+        TD3Trainer(trot_env, TD3Config(batch_size=0), tmp_path / "bad")
+    assert not (tmp_path / "bad").exists()

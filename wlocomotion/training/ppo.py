@@ -30,6 +30,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from torchrl.record.loggers import CSVLogger
 
+from ..envs.config_checks import check_fields
 from ..modules import make_actor_critic, update_normalizers
 from . import distributed as ddp
 from .checkpoint import Checkpointing
@@ -122,6 +123,10 @@ class PPOTrainer(Checkpointing):
 
     def __init__(self, env, config: PPOConfig, run_dir: Path, *, preprocess=None, extra_sizes: dict[str, int] | None = None,
                  auxiliary=None):
+        check_fields(config, positive=("iterations", "steps_per_env", "num_minibatches", "epochs", "clip_epsilon", "gamma",
+                                       "desired_kl", "max_grad_norm", "init_std", "save_interval",
+                                       "actor_hidden", "critic_hidden"),
+                     non_negative=("learning_rate", "entropy_coeff", "lmbda", "critic_coeff", "critic_warmup", "time_limit_min"))
         self.env, self.cfg, self.run_dir = env, config, Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.manual_seed(config.seed)

@@ -37,6 +37,7 @@ from torchrl.objectives import SoftUpdate, TD3Loss
 from torchrl.record.loggers import CSVLogger
 from tqdm import tqdm
 
+from ..envs.config_checks import check_fields
 from ..modules.td3 import action_mask, make_td3_actor, make_td3_critic
 from . import distributed as ddp
 from .checkpoint import Checkpointing
@@ -163,6 +164,10 @@ class TD3Trainer(Checkpointing):
     """
 
     def __init__(self, env, config: TD3Config, run_dir: Path, eval_fn=None):
+        check_fields(config, positive=("total_steps", "steps_per_env", "buffer_size", "batch_size", "gamma", "policy_delay",
+                                       "save_interval", "updates_per_graph", "actor_hidden", "critic_hidden"),
+                     non_negative=("learning_rate", "init_random_steps", "updates_per_step", "tau", "policy_noise", "noise_clip",
+                                   "exploration_noise", "reward_scale", "eval_interval", "time_limit_min"))
         self.env, self.cfg, self.run_dir, self.eval_fn = env, config, Path(run_dir), eval_fn
         self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.manual_seed(config.seed)
