@@ -6,8 +6,8 @@
    committed bundle under ``docs/results/models/`` (median, p99 over ``--calls`` calls after a
    warm-up), and for the robot-runnable ones the whole policy step of the controller (observation
    build + policy + action bookkeeping).
-2. **Control loop** — the :class:`~wlocomotion.runtime.controller.Controller` at 100 Hz over a real
-   pty against the :class:`~wlocomotion.runtime.virtual_robot.VirtualRobot` (child process),
+2. **Control loop** — the :class:`~wlocomotion.runtime.control.controller.Controller` at 100 Hz over a real
+   pty against the :class:`~wlocomotion.hil.virtual_robot.VirtualRobot` (child process),
    walking with the blind policy at v_x = 0.5 m/s: start error (actual − scheduled start) and period
    error (|period − 10 ms|), p50 / p99 / max, compute time per cycle, skipped slots.
    With ``--rt`` a second run uses SCHED_FIFO (if permitted).
@@ -43,8 +43,8 @@ from wlocomotion.runtime import (
     ObservationBuilder,
     SerialLink,
 )
-from wlocomotion.runtime.controller import Controller, ControllerConfig
-from wlocomotion.runtime.deployment import DEFAULT_IMU_SCALE, load_bundle
+from wlocomotion.runtime.control.controller import Controller, ControllerConfig
+from wlocomotion.runtime.control.deployment import DEFAULT_IMU_SCALE, load_bundle
 
 MODELS = REPO / "docs/results/models"
 BLIND = MODELS / "trot_blind_cpu"
@@ -121,7 +121,7 @@ def bench_student(calls: int) -> dict:
 
 
 def bench_loop(seconds: float, realtime: bool) -> dict:
-    from wlocomotion.runtime.virtual_process import VirtualRobotProcess
+    from wlocomotion.hil.virtual_process import VirtualRobotProcess
 
     policy, meta = load_bundle(BLIND, threads=1)
     robot = VirtualRobotProcess()

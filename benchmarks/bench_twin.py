@@ -2,10 +2,10 @@
 
     python benchmarks/bench_twin.py [--seconds 6] [--write]
 
-The :class:`~wlocomotion.runtime.controller.Controller` drives the
-:class:`~wlocomotion.runtime.virtual_robot.VirtualRobot` (child process, 200 Hz JOINT_STATE + IMU_SAMPLE,
+The :class:`~wlocomotion.runtime.control.controller.Controller` drives the
+:class:`~wlocomotion.hil.virtual_robot.VirtualRobot` (child process, 200 Hz JOINT_STATE + IMU_SAMPLE,
 encoder/IMU noise) over a real pty: stand-up ramp, then the blind policy walking at v_x = 0.5 m/s for
-``--seconds``. The :class:`~wlocomotion.runtime.twin.DigitalTwin` taps the link; three runs:
+``--seconds``. The :class:`~wlocomotion.hil.twin.DigitalTwin` taps the link; three runs:
 
 1. no twin (the loop's baseline timing),
 2. twin in its background thread (the default: the loop only queues messages),
@@ -34,8 +34,8 @@ sys.path.insert(0, str(REPO))
 os.environ.setdefault("WARP_CACHE_PATH", str(REPO / ".warp_cache"))
 
 from wlocomotion.runtime import SerialLink
-from wlocomotion.runtime.controller import Controller, ControllerConfig
-from wlocomotion.runtime.deployment import load_bundle
+from wlocomotion.runtime.control.controller import Controller, ControllerConfig
+from wlocomotion.runtime.control.deployment import load_bundle
 
 BLIND = REPO / "docs/results/models/trot_blind_cpu"
 OUT_MD = REPO / "docs/results/bench_twin_cpu.md"
@@ -142,15 +142,15 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=6.0, help="walking time after the ramp [s]")
     p.add_argument("--write", action="store_true", help="write docs/results/bench_twin_cpu.md and img/twin_pty.png")
     args = p.parse_args()
-    from wlocomotion.runtime.virtual_process import VirtualRobotProcess
-    from wlocomotion.runtime.virtual_robot import VirtualRobotConfig
+    from wlocomotion.hil.virtual_process import VirtualRobotProcess
+    from wlocomotion.hil.virtual_robot import VirtualRobotConfig
 
     torch.set_num_threads(1)
     load = os.getloadavg()[0]
     bundle = load_bundle(BLIND)
     robot = VirtualRobotProcess(VirtualRobotConfig(**FAULTS))
     try:
-        from wlocomotion.runtime.twin import DigitalTwin
+        from wlocomotion.hil.twin import DigitalTwin
 
         results = []
         for mode in ("none", "thread", "inline"):

@@ -140,7 +140,7 @@ def main(argv=None) -> Path:
     from wlocomotion.training.distill import StudentDistiller
     from wlocomotion.training.estimation import (EstimatorTrainConfig, collect_estimator_data, evaluate_estimator,
                                                  train_estimator)
-    from wlocomotion.training.evaluate import evaluate_tracking, make_tracking_env
+    from wlocomotion.eval.evaluate import evaluate_tracking, make_tracking_env
     from wlocomotion.training.logging import plot_history
 
     args.run_dir.mkdir(parents=True, exist_ok=True)

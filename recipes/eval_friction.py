@@ -7,7 +7,7 @@ Usage::
 
 For every μ in ``--frictions`` and commanded speed in ``--speeds``, ``--num-envs`` robots start
 standing and run the command for ``--seconds`` (metrics of
-:func:`wlocomotion.training.evaluate.evaluate_friction`: centroid height change [m], foot sliding
+:func:`wlocomotion.eval.evaluate.evaluate_friction`: centroid height change [m], foot sliding
 distance per stance [cm, mean ± std over stances], actual speed [m/s], falls). A student is run
 twice: with its centroid adapter (adaptive) and with the adapter off (fixed height, the paper's
 baseline). For a student the table also gives the terrain estimator's friction estimate on the
@@ -74,7 +74,7 @@ def main(argv=None) -> list[dict]:
     wp.config.quiet = True
     from wlocomotion.export import load_deployment
     from wlocomotion.modules.student import load_student
-    from wlocomotion.training.evaluate import evaluate_friction, make_tracking_env
+    from wlocomotion.eval.evaluate import evaluate_friction, make_tracking_env
 
     modes = ["adaptive", "fixed"] if args.student else ["fixed"]
     fixed_h = None if args.h_com is None else torch.full((args.num_envs,), args.h_com, device=args.device)

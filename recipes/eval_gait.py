@@ -6,7 +6,7 @@ Usage::
 
 Each run folder is an exported bundle (``policy.pt`` + ``deploy.json``, as ``recipes/ppo_teacher.py``
 writes it; its gait is read from ``deploy.json`` and the schedule it was trained with from
-``summary.json``, "?" where that is missing). The metric (:func:`wlocomotion.training.evaluate.gait_similarity`):
+``summary.json``, "?" where that is missing). The metric (:func:`wlocomotion.eval.evaluate.gait_similarity`):
 the fraction of (control step, foot) samples, after 1 s of start-up, whose simulator contact flag
 equals the commanded contact of the gait clock (stance where the leg phase is in [0, 0.5)), over
 ``--num-envs`` robots walking at ``--vx`` for ``--seconds`` on flat ground (μ = 1). Writes
@@ -45,7 +45,7 @@ def main(argv=None) -> list[dict]:
 
     wp.config.quiet = True
     from wlocomotion.export import load_deployment
-    from wlocomotion.training.evaluate import gait_similarity, make_tracking_env
+    from wlocomotion.eval.evaluate import gait_similarity, make_tracking_env
 
     rows = []
     for run in args.runs:

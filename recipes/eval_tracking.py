@@ -6,7 +6,7 @@ Usage::
 
 Loads ``policy.pt`` + ``deploy.json`` (checked by ``load_deployment``), runs ``--num-envs`` standing
 robots with the fixed command for ``--seconds`` (the metrics of
-:mod:`wlocomotion.training.evaluate`: time-averaged ``|v_x - v_cmd|`` after 1 s of start-up, mean
+:mod:`wlocomotion.eval.evaluate`: time-averaged ``|v_x - v_cmd|`` after 1 s of start-up, mean
 speed, falls, yaw drift) and writes them to ``<out>/eval_vx<vx>_mu<friction>.json`` (default ``--out``:
 ``runs/eval_tracking/<bundle folder name>/``; the bundle folder itself is never written to unless
 given as ``--out``).
@@ -47,7 +47,7 @@ def main(argv=None) -> dict:
 
     wp.config.quiet = True
     from wlocomotion.export import load_deployment
-    from wlocomotion.training.evaluate import evaluate_tracking, make_tracking_env
+    from wlocomotion.eval.evaluate import evaluate_tracking, make_tracking_env
 
     policy, meta = load_deployment(args.deploy)
     policy = policy.to(args.device)

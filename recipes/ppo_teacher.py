@@ -109,7 +109,7 @@ def main(argv=None) -> Path:
     from wlocomotion.envs.gait_trot import default_commands
     from wlocomotion.export import export_policy
     from wlocomotion.training import PPOTrainer
-    from wlocomotion.training.evaluate import evaluate_tracking, make_tracking_env
+    from wlocomotion.eval.evaluate import evaluate_tracking, make_tracking_env
     from wlocomotion.training.logging import plot_history
 
     commands = default_commands()

@@ -5,8 +5,8 @@ Usage::
     python recipes/sim2sim.py --deploy docs/results/models/trot_blind_cpu --vx 0.5 --seconds 10
 
 Newton: ``make_tracking_env`` + ``evaluate_tracking`` (``--num-envs`` standing robots, the
-acceptance metric of :mod:`wlocomotion.training.evaluate`). Native MuJoCo:
-:func:`wlocomotion.sim2sim.rollout_native` (the bundle checked against the MJCF and the native model,
+acceptance metric of :mod:`wlocomotion.eval.evaluate`). Native MuJoCo:
+:func:`wlocomotion.eval.sim2sim.rollout_native` (the bundle checked against the MJCF and the native model,
 the runtime's ``ObservationBuilder``, PD and timestep from ``deploy.json``, the solver options read
 from the Newton world), once with MuJoCo's joint velocities and once with the runtime's joint-velocity
 estimator. Prints a markdown table of the metrics and writes ``sim2sim.json`` and ``sim2sim.png``
@@ -50,8 +50,8 @@ def run_newton(meta: dict, *, vx: float, seconds: float, settle_s: float, num_en
     import torch
 
     from wlocomotion.sim.kinematics import quat_rotate_inv, quat_to_euler_xyz
-    from wlocomotion.sim2sim import attitude_metrics
-    from wlocomotion.training.evaluate import evaluate_tracking, make_tracking_env
+    from wlocomotion.eval.sim2sim import attitude_metrics
+    from wlocomotion.eval.evaluate import evaluate_tracking, make_tracking_env
 
     env = make_tracking_env(num_envs, vx, friction=friction, robot=meta["robot"])
     if list(env.robot.joint_names) != meta["joint_names"]:
@@ -163,7 +163,7 @@ def run_ablation(args, options, newton: dict, robot_name: str) -> dict:
     from dataclasses import replace
 
     from wlocomotion.robots import load_robot
-    from wlocomotion.sim2sim import Perturbation, rollout_native
+    from wlocomotion.eval.sim2sim import Perturbation, rollout_native
 
     n = load_robot(robot_name).num_joints
     swap = list(range(n))
@@ -224,7 +224,7 @@ def main(argv=None) -> dict:
 
     wp.config.quiet = True
     from wlocomotion.export import load_deployment
-    from wlocomotion.sim2sim import Perturbation, SolverOptions, rollout_native
+    from wlocomotion.eval.sim2sim import Perturbation, SolverOptions, rollout_native
 
     perm = tuple(int(i) for i in args.permute.split(",")) if args.permute else None
     perturbation = Perturbation(kp_scale=args.kp_scale, kd_scale=args.kd_scale, timestep=args.timestep, joint_permutation=perm)

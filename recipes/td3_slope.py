@@ -98,7 +98,7 @@ def main(argv=None) -> Path:
     wp.config.quiet = True
     from wlocomotion.envs import SpotDogSlopeEnv
     from wlocomotion.export import export_trajectory_policy
-    from wlocomotion.training.evaluate import evaluate_slope_walk
+    from wlocomotion.eval.evaluate import evaluate_slope_walk
     from wlocomotion.training.td3 import TD3Trainer
 
     rank = 0
@@ -183,7 +183,7 @@ def _eval_by_slope(actor, slopes: list[float], *, device: str, seconds: float, s
     import torch
 
     from wlocomotion.envs import SpotDogSlopeEnv
-    from wlocomotion.training.evaluate import evaluate_slope_walk
+    from wlocomotion.eval.evaluate import evaluate_slope_walk
 
     out = {}
     for s in dict.fromkeys(slopes):

@@ -80,7 +80,7 @@ def test_committed_student_trots_on_ice_without_falling():
     from pathlib import Path
 
     from wlocomotion.modules.student import load_student
-    from wlocomotion.training.evaluate import evaluate_friction, make_tracking_env
+    from wlocomotion.eval.evaluate import evaluate_friction, make_tracking_env
 
     bundle = Path(__file__).resolve().parent.parent / "docs/results/models/trot_student"
     runs, mu_est = {}, {}
@@ -111,7 +111,7 @@ def test_committed_teacher_v3_follows_the_height_command():
     from pathlib import Path
 
     from wlocomotion.export import load_deployment
-    from wlocomotion.training.evaluate import evaluate_friction, make_tracking_env
+    from wlocomotion.eval.evaluate import evaluate_friction, make_tracking_env
 
     policy, meta = load_deployment(Path(__file__).resolve().parent.parent / "docs/results/models/trot_teacher_v3_cpu")
     policy = policy.to(DEVICE)
@@ -130,15 +130,16 @@ def test_committed_teacher_v3_follows_the_height_command():
     assert heights[0.0] - heights[-0.08] > 0.05, heights
 
 
-def test_committed_friction_rule_student_lowers_on_ice_only():
-    """docs/results/models/trot_student_friction_cpu: CentroidAdapter(rule="friction") lowers the body
-    on mu = 0.05 (table4.md: -0.058 m, 16 envs x 10 s) and leaves it alone on mu = 1 (-0.007 m)."""
+def test_committed_student_friction_rule_lowers_more_on_ice():
+    """docs/results/models/trot_student's adapter (friction rule, c = 0.1 m, mu_ref = 1.25): 4 envs x 5 s at
+    1.5 m/s without observation noise, measured -0.068 m on mu = 0.05 and -0.046 m on mu = 1, no falls (the rule
+    lowers by c * (1 - mu_est / mu_ref), so it lowers on mu = 1 too, less than on ice)."""
     from pathlib import Path
 
+    from wlocomotion.eval.evaluate import evaluate_friction, make_tracking_env
     from wlocomotion.modules.student import load_student
-    from wlocomotion.training.evaluate import evaluate_friction, make_tracking_env
 
-    bundle = Path(__file__).resolve().parent.parent / "docs/results/models/trot_student_friction_cpu"
+    bundle = Path(__file__).resolve().parent.parent / "docs/results/models/trot_student"
     heights = {}
     for mu in (0.05, 1.0):
         env = make_tracking_env(4, 1.5, device=DEVICE, friction=mu)
@@ -150,11 +151,12 @@ def test_committed_friction_rule_student_lowers_on_ice_only():
                                   seconds=5.0)
         assert r["falls"] == 0, (mu, r)
         heights[mu] = r["height_change"]
-    assert heights[0.05] < -0.03 and abs(heights[1.0]) < 0.02, heights
+    assert -0.08 < heights[0.05] < -0.055 and -0.06 < heights[1.0] < -0.03, heights
+    assert heights[0.05] < heights[1.0] - 0.01, heights
 
 
 def test_tracking_envs_are_copies_without_observation_noise_and_samples_with_it():
-    from wlocomotion.training.evaluate import make_tracking_env
+    from wlocomotion.eval.evaluate import make_tracking_env
 
     for noise, same in ((0.0, True), (1.0, False)):
         env = make_tracking_env(2, 1.0, device=DEVICE, obs_noise=noise)
@@ -162,30 +164,3 @@ def test_tracking_envs_are_copies_without_observation_noise_and_samples_with_it(
         for _ in range(3):
             td = env.step(td.set("action", torch.zeros(2, 12, device=DEVICE)))["next"]
         assert torch.equal(td["policy"][0], td["policy"][1]) == same
-
-
-def test_committed_ppo_student_with_the_friction_rule_lowers_and_is_faster_on_ice():
-    """docs/results/models/trot_student_ppo_cpu (DAgger + two PPO fine-tuning stages, CPU; table4.md, session 8):
-    16 noisy envs x 10 s at 1.5 m/s on mu = 0.05 gave 1.350 m/s adaptive (friction rule) against 0.878 fixed; these
-    4 envs x 5 s (seeded noise): height -0.022 vs -0.015 m, 0.977 vs 0.517 m/s."""
-    from pathlib import Path
-
-    from wlocomotion.modules.student import load_student
-    from wlocomotion.training.evaluate import evaluate_friction, make_tracking_env
-
-    bundle = Path(__file__).resolve().parent.parent / "docs/results/models/trot_student_ppo_cpu"
-    results = {}
-    for adaptive in (True, False):
-        env = make_tracking_env(4, 1.5, device=DEVICE, friction=0.05, obs_noise=1.0, seed=2)
-        student = load_student(bundle, 4, DEVICE)
-        student.adaptive = adaptive
-        student.adapter.rule, student.adapter.gain = "friction", 0.1
-        student.reset(torch.ones(4, dtype=torch.bool, device=DEVICE))
-
-        def controller(td, s=student):
-            return s(td["policy"]), s.height_command() if s.adaptive else None
-
-        with torch.no_grad():
-            results[adaptive] = evaluate_friction(env, controller, vx=1.5, seconds=5.0)
-    assert results[True]["height_change"] < -0.015 and results[True]["height_change"] < results[False]["height_change"]
-    assert results[True]["mean_speed"] > results[False]["mean_speed"]

@@ -7,7 +7,7 @@ import torch
 
 from conftest import DEVICE
 from wlocomotion.export import load_deployment
-from wlocomotion.training.evaluate import evaluate_friction, gait_similarity, make_tracking_env
+from wlocomotion.eval.evaluate import evaluate_friction, gait_similarity, make_tracking_env
 
 TEACHER = Path(__file__).resolve().parent.parent / "docs" / "results" / "models" / "trot_teacher"
 

@@ -6,7 +6,7 @@ from torchrl.envs.utils import check_env_specs
 
 from conftest import DEVICE
 from wlocomotion.envs import GaitTrotEnv
-from wlocomotion.rewards import compose
+from wlocomotion.envs.rewards import compose
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from wlocomotion.rewards import compose, foot_placement_error, squared_norm, touchdown, tracking_lin_vel
+from wlocomotion.envs.rewards import compose, foot_placement_error, squared_norm, touchdown, tracking_lin_vel
 
 
 def test_total_is_task_times_exp_aux_of_the_logged_terms():

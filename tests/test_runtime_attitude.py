@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from wlocomotion.runtime import AttitudeFilterConfig, AttitudeKalmanFilter
-from wlocomotion.runtime.attitude import (
+from wlocomotion.runtime.sensing.attitude import (
     accel_tilt,
     body_rates_from_euler_rates,
     euler_rates_from_body_rates,

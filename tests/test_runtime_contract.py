@@ -20,10 +20,10 @@ import torch
 from torch import nn
 
 from wlocomotion.runtime.cli import run_cli
-from wlocomotion.runtime.contract import BundleError, check_policy, validate_deployment
-from wlocomotion.runtime.controller import Controller
-from wlocomotion.runtime.deployment import DEFAULT_IMU_SCALE, load_bundle, mid_travel_calibration
-from wlocomotion.runtime.loopback import LoopbackRobot
+from wlocomotion.runtime.control.contract import BundleError, check_policy, validate_deployment
+from wlocomotion.runtime.control.controller import Controller
+from wlocomotion.runtime.control.deployment import DEFAULT_IMU_SCALE, load_bundle, mid_travel_calibration
+from wlocomotion.runtime.io.loopback import LoopbackRobot
 
 REPO = Path(__file__).resolve().parent.parent
 BLIND = REPO / "docs/results/models/trot_blind_cpu"

@@ -17,21 +17,21 @@ import torch
 from torch import nn
 
 from wlocomotion.runtime import DriveMode
-from wlocomotion.runtime.controller import Controller, ControllerConfig, Phase
-from wlocomotion.runtime.cyclelog import load_log
-from wlocomotion.runtime.deployment import (
+from wlocomotion.runtime.control.controller import Controller, ControllerConfig, Phase
+from wlocomotion.runtime.io.cyclelog import load_log
+from wlocomotion.runtime.control.deployment import (
     DEFAULT_IMU_SCALE,
     joint_limits,
     load_bundle,
     mid_travel_calibration,
 )
-from wlocomotion.runtime.loopback import LoopbackRobot
-from wlocomotion.runtime.observation import (
+from wlocomotion.runtime.io.loopback import LoopbackRobot
+from wlocomotion.runtime.sensing.observation import (
     GaitPhaseClock,
     JointVelocityEstimator,
     ObservationBuilder,
 )
-from wlocomotion.runtime.safety import TargetLimiter, smoothstep
+from wlocomotion.runtime.control.safety import TargetLimiter, smoothstep
 
 REPO = Path(__file__).resolve().parent.parent
 TEACHER = REPO / "docs/results/models/trot_teacher"

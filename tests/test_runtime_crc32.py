@@ -5,14 +5,14 @@ Three complementary checks of JOINT_COMMAND frames (12 joints, 59 bytes):
 - ``test_burst_corrupted_commands_are_never_accepted_batched`` — 1.2·10⁶ frames, each with one error
   burst of 1–4 bytes (random non-zero pattern) anywhere in type, seq, payload or CRC; the CRC-32 of
   every corrupted frame is computed batched with numpy (the table-driven algorithm of
-  :func:`~wlocomotion.runtime.protocol.crc32_reference`, vectorised over frames) and compared with
+  :func:`~wlocomotion.runtime.io.protocol.crc32_reference`, vectorised over frames) and compared with
   the CRC it carries: 0 accepted. The same corruptions under the former CRC-16/CCITT-FALSE are
   accepted about 15 times (≈ 2⁻¹⁶ per burst longer than 16 bits), which shows the count has power.
   Bursts touching the length byte are left to the decoder test (a changed length makes the receiver
   check another span of bytes, which is not a per-frame CRC comparison).
 - ``test_burst_corrupted_commands_through_the_real_decoder`` — 10⁵ frames with a burst anywhere
   (start bytes and length byte included), each followed by a valid HEARTBEAT, through the real
-  :class:`~wlocomotion.runtime.framing.FrameDecoder`: exactly the heartbeats come out.
+  :class:`~wlocomotion.runtime.io.framing.FrameDecoder`: exactly the heartbeats come out.
 - ``test_crc32_detects_every_short_burst_and_four_bit_error`` — exhaustive, by the linearity of the
   CRC (a corrupted frame passes iff the CRC of its error pattern, without init/final xor, equals the
   error in the CRC field): every burst of 1–2 bytes at every offset, and every pattern of ≤ 4 flipped
@@ -26,7 +26,7 @@ import zlib
 import numpy as np
 
 from wlocomotion.runtime import DriveMode, FrameDecoder, Heartbeat, JointCommand
-from wlocomotion.runtime.protocol import CRC32_TABLE, CRC_SIZE, HEADER_SIZE
+from wlocomotion.runtime.io.protocol import CRC32_TABLE, CRC_SIZE, HEADER_SIZE
 
 N_JOINTS = 12
 FRAME_LEN = HEADER_SIZE + 2 + 4 * N_JOINTS + CRC_SIZE  # 59

@@ -4,7 +4,7 @@ a serial device that vanishes (pty closed), a read side that fails, Ctrl-C on th
 The "drivers" are :class:`PtyDrivers`: a thread on the master side of a pseudo-terminal that streams
 JOINT_STATE and IMU_SAMPLE at 200 Hz (a still, level robot whose joints jump to their RUN targets)
 and decodes every JOINT_COMMAND the controller writes to the slave side, through the real
-:class:`~wlocomotion.runtime.link.SerialLink` — no simulator.
+:class:`~wlocomotion.runtime.io.link.SerialLink` — no simulator.
 """
 
 import hashlib
@@ -27,9 +27,9 @@ from torch import nn
 
 from wlocomotion.runtime import DriveMode, FrameDecoder, JointCommand, JointState
 from wlocomotion.runtime.cli import run_cli
-from wlocomotion.runtime.controller import Controller, ControllerConfig, Phase
-from wlocomotion.runtime.deployment import DEFAULT_IMU_SCALE, load_bundle, mid_travel_calibration
-from wlocomotion.runtime.link import SerialLink
+from wlocomotion.runtime.control.controller import Controller, ControllerConfig, Phase
+from wlocomotion.runtime.control.deployment import DEFAULT_IMU_SCALE, load_bundle, mid_travel_calibration
+from wlocomotion.runtime.io.link import SerialLink
 
 REPO = Path(__file__).resolve().parent.parent
 BLIND = REPO / "docs/results/models/trot_blind_cpu"

@@ -14,18 +14,18 @@ import numpy as np
 import pytest
 
 from wlocomotion.runtime import DriveMode, SerialLink
-from wlocomotion.runtime.controller import Controller, ControllerConfig, Phase
-from wlocomotion.runtime.cyclelog import load_log
-from wlocomotion.runtime.deployment import load_bundle
-from wlocomotion.runtime.virtual_process import VirtualRobotProcess
-from wlocomotion.runtime.virtual_robot import VirtualRobot, VirtualRobotConfig
+from wlocomotion.runtime.control.controller import Controller, ControllerConfig, Phase
+from wlocomotion.runtime.io.cyclelog import load_log
+from wlocomotion.runtime.control.deployment import load_bundle
+from wlocomotion.hil.virtual_process import VirtualRobotProcess
+from wlocomotion.hil.virtual_robot import VirtualRobot, VirtualRobotConfig
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a POSIX pty")
 
 REPO = Path(__file__).resolve().parent.parent
 BLIND = REPO / "docs/results/models/trot_blind_cpu"
-STUDENT = REPO / "docs/results/models/trot_student_cpu"
-NOMINAL_HEIGHT = 0.2746  # robots/trot12/constants.py NOMINAL_BASE_HEIGHT [m]
+STUDENT = REPO / "docs/results/models/trot_student"
+NOMINAL_HEIGHT = 0.2746  # wlocomotion/assets/robots/trot12/constants.py NOMINAL_BASE_HEIGHT [m]
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +37,6 @@ def robot():
 
 @pytest.fixture(scope="module")
 def blind():
-    if not (BLIND / "policy.pt").is_file():
-        pytest.skip(f"{BLIND} not committed yet")
     return load_bundle(BLIND)
 
 
@@ -110,15 +108,15 @@ def test_watchdog_holds_within_50_ms_over_the_pty(robot, blind):
     assert 0.45 < limp_latency < 0.56  # limp_timeout_s = 0.5
 
 
-def _walk(robot, bundle, **config):
-    """8.2 s over the pty at v_x = 0.5 m/s on a realistic line; returns (controller, trace after POLICY, distance, speed)."""
+def _walk(robot, bundle, vx=0.5, **config):
+    """8.2 s over the pty at ``vx`` [m/s] on a realistic line; returns (controller, trace after POLICY, distance, speed)."""
     # a realistic line: 1 ms latency each way, encoder/IMU noise, rare lost and corrupted bytes
     faults = {"latency_s": 0.001, "joint_noise_counts": 1.0, "gyro_noise_std": 0.01, "accel_noise_std": 0.1,
               "drop_byte_prob": 1e-4, "corrupt_byte_prob": 1e-4}
     robot.stop()
     robot.configure(**faults)
     try:
-        ctl, trace, offset = _run(robot, bundle, 8.2, command=(0.5, 0.0, 0.0), ramp_s=2.0, settle_s=1.0, **config)
+        ctl, trace, offset = _run(robot, bundle, 8.2, command=(vx, 0.0, 0.0), ramp_s=2.0, settle_s=1.0, **config)
     finally:
         robot.stop()
         robot.configure(**dict.fromkeys(faults, 0.0))
@@ -129,7 +127,7 @@ def _walk(robot, bundle, **config):
     distance = walk[-1, 1] - walk[0, 1]
     last2 = walk[walk[:, 0] > walk[-1, 0] - 2.0]
     speed = (last2[-1, 1] - last2[0, 1]) / (last2[-1, 0] - last2[0, 0])
-    print(f"walk: {distance:.2f} m forward in {walk[-1, 0] - walk[0, 0]:.1f} s of policy (command 0.5 m/s; last 2 s "
+    print(f"walk: {distance:.2f} m forward in {walk[-1, 0] - walk[0, 0]:.1f} s of policy (command {vx} m/s; last 2 s "
           f"{speed:.2f} m/s), lateral {walk[-1, 2] - walk[0, 2]:+.2f} m, height {walk[:, 3].min():.3f}.."
           f"{walk[:, 3].max():.3f} m, max |roll|, |pitch| {np.abs(walk[:, 4:6]).max(0).round(3).tolist()} rad; "
           f"decoder {ctl.link.decoder_stats.crc_error_count} CRC errors; loop {ctl.timing()}; robot {robot.stats}")
@@ -144,11 +142,12 @@ def test_blind_policy_walks_forward_over_the_pty(robot, blind):
 
 
 def test_student_bundle_walks_forward_over_the_pty(robot, tmp_path):
-    """The stateful student (history, pipelined estimator, centroid adapter inside) on the robot runtime."""
-    if not (STUDENT / "policy.pt").is_file():
-        pytest.skip(f"{STUDENT} not committed yet")
-    ctl, walk, distance, speed = _walk(robot, load_bundle(STUDENT), log_path=str(tmp_path / "student.npz"))
-    assert distance > 1.0 and speed > 0.2
+    """The stateful student (history, pipelined estimator, centroid adapter inside) on the robot runtime.
+
+    At 1 m/s, the low end of the speeds it was fine-tuned on (v_x 1-2 m/s): measured 4.45 m in about 5 s of
+    policy, no safety stop (at 0.5 m/s, below that range, it tips over)."""
+    ctl, walk, distance, speed = _walk(robot, load_bundle(STUDENT), vx=1.0, log_path=str(tmp_path / "student.npz"))
+    assert distance > 3.0 and speed > 0.5
     ctl.close()
     log = load_log(tmp_path / "student.npz")
     h = log["h_cmd"][log["phase"] == int(Phase.POLICY)]

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from wlocomotion.runtime import DriveMode, ImuSample, JointState
-from wlocomotion.runtime.controller import Controller, ControllerConfig, Phase
-from wlocomotion.runtime.deployment import DEFAULT_IMU_SCALE, load_bundle, mid_travel_calibration
-from wlocomotion.runtime.imu import Mpu6050Scale
-from wlocomotion.runtime.loopback import LoopbackRobot
+from wlocomotion.runtime.control.controller import Controller, ControllerConfig, Phase
+from wlocomotion.runtime.control.deployment import DEFAULT_IMU_SCALE, load_bundle, mid_travel_calibration
+from wlocomotion.runtime.sensing.imu import Mpu6050Scale
+from wlocomotion.runtime.io.loopback import LoopbackRobot
 
 BLIND = Path(__file__).resolve().parent.parent / "docs/results/models/trot_blind_cpu"
 

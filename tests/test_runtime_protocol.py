@@ -25,7 +25,7 @@ from wlocomotion.runtime import (
     elapsed_us,
     encode_frame,
 )
-from wlocomotion.runtime.protocol import (
+from wlocomotion.runtime.io.protocol import (
     CRC32_TABLE,
     START_BYTES,
     crc32,

@@ -2,7 +2,7 @@
 
 The mirror is checked against the virtual robot's true state (joint angles from ``snapshot()``,
 roll/pitch from ``trace()``) matched by the device time stamp; then the recorded cycle log goes
-through the offline path (``python -m wlocomotion.runtime.twin``).
+through the offline path (``python -m wlocomotion.hil.twin``).
 """
 
 import json
@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from wlocomotion.runtime import SerialLink
-from wlocomotion.runtime.controller import Controller, ControllerConfig, Phase
-from wlocomotion.runtime.deployment import load_bundle
-from wlocomotion.runtime.virtual_process import VirtualRobotProcess
-from wlocomotion.runtime.virtual_robot import VirtualRobotConfig
+from wlocomotion.runtime.control.controller import Controller, ControllerConfig, Phase
+from wlocomotion.runtime.control.deployment import load_bundle
+from wlocomotion.hil.virtual_process import VirtualRobotProcess
+from wlocomotion.hil.virtual_robot import VirtualRobotConfig
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a POSIX pty")
 
@@ -35,9 +35,7 @@ def _stamp(sim_time: float) -> int:
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
     """Stand up from lying for 3.5 s with the twin attached; snapshots of the truth every ~0.15 s."""
-    if not (BLIND / "policy.pt").is_file():
-        pytest.skip(f"{BLIND} not committed yet")
-    from wlocomotion.runtime.twin import DigitalTwin
+    from wlocomotion.hil.twin import DigitalTwin
 
     policy, meta = load_bundle(BLIND)
     log_path = tmp_path_factory.mktemp("twin") / "run.npz"
@@ -119,7 +117,7 @@ def test_mirroring_latency(live):
 
 
 def test_offline_log_replay_writes_summary_and_plot(live, tmp_path):
-    from wlocomotion.runtime.twin import main
+    from wlocomotion.hil.twin import main
 
     summary = main(["--log", str(live["log"]), "--deploy", str(BLIND), "--out", str(tmp_path)])
     assert (tmp_path / "twin.png").stat().st_size > 10_000
@@ -131,7 +129,7 @@ def test_offline_log_replay_writes_summary_and_plot(live, tmp_path):
 
 
 def test_twin_rejects_bad_options(live):
-    from wlocomotion.runtime.twin import DigitalTwin, TwinConfig
+    from wlocomotion.hil.twin import DigitalTwin, TwinConfig
 
     meta = live["meta"]
     with pytest.raises(ValueError, match="base_height='floor' must be 'shadow' or 'standing'"):

@@ -1,5 +1,5 @@
 """Sim-to-sim: the committed blind policy in native MuJoCo vs Newton, and the checks that refuse a
-mismatched bundle or model (``wlocomotion.sim2sim``, ``recipes/sim2sim.py``)."""
+mismatched bundle or model (``wlocomotion.eval.sim2sim``, ``recipes/sim2sim.py``)."""
 
 import json
 import shutil
@@ -61,7 +61,7 @@ def test_observation_builder_matches_newton_at_reset(recipe_run):
 
 def test_native_model_uses_newtons_solver_options(recipe_run):
     from wlocomotion.robots import load_robot
-    from wlocomotion.sim2sim import SolverOptions, build_native_model
+    from wlocomotion.eval.sim2sim import SolverOptions, build_native_model
 
     _, result = recipe_run
     read, documented = dict(result["solver_options"]), dict(SolverOptions().__dict__)
@@ -80,7 +80,7 @@ def test_native_model_uses_newtons_solver_options(recipe_run):
 
 def test_fall_criterion_is_the_envs():
     from wlocomotion.envs import TrotEnvConfig
-    from wlocomotion.sim2sim import FALL_HEIGHT, FALL_TILT_DEG
+    from wlocomotion.eval.sim2sim import FALL_HEIGHT, FALL_TILT_DEG
 
     assert (FALL_HEIGHT, FALL_TILT_DEG) == (TrotEnvConfig.fall_height, TrotEnvConfig.fall_tilt_deg)
 
@@ -111,7 +111,7 @@ def _swap_joints(meta):
 ], ids=["kp", "kd", "joint_order", "rate_vs_gait_clock", "rate_vs_timestep", "default_pose"])
 def test_tampered_deploy_json_is_refused(tmp_path, edit, message):
     from wlocomotion.export import load_deployment
-    from wlocomotion.sim2sim import rollout_native
+    from wlocomotion.eval.sim2sim import rollout_native
 
     bundle = _tampered(tmp_path, edit)
     load_deployment(bundle)  # the sha256 check does not cover these fields
@@ -131,7 +131,7 @@ LEGS_SWAPPED = (3, 4, 5, 0, 1, 2, 6, 7, 8, 9, 10, 11)
                                             "the native model's channel 0 drives 'RF_HAA'")),
 ], ids=["kp", "kd", "timestep", "wiring"])
 def test_perturbed_model_is_refused(perturbation, message):
-    from wlocomotion.sim2sim import Perturbation, rollout_native
+    from wlocomotion.eval.sim2sim import Perturbation, rollout_native
 
     with pytest.raises(ValueError) as err:
         rollout_native(BLIND, vx=0.5, seconds=2.0, perturbation=Perturbation(**perturbation))
@@ -141,7 +141,7 @@ def test_perturbed_model_is_refused(perturbation, message):
 def test_unchecked_faults_degrade_the_metrics(recipe_run):
     """With the checks off, wrong gains or wiring show up in the metrics (the timestep does not:
     2.5 ms tracks like 5 ms, which is why the check, not the metric, must catch it)."""
-    from wlocomotion.sim2sim import Perturbation, rollout_native
+    from wlocomotion.eval.sim2sim import Perturbation, rollout_native
 
     _, result = recipe_run
     base = result["native"]["metrics"]
@@ -153,7 +153,7 @@ def test_unchecked_faults_degrade_the_metrics(recipe_run):
 
 
 def test_bad_arguments_are_named():
-    from wlocomotion.sim2sim import Perturbation, rollout_native
+    from wlocomotion.eval.sim2sim import Perturbation, rollout_native
 
     with pytest.raises(ValueError, match="kp_scale=0"):
         Perturbation(kp_scale=0)

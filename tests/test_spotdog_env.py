@@ -290,7 +290,7 @@ def test_committed_flat_ground_td3_policy_beats_the_open_loop_gait():
     """docs/results/models/spotdog_td3_0deg (step lengths only, pre-tanh penalty; spotdog.md): measured 4 envs x 4 s,
     reward 4.515 vs 4.342 per step, 0.226 vs 0.139 m/s."""
     from wlocomotion.export import load_deployment
-    from wlocomotion.training.evaluate import evaluate_slope_walk
+    from wlocomotion.eval.evaluate import evaluate_slope_walk
 
     policy, meta = load_deployment(ROOT / "docs/results/models/spotdog_td3_0deg")
     env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=0.0, reset_joint_noise=0.0, seed=3)
@@ -308,7 +308,7 @@ def test_committed_flat_ground_td3_policy_with_the_full_action_beats_the_open_lo
     """docs/results/models/spotdog_td3_0deg_12d (all 12 action dims, pre-tanh penalty 0.1; spotdog.md, session 9):
     measured 4 envs x 4 s, reward 4.480 vs 4.342 per step, 0.193 vs 0.139 m/s."""
     from wlocomotion.export import load_deployment
-    from wlocomotion.training.evaluate import evaluate_slope_walk
+    from wlocomotion.eval.evaluate import evaluate_slope_walk
 
     policy, meta = load_deployment(ROOT / "docs/results/models/spotdog_td3_0deg_12d")
     env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=0.0, reset_joint_noise=0.0, seed=3)
@@ -326,7 +326,7 @@ def test_committed_flat_ground_td3_policy_with_the_full_action_beats_the_open_lo
 @pytest.mark.parametrize("slope", [9.0, 5.0])
 def test_committed_td3_policy_climbs_its_slope_faster_than_the_open_loop_gait(slope):
     from wlocomotion.export import load_deployment
-    from wlocomotion.training.evaluate import evaluate_slope_walk
+    from wlocomotion.eval.evaluate import evaluate_slope_walk
 
     bundle = ROOT / f"docs/results/models/spotdog_td3_{slope:g}deg"
     policy, meta = load_deployment(bundle)

@@ -1,4 +1,4 @@
-"""Robot descriptions: load ``robots/<name>/`` (MJCF + constants) into a validated :class:`RobotSpec`.
+"""Robot descriptions: load ``wlocomotion/assets/robots/<name>/`` (MJCF + constants) into a validated :class:`RobotSpec`.
 
 A robot folder holds ``robot.xml`` (MJCF written for this project) and ``constants.py`` (joint order,
 default pose, PD gains, limits, feet, nominal base height). :func:`load_robot` reads both, compiles
@@ -9,7 +9,6 @@ time rather than as a silent mis-mapping inside a batched simulation.
 from __future__ import annotations
 
 import importlib.util
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,8 +16,7 @@ import numpy as np
 
 __all__ = ["RobotSpec", "available_robots", "load_robot", "standing_equilibrium", "ROBOTS_DIR"]
 
-ROBOTS_DIR = Path(os.environ.get("WLOCOMOTION_ROBOTS_DIR", Path(__file__).resolve().parent.parent / "robots"))
-"""Folder that holds one sub-folder per robot (override with ``$WLOCOMOTION_ROBOTS_DIR``)."""
+from .assets import ROBOTS_DIR  # one definition, shared with the robot side
 
 
 @dataclass(frozen=True)
@@ -90,7 +88,7 @@ def _load_constants(folder: Path):
 
 
 def load_robot(name: str) -> RobotSpec:
-    """Load and validate the robot ``robots/<name>/``.
+    """Load and validate the robot ``<ROBOTS_DIR>/<name>/``.
 
     Args:
         name: Robot folder name, e.g. ``"trot12"``.

@@ -20,7 +20,7 @@ Observation groups (flat float32, sizes in brackets):
 Observation noise: uniform noise of ``obs_noise`` × the per-slice scale below is added to
 ``"policy"`` (not to ``"privileged"``).
 
-Reward: ``r_total = r_task · exp(r_aux)`` (:func:`wlocomotion.rewards.compose`), terms and weights in
+Reward: ``r_total = r_task · exp(r_aux)`` (:func:`wlocomotion.envs.rewards.compose`), terms and weights in
 ``GaitTrotEnvConfig.reward_weights``:
 
 * task (positive): ``lin_vel`` exp(−‖v_xy − v_cmd‖²/0.25), ``ang_vel`` exp(−(ω_z − ω_cmd)²/0.25),
@@ -48,7 +48,7 @@ import torch
 
 from ..gait import GAIT_OFFSETS, GaitClock, contact_schedule, discrete_contact_schedule
 from ..gait.contact import DEFAULT_SIGMA
-from ..rewards import compose, foot_placement_error, squared_norm, touchdown, tracking_ang_vel, tracking_lin_vel
+from .rewards import compose, foot_placement_error, squared_norm, touchdown, tracking_ang_vel, tracking_lin_vel
 from .commands import TABLE2_RANGES, CommandConfig, CommandSampler, robot_height_range
 from .trot import TrotEnv, TrotEnvConfig
 

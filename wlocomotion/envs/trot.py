@@ -51,7 +51,7 @@ class TrotEnvConfig:
     """Options of :class:`TrotEnv` (SI units)."""
 
     robot: str = "trot12"
-    """Robot folder name under ``robots/``."""
+    """Robot folder name of :data:`wlocomotion.assets.ROBOTS_DIR`."""
     terrain: str | Terrain = "flat"
     """``"flat"``, ``"slope"`` (uses ``slope_deg``), ``"rough"`` or a :class:`~wlocomotion.sim.Terrain`."""
     slope_deg: float = 9.0

@@ -39,7 +39,7 @@ class RunningNorm(nn.Module):
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
         """Fold the samples ``x`` ``(..., size)`` into the running statistics (Chan et al. merge)."""
-        from ..training.distributed import merged_moments  # all ranks' samples when data-parallel
+        from ..utils.distributed import merged_moments  # all ranks' samples when data-parallel
 
         n, mean, var = merged_moments(x.reshape(-1, x.shape[-1]))
         total = self.count + n

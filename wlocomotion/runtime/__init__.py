@@ -1,47 +1,41 @@
 """Robot-side runtime: runs on the Jetson with torch, numpy and pyserial only.
 
-Nothing here imports Newton, Warp, MuJoCo, TorchRL or TensorDict (a test checks it).
+Nothing here imports Newton, Warp, MuJoCo, TorchRL, TensorDict or the simulator side of this package
+(``wlocomotion.sim``, ``envs``, ``training``, ``hil``, ``eval``); ``tests/test_runtime_imports.py`` checks it
+both by importing every module with those packages blocked and by reading the import statements.
 
-- :mod:`~wlocomotion.runtime.protocol` — frame format (start bytes, type, seq, length, CRC-32), the byte tables
-- :mod:`~wlocomotion.runtime.messages` — message dataclasses with ``encode()`` / ``decode()``
-- :mod:`~wlocomotion.runtime.framing` — :class:`FrameDecoder`, bytes → messages, resynchronising after garbage
-- :mod:`~wlocomotion.runtime.link` — :class:`SerialLink`, pyserial transport (UART, pty, ``loop://``)
-- :mod:`~wlocomotion.runtime.sensors` — :class:`EncoderCalibration`, potentiometer ADC ↔ joint angle
-- :mod:`~wlocomotion.runtime.imu` — :class:`Mpu6050Scale`, MPU6050 registers ↔ SI units
-- :mod:`~wlocomotion.runtime.attitude` — :class:`AttitudeKalmanFilter`, roll/pitch Kalman filter + yaw
-- :mod:`~wlocomotion.runtime.observation` — :class:`ObservationBuilder`, the policy input from deploy.json's
-  named fields (gait clock, joint-velocity estimate); privileged bundles are refused
-- :mod:`~wlocomotion.runtime.sensing` — :class:`SensorState`, joint angles/velocities and attitude from the streams
-- :mod:`~wlocomotion.runtime.safety` — start-up ramp, target rate/limit clamps, sensor watchdog, tilt guard
-- :mod:`~wlocomotion.runtime.scheduler` — :class:`FixedRateLoop`, perf_counter scheduling with jitter statistics
-- :mod:`~wlocomotion.runtime.controller` — :class:`Controller`, the 100 Hz loop on the robot
-- :mod:`~wlocomotion.runtime.cyclelog` — per-cycle logs (.npz / .jsonl), :func:`load_log`
-- :mod:`~wlocomotion.runtime.contract` — the deployment contract checked at load (:class:`BundleError` naming
-  the file and the field), the policy's dry call
-- :mod:`~wlocomotion.runtime.deployment` — bundle loading, joint limits, default calibrations
-- :mod:`~wlocomotion.runtime.loopback` — :class:`LoopbackRobot`, in-process fake drivers (``--dry-run``)
+- :mod:`~wlocomotion.runtime.io` — the wire: frame format and CRC-32 (:mod:`~wlocomotion.runtime.io.protocol`),
+  messages (:mod:`~wlocomotion.runtime.io.messages`), :class:`FrameDecoder`
+  (:mod:`~wlocomotion.runtime.io.framing`), :class:`SerialLink` (:mod:`~wlocomotion.runtime.io.link`),
+  :class:`LoopbackRobot` fake drivers for ``--dry-run`` (:mod:`~wlocomotion.runtime.io.loopback`), per-cycle
+  logs (:mod:`~wlocomotion.runtime.io.cyclelog`)
+- :mod:`~wlocomotion.runtime.sensing` — :class:`EncoderCalibration` (potentiometer ADC ↔ joint angle),
+  :class:`Mpu6050Scale` (IMU registers ↔ SI), :class:`AttitudeKalmanFilter`, :class:`SensorState`,
+  :class:`ObservationBuilder` (the policy input from deploy.json's named fields)
+- :mod:`~wlocomotion.runtime.control` — :class:`Controller` (the 100 Hz loop), :class:`ControllerConfig`,
+  safety layer (start-up ramp, target clamps, sensor watchdog, tilt guard), :class:`FixedRateLoop`, the
+  deployment contract (:class:`BundleError`, :func:`validate_deployment`), :func:`load_bundle`
 - :mod:`~wlocomotion.runtime.cli` — ``python -m wlocomotion.runtime --deploy DIR --port /dev/ttyTHS1``
-- :mod:`~wlocomotion.runtime.virtual_robot`, :mod:`~wlocomotion.runtime.virtual_process` — the simulator
-  behind a pty (import them explicitly: they need Newton, which this package never imports)
-- :mod:`~wlocomotion.runtime.twin` — :class:`DigitalTwin`, mirrors the sensor stream (live or a log) into a
-  simulated model and runs a shadow robot on the same commands (imported explicitly, like the VirtualRobot)
+
+The development-side doubles that drive the simulator (virtual robot behind a pty, digital twin) are
+in :mod:`wlocomotion.hil`. Every name below is importable from ``wlocomotion.runtime`` directly.
 """
 
-from .attitude import Attitude, AttitudeFilterConfig, AttitudeKalmanFilter
-from .contract import BundleError, validate_deployment
-from .controller import Controller, ControllerConfig, EstimatorInput, Phase
-from .cyclelog import CycleLog, load_log
-from .deployment import (
+from .sensing.attitude import Attitude, AttitudeFilterConfig, AttitudeKalmanFilter
+from .control.contract import BundleError, validate_deployment
+from .control.controller import Controller, ControllerConfig, EstimatorInput, Phase
+from .io.cyclelog import CycleLog, load_log
+from .control.deployment import (
     DEFAULT_IMU_SCALE,
     joint_limits,
     load_bundle,
     mid_travel_calibration,
 )
-from .framing import DecoderStats, FrameDecoder
-from .imu import STANDARD_GRAVITY, ImuReading, Mpu6050Scale
-from .link import LinkStats, SerialLink
-from .loopback import LoopbackRobot
-from .messages import (
+from .io.framing import DecoderStats, FrameDecoder
+from .sensing.imu import STANDARD_GRAVITY, ImuReading, Mpu6050Scale
+from .io.link import LinkStats, SerialLink
+from .io.loopback import LoopbackRobot
+from .io.messages import (
     DriveMode,
     Fault,
     FaultCode,
@@ -52,8 +46,8 @@ from .messages import (
     Message,
     decode_frame,
 )
-from .observation import GaitPhaseClock, JointVelocityEstimator, ObservationBuilder
-from .protocol import (
+from .sensing.observation import GaitPhaseClock, JointVelocityEstimator, ObservationBuilder
+from .io.protocol import (
     MAX_FRAME_SIZE,
     MAX_JOINTS,
     MessageType,
@@ -61,10 +55,10 @@ from .protocol import (
     elapsed_us,
     encode_frame,
 )
-from .safety import SensorWatchdog, StartupRamp, TargetLimiter, TiltGuard
-from .scheduler import FixedRateLoop
-from .sensing import SensorState
-from .sensors import EncoderCalibration
+from .control.safety import SensorWatchdog, StartupRamp, TargetLimiter, TiltGuard
+from .control.scheduler import FixedRateLoop
+from .sensing.state import SensorState
+from .sensing.sensors import EncoderCalibration
 
 __all__ = [
     "DEFAULT_IMU_SCALE",

@@ -1,15 +1,15 @@
 """Command line of the robot runtime: ``python -m wlocomotion.runtime --deploy DIR --port /dev/ttyTHS1``.
 
-Three ways to run the same :class:`~wlocomotion.runtime.controller.Controller`:
+Three ways to run the same :class:`~wlocomotion.runtime.control.controller.Controller`:
 
 - ``--port DEV`` — the robot: the UART to the STM32 drivers / IMU board (``--baud``, 1 Mbaud default).
 - ``--dry-run`` — no serial port and no simulator: the controller runs in real time against a
-  :class:`~wlocomotion.runtime.loopback.LoopbackRobot` (in-process fake drivers whose joints follow
+  :class:`~wlocomotion.runtime.io.loopback.LoopbackRobot` (in-process fake drivers whose joints follow
   the targets kinematically, a still and level IMU, every frame through the real encoder/decoder).
   It checks on the Jetson itself that the bundle loads and is robot-runnable, that observation,
   policy, clamps, watchdog and logging run at the control rate, and shows the commands it would send
   (``--echo N``: every N-th command and every mode change). Nothing moves.
-- ``--virtual`` — the simulator as the robot: a :class:`~wlocomotion.runtime.virtual_robot.VirtualRobot`
+- ``--virtual`` — the simulator as the robot: a :class:`~wlocomotion.hil.virtual_robot.VirtualRobot`
   in a child process on a pseudo-terminal (needs the simulation stack; for the desktop).
 
 The run lasts ``--seconds`` (default: until Ctrl-C; dry runs default to ramp + settle + 2 s) and
@@ -37,12 +37,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .contract import BundleError
-from .controller import Controller, ControllerConfig
-from .deployment import DEFAULT_IMU_SCALE, load_bundle, mid_travel_calibration
-from .imu import Mpu6050Scale
-from .messages import JointCommand
-from .sensors import EncoderCalibration
+from .control.contract import BundleError
+from .control.controller import Controller, ControllerConfig
+from .control.deployment import DEFAULT_IMU_SCALE, load_bundle, mid_travel_calibration
+from .sensing.imu import Mpu6050Scale
+from .io.messages import JointCommand
+from .sensing.sensors import EncoderCalibration
 
 __all__ = ["exit_status", "main", "parse_args", "run_cli"]
 
@@ -183,7 +183,7 @@ def main(argv=None, *, out=None) -> dict:
     robot = link = controller = None
     try:
         if args.dry_run:
-            from .loopback import LoopbackRobot
+            from .io.loopback import LoopbackRobot
 
             calibration = _read_calibration(args.calibration) if args.calibration else mid_travel_calibration(names)
             start = np.asarray(meta["default_joint_pos"]) + np.array([0.0, 0.3, -0.4] * (len(names) // 3))
@@ -193,10 +193,10 @@ def main(argv=None, *, out=None) -> dict:
         else:
             import serial
 
-            from .link import SerialLink
+            from .io.link import SerialLink
 
             if args.virtual:
-                from .virtual_process import VirtualRobotProcess
+                from ..hil.virtual_process import VirtualRobotProcess
 
                 robot = VirtualRobotProcess()
                 port, calibration = robot.port, robot.calibration

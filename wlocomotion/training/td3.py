@@ -157,7 +157,7 @@ class TD3Trainer(Checkpointing):
         config: Hyper-parameters.
         run_dir: Where the config, metrics CSV, plots and checkpoints go.
         eval_fn: Optional ``f(actor) -> dict`` with at least ``"reward_per_step"`` and ``"falls"``
-            (e.g. :func:`~wlocomotion.training.evaluate.evaluate_slope_walk` on a separate env), called
+            (e.g. :func:`~wlocomotion.eval.evaluate.evaluate_slope_walk` on a separate env), called
             every ``config.eval_interval`` batches on rank 0 with the deterministic actor; its results
             are logged as ``eval/<key>``. An actor ranks above another if it has no falls and the other
             has, else by ``reward_per_step``.

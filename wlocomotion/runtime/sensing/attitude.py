@@ -134,7 +134,7 @@ def euler_rates_from_body_rates(roll, pitch, body_rates) -> np.ndarray:
 class AttitudeKalmanFilter:
     """Roll/pitch Kalman filters with gyro-bias estimation, plus integrated yaw (model: module docstring).
 
-    Call :meth:`update` once per IMU sample with SI readings (see :class:`~wlocomotion.runtime.imu.Mpu6050Scale`).
+    Call :meth:`update` once per IMU sample with SI readings (see :class:`~wlocomotion.runtime.sensing.imu.Mpu6050Scale`).
     Plain Python floats inside: a step costs a few microseconds, no allocation.
 
     Args:

@@ -8,7 +8,7 @@ delivered from a frame with a bad CRC. :meth:`FrameDecoder.feed` never raises on
 
 Latency after a fault: a truncated frame (bytes lost on the line) or a header whose length field was
 corrupted holds back the frames that follow until as many bytes as it claims have arrived — at most
-:data:`~wlocomotion.runtime.protocol.MAX_FRAME_SIZE` (≈ 2.6 ms at 1 Mbaud), usually one frame. The
+:data:`~wlocomotion.runtime.io.protocol.MAX_FRAME_SIZE` (≈ 2.6 ms at 1 Mbaud), usually one frame. The
 decoder cannot do better without guessing: a frame could legitimately contain start bytes.
 """
 
@@ -48,7 +48,7 @@ class DecoderStats:
     bad_length_count: int = 0
     """Candidates whose length field is impossible for their type."""
     unknown_type_count: int = 0
-    """Candidates whose type byte is not a :class:`~wlocomotion.runtime.protocol.MessageType`."""
+    """Candidates whose type byte is not a :class:`~wlocomotion.runtime.io.protocol.MessageType`."""
     bad_payload_count: int = 0
     """Frames with a valid CRC whose payload did not decode (e.g. NaN angle, unknown mode)."""
     sequence_gap_count: int = 0
@@ -67,7 +67,7 @@ class DecoderStats:
 
 
 class FrameDecoder:
-    """Turns a byte stream into :class:`~wlocomotion.runtime.messages.Message` objects.
+    """Turns a byte stream into :class:`~wlocomotion.runtime.io.messages.Message` objects.
 
     Example:
         >>> from wlocomotion.runtime import FrameDecoder, Heartbeat, DriveMode

@@ -11,7 +11,7 @@ and Register Map (rev. 4.2, registers 27–28 and 65–66):
 
 Axes are the chip's, assumed mounted with x forward, y left, z up (the base frame of the simulator);
 at rest and level the accelerometer reads +1 g on z (it measures specific force, i.e. minus gravity).
-Roll/pitch/yaw estimation from these readings is in :mod:`wlocomotion.runtime.attitude`.
+Roll/pitch/yaw estimation from these readings is in :mod:`wlocomotion.runtime.sensing.attitude`.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .messages import ImuSample
+from ..io.messages import ImuSample
 
 __all__ = [
     "ACCEL_LSB_PER_G", "GYRO_LSB_PER_DPS", "STANDARD_GRAVITY", "TEMP_LSB_PER_DEG_C", "TEMP_OFFSET_DEG_C",

@@ -1,12 +1,12 @@
 """``DigitalTwin``: the robot mirrored into a simulator in real time, beside a shadow simulation of its commands.
 
 Sources: a live link — wrap it with :meth:`DigitalTwin.tap` and give the tap to the
-:class:`~wlocomotion.runtime.controller.Controller` (the tap forwards ``poll``/``send``/everything else
+:class:`~wlocomotion.runtime.control.controller.Controller` (the tap forwards ``poll``/``send``/everything else
 unchanged and copies each decoded message to the twin; the controller behaves as without it) — or a
-cycle log of the controller (:meth:`DigitalTwin.replay`, :func:`~wlocomotion.runtime.cyclelog.load_log`).
+cycle log of the controller (:meth:`DigitalTwin.replay`, :func:`~wlocomotion.runtime.io.cyclelog.load_log`).
 
 - **Mirror** (kinematic, no dynamics): every JOINT_STATE (ADC counts → angles through the encoder
-  calibration) and IMU_SAMPLE (→ the twin's own :class:`~wlocomotion.runtime.attitude.AttitudeKalmanFilter`,
+  calibration) and IMU_SAMPLE (→ the twin's own :class:`~wlocomotion.runtime.sensing.attitude.AttitudeKalmanFilter`,
   calibrated still over its first ``gyro_calibration_s`` as the controller's) sets the joint angles and the
   base orientation of a 1-world :class:`~wlocomotion.sim.BatchedWorld` (``reset`` with explicit state:
   forward kinematics, no stepping). Base x, y = 0; height from the shadow (``base_height="shadow"``) or
@@ -26,7 +26,7 @@ Live, :meth:`DigitalTwin.start` processes messages in a background thread (the c
 appends to a queue); without it each message is processed inside ``poll``. Newton is imported when a
 twin is made, not when this module is imported (the robot-side package imports without the simulator).
 
-Offline: ``python -m wlocomotion.runtime.twin --log run.npz --deploy docs/results/models/trot_blind_cpu --out twin/``.
+Offline: ``python -m wlocomotion.hil.twin --log run.npz --deploy docs/results/models/trot_blind_cpu --out twin/``.
 """
 
 from __future__ import annotations
@@ -42,12 +42,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .attitude import AttitudeFilterConfig
-from .deployment import DEFAULT_IMU_SCALE, mid_travel_calibration
-from .imu import Mpu6050Scale
-from .messages import DriveMode, ImuSample, JointCommand, JointState
-from .sensing import SensorState
-from .sensors import EncoderCalibration
+from ..runtime.sensing.attitude import AttitudeFilterConfig
+from ..runtime.control.deployment import DEFAULT_IMU_SCALE, mid_travel_calibration
+from ..runtime.sensing.imu import Mpu6050Scale
+from ..runtime.io.messages import DriveMode, ImuSample, JointCommand, JointState
+from ..runtime.sensing.state import SensorState
+from ..runtime.sensing.sensors import EncoderCalibration
 
 __all__ = ["DigitalTwin", "TwinConfig", "TwinTap", "main", "quat_from_rpy", "rpy_from_quat"]
 
@@ -57,7 +57,7 @@ class TwinConfig:
     """Options of :class:`DigitalTwin` (SI units)."""
 
     robot: str | None = None
-    """Robot folder under ``robots/`` (default: deploy.json's ``robot``)."""
+    """Robot folder of :data:`wlocomotion.assets.ROBOTS_DIR` (default: deploy.json's ``robot``)."""
     physics_dt: float = 0.005
     """Shadow physics step [s]; must divide the control period."""
     base_height: str = "shadow"
@@ -131,7 +131,7 @@ class DigitalTwin:
     Args:
         meta: The parsed ``deploy.json`` (joint names, control rate, robot).
         calibration: Encoder calibration of the live stream; default
-            :func:`~wlocomotion.runtime.deployment.mid_travel_calibration`.
+            :func:`~wlocomotion.runtime.control.deployment.mid_travel_calibration`.
         config: Options.
         clock: Time source [s] (``time.perf_counter``).
 
@@ -347,7 +347,7 @@ class DigitalTwin:
             ValueError: The log lacks a field the twin needs, or its joint count differs from the bundle's.
         """
         if not isinstance(log, dict):
-            from .cyclelog import load_log
+            from ..runtime.io.cyclelog import load_log
 
             log = load_log(log)
         missing = [k for k in ("t", "mode", "target", "joint_pos", "rpy") if k not in log]
@@ -440,7 +440,7 @@ class DigitalTwin:
 
 def main(argv=None) -> dict:
     """Run a recorded controller log through the twin; write ``twin.png`` and ``twin_summary.json`` to ``--out``."""
-    p = argparse.ArgumentParser(prog="python -m wlocomotion.runtime.twin", description=main.__doc__)
+    p = argparse.ArgumentParser(prog="python -m wlocomotion.hil.twin", description=main.__doc__)
     p.add_argument("--log", required=True, help="controller cycle log (.npz or .jsonl, ControllerConfig.log_path)")
     p.add_argument("--deploy", required=True, help="exported bundle folder (deploy.json)")
     p.add_argument("--out", required=True, help="output folder")

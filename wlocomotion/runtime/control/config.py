@@ -1,4 +1,4 @@
-"""Options and hook types of :class:`~wlocomotion.runtime.controller.Controller` (SI units)."""
+"""Options and hook types of :class:`~wlocomotion.runtime.control.controller.Controller` (SI units)."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ from enum import IntEnum
 
 import numpy as np
 
-from .attitude import AttitudeFilterConfig
+from ..sensing.attitude import AttitudeFilterConfig
 from .deployment import DEFAULT_IMU_SCALE
-from .imu import Mpu6050Scale
-from .messages import DriveMode
+from ..sensing.imu import Mpu6050Scale
+from ..io.messages import DriveMode
 
 __all__ = ["ControllerConfig", "EstimatorHook", "EstimatorInput", "Phase"]
 
@@ -41,7 +41,7 @@ class ControllerConfig:
     max_target_step: float = 0.2
     """Largest joint-target change per cycle [rad] (0.2 rad at 100 Hz = 20 rad/s)."""
     joint_lower: tuple[float, ...] | None = None
-    """Lowest joint targets [rad]; ``None``: deploy.json's, else ``robots/<robot>/constants.py``."""
+    """Lowest joint targets [rad]; ``None``: deploy.json's, else ``<ROBOTS_DIR>/<robot>/constants.py``."""
     joint_upper: tuple[float, ...] | None = None
     """Highest joint targets [rad]; as ``joint_lower``."""
     sensor_timeout_s: float = 0.03

@@ -10,7 +10,7 @@ with ``sign`` = ±1 (direction of the pot relative to the joint axis) and ``offs
 angle at joint zero [rad]. The inverse, for simulating the drivers, is
 ``R = round(R_max · (sign · q + offset) / travel)``, clipped to ``[0, R_max]``. No unwrapping is done:
 each joint's range of motion must stay inside one travel of its potentiometer.
-IMU conversions live in :mod:`wlocomotion.runtime.imu`.
+IMU conversions live in :mod:`wlocomotion.runtime.sensing.imu`.
 """
 
 from __future__ import annotations

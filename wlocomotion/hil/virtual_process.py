@@ -1,4 +1,4 @@
-"""``VirtualRobotProcess``: a :class:`~wlocomotion.runtime.virtual_robot.VirtualRobot` in a child process.
+"""``VirtualRobotProcess``: a :class:`~wlocomotion.hil.virtual_robot.VirtualRobot` in a child process.
 
 In one process the simulator thread and the controller share Python's GIL: a thread coming back
 from ``select`` can wait up to the interpreter's switch interval (5 ms) for it, which shows up as
@@ -22,7 +22,7 @@ import os
 import signal
 import threading
 
-from .messages import DriveMode
+from ..runtime.io.messages import DriveMode
 
 __all__ = ["VirtualRobotProcess"]
 
@@ -63,10 +63,10 @@ def _serve(config, conn) -> None:
 
 
 class VirtualRobotProcess:
-    """The API of :class:`~wlocomotion.runtime.virtual_robot.VirtualRobot`, served by a child process.
+    """The API of :class:`~wlocomotion.hil.virtual_robot.VirtualRobot`, served by a child process.
 
     Args:
-        config: A :class:`~wlocomotion.runtime.virtual_robot.VirtualRobotConfig` (picklable).
+        config: A :class:`~wlocomotion.hil.virtual_robot.VirtualRobotConfig` (picklable).
         start_timeout: Seconds to wait for the child to build its world (Newton import, model, capture).
 
     Raises:

@@ -1,7 +1,7 @@
-"""Message dataclasses: the payloads of the wire format in :mod:`wlocomotion.runtime.protocol`.
+"""Message dataclasses: the payloads of the wire format in :mod:`wlocomotion.runtime.io.protocol`.
 
 Each message has ``encode()`` (the complete frame) and ``Message.decode(frame)`` (one complete frame,
-strict); :class:`~wlocomotion.runtime.framing.FrameDecoder` decodes a byte stream. Constructors
+strict); :class:`~wlocomotion.runtime.io.framing.FrameDecoder` decodes a byte stream. Constructors
 validate every field and raise ``ValueError`` naming the bad value (out-of-range integer, NaN or
 infinite angle, wrong count). Float fields are stored rounded to float32, what the wire carries.
 """
@@ -120,7 +120,7 @@ class Message(abc.ABC):
 
     TYPE: ClassVar[MessageType]
     seq: int = field(default=0, kw_only=True)
-    """Frame sequence number, 0–255 (a :class:`~wlocomotion.runtime.link.SerialLink` stamps its own)."""
+    """Frame sequence number, 0–255 (a :class:`~wlocomotion.runtime.io.link.SerialLink` stamps its own)."""
 
     def __post_init__(self):
         object.__setattr__(self, "seq", check_uint("seq", self.seq, 8))
@@ -243,7 +243,7 @@ class JointState(Message):
 
 @dataclass(frozen=True)
 class ImuSample(Message):
-    """One raw MPU6050 reading (register values; :mod:`wlocomotion.runtime.imu` converts them)."""
+    """One raw MPU6050 reading (register values; :mod:`wlocomotion.runtime.sensing.imu` converts them)."""
 
     TYPE: ClassVar[MessageType] = MessageType.IMU_SAMPLE
     _FORMAT: ClassVar[str] = "<I7h"

@@ -1,13 +1,13 @@
 """What the robot side needs besides the link: the exported bundle, joint limits, sensor calibrations.
 
 - :func:`load_bundle` — ``policy.pt`` + ``deploy.json``, the whole deployment contract checked
-  (:mod:`~wlocomotion.runtime.contract`: schema, limits, layout, hash, a dry call of the policy;
+  (:mod:`~wlocomotion.runtime.control.contract`: schema, limits, layout, hash, a dry call of the policy;
   torch only), policy on one CPU thread.
 - :func:`joint_limits` — from ``deploy.json`` (``joint_lower``/``joint_upper``) when the exporter
-  wrote them, else from ``robots/<robot>/constants.py`` of this checkout (a plain-Python file, run
+  wrote them, else from ``<ROBOTS_DIR>/<robot>/constants.py`` (:data:`wlocomotion.assets.ROBOTS_DIR`) (a plain-Python file, run
   with :mod:`runpy`; no simulator), else an error asking for explicit limits.
 - :func:`mid_travel_calibration` — the encoder calibration that the
-  :class:`~wlocomotion.runtime.virtual_robot.VirtualRobot` uses by default: joint zero at the middle
+  :class:`~wlocomotion.hil.virtual_robot.VirtualRobot` uses by default: joint zero at the middle
   of a 12-bit, 360° potentiometer (``offset = π``), so angles in (−π, π) read inside the ADC range.
 - :data:`DEFAULT_IMU_SCALE` — MPU6050 ranges for a walking robot: ±8 g (foot impacts exceed ±2 g)
   and ±1000 °/s; the IMU board and the controller must agree on them.
@@ -22,21 +22,21 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .imu import Mpu6050Scale
-from .sensors import EncoderCalibration
+from ..sensing.imu import Mpu6050Scale
+from ..sensing.sensors import EncoderCalibration
+from ...assets import ROBOTS_DIR  # standard library only; $WLOCOMOTION_ROBOTS_DIR overrides it
 
 __all__ = ["DEFAULT_IMU_SCALE", "ROBOTS_DIR", "joint_limits", "load_bundle", "mid_travel_calibration"]
 
 DEFAULT_IMU_SCALE = Mpu6050Scale(accel_range_g=8, gyro_range_dps=1000)
 """IMU full-scale ranges shared by the controller and the virtual robot's IMU board."""
-ROBOTS_DIR = Path(__file__).resolve().parents[2] / "robots"
-"""Robot folders of this checkout (``robots/<name>/constants.py``)."""
+
 
 
 def load_bundle(path: str | Path, *, threads: int = 1):
     """Load ``(policy, meta)`` from an export folder and pin torch to ``threads`` CPU threads.
 
-    Everything is checked before anything is returned (:mod:`~wlocomotion.runtime.contract`):
+    Everything is checked before anything is returned (:mod:`~wlocomotion.runtime.control.contract`):
     ``deploy.json`` parses to an object and satisfies the schema, ``policy.pt`` matches its hash and
     loads, and a dry call with the declared observation size gives a finite ``(1, action_dim)``.
 
@@ -62,7 +62,7 @@ def joint_limits(meta: dict, *, lower=None, upper=None, robots_dir: Path | None 
     """``(lower, upper)`` joint-target limits [rad] for the bundle's joints.
 
     Precedence: explicit ``lower``/``upper``; ``meta["joint_lower"]``/``meta["joint_upper"]``; the
-    ``JOINT_LOWER``/``JOINT_UPPER`` of ``robots/<meta["robot"]>/constants.py``.
+    ``JOINT_LOWER``/``JOINT_UPPER`` of ``<ROBOTS_DIR>/<meta["robot"]>/constants.py``.
 
     Raises:
         ValueError: No limits found, or the wrong count, or a lower limit not below its upper one.

@@ -1,7 +1,7 @@
 """``VirtualRobot``: the simulator playing the hardware, on the far end of a pseudo-terminal.
 
 It opens a pty (``os.openpty``; :attr:`VirtualRobot.port` is the slave device, e.g. ``/dev/pts/4``,
-what the :class:`~wlocomotion.runtime.controller.Controller` opens as its UART) and runs a 1-world
+what the :class:`~wlocomotion.runtime.control.controller.Controller` opens as its UART) and runs a 1-world
 :class:`~wlocomotion.sim.BatchedWorld` on the CPU in real time in a background thread, answering the
 wire protocol as the STM32 joint drivers and the IMU board do:
 
@@ -33,7 +33,7 @@ the simulated time on the wall clock (a tick more than 0.1 s late re-anchors the
 counted in ``stats.slip_count``). Newton is imported when a VirtualRobot is made, not when this
 module is imported (the robot-side package must import without the simulator).
 
-Run one from a shell: ``python -m wlocomotion.runtime.virtual_robot`` prints its port.
+Run one from a shell: ``python -m wlocomotion.hil.virtual_robot`` prints its port.
 """
 
 from __future__ import annotations
@@ -50,9 +50,9 @@ from collections import deque
 
 import numpy as np
 
-from .deployment import mid_travel_calibration
-from .framing import FrameDecoder
-from .messages import DriveMode, Fault, FaultCode, Heartbeat, JointCommand, JointState
+from ..runtime.control.deployment import mid_travel_calibration
+from ..runtime.io.framing import FrameDecoder
+from ..runtime.io.messages import DriveMode, Fault, FaultCode, Heartbeat, JointCommand, JointState
 from .virtual_config import RobotSnapshot, VirtualRobotConfig, VirtualRobotStats
 
 __all__ = ["RobotSnapshot", "VirtualRobot", "VirtualRobotConfig", "VirtualRobotStats"]
@@ -387,7 +387,7 @@ class VirtualRobot:
 
 def main(argv=None) -> None:
     """Serve a virtual robot on a pty until Ctrl-C (or ``--seconds``); prints the port to use."""
-    p = argparse.ArgumentParser(prog="python -m wlocomotion.runtime.virtual_robot", description=main.__doc__)
+    p = argparse.ArgumentParser(prog="python -m wlocomotion.hil.virtual_robot", description=main.__doc__)
     p.add_argument("--seconds", type=float, default=None, help="stop after this many seconds")
     p.add_argument("--latency", type=float, default=0.0, help="frame delay each way [s]")
     p.add_argument("--drop", type=float, default=0.0, help="byte drop probability (robot -> Jetson)")

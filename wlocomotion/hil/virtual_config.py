@@ -1,6 +1,6 @@
-"""Options, counters and state snapshots of :class:`~wlocomotion.runtime.virtual_robot.VirtualRobot` (SI units).
+"""Options, counters and state snapshots of :class:`~wlocomotion.hil.virtual_robot.VirtualRobot` (SI units).
 
-Plain dataclasses (no simulator import), picklable for :class:`~wlocomotion.runtime.virtual_process.VirtualRobotProcess`.
+Plain dataclasses (no simulator import), picklable for :class:`~wlocomotion.hil.virtual_process.VirtualRobotProcess`.
 """
 
 from __future__ import annotations
@@ -9,10 +9,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .deployment import DEFAULT_IMU_SCALE
-from .imu import Mpu6050Scale
-from .messages import DriveMode
-from .sensors import EncoderCalibration
+from ..runtime.control.deployment import DEFAULT_IMU_SCALE
+from ..runtime.sensing.imu import Mpu6050Scale
+from ..runtime.io.messages import DriveMode
+from ..runtime.sensing.sensors import EncoderCalibration
 
 __all__ = ["RobotSnapshot", "VirtualRobotConfig", "VirtualRobotStats"]
 
@@ -22,7 +22,7 @@ class VirtualRobotConfig:
     """Options of :class:`VirtualRobot` (SI units)."""
 
     robot: str = "trot12"
-    """Robot folder under ``robots/``."""
+    """Robot folder of :data:`wlocomotion.assets.ROBOTS_DIR`."""
     start: str = "lying"
     """Power-up state: ``"lying"`` (legs folded to ``fold_pose`` on the ground, drivers LIMP — as a real
     robot is switched on) or ``"standing"`` (the standing equilibrium, drivers tracking the default pose)."""
@@ -55,7 +55,7 @@ class VirtualRobotConfig:
     send_angles: bool = False
     """Also send the joint angles in JOINT_STATE."""
     calibration: EncoderCalibration | None = None
-    """Encoder calibration; default :func:`~wlocomotion.runtime.deployment.mid_travel_calibration`."""
+    """Encoder calibration; default :func:`~wlocomotion.runtime.control.deployment.mid_travel_calibration`."""
     imu_scale: Mpu6050Scale = field(default_factory=lambda: DEFAULT_IMU_SCALE)
     """IMU full-scale ranges."""
     seed: int = 0

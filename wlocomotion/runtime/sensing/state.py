@@ -1,11 +1,11 @@
 """``SensorState``: what the controller knows about the robot, updated frame by frame.
 
-- JOINT_STATE → joint angles (ADC counts through the :class:`~wlocomotion.runtime.sensors.EncoderCalibration`,
-  or the drivers' own angles) → :class:`~wlocomotion.runtime.observation.JointVelocityEstimator`.
+- JOINT_STATE → joint angles (ADC counts through the :class:`~wlocomotion.runtime.sensing.sensors.EncoderCalibration`,
+  or the drivers' own angles) → :class:`~wlocomotion.runtime.sensing.observation.JointVelocityEstimator`.
   A reading with the wrong joint count or outside the calibration's valid ADC range is rejected
   (the caller stops the robot).
-- IMU_SAMPLE → SI units (:class:`~wlocomotion.runtime.imu.Mpu6050Scale`) → the
-  :class:`~wlocomotion.runtime.attitude.AttitudeKalmanFilter` with Δt from the IMU time stamps
+- IMU_SAMPLE → SI units (:class:`~wlocomotion.runtime.sensing.imu.Mpu6050Scale`) → the
+  :class:`~wlocomotion.runtime.sensing.attitude.AttitudeKalmanFilter` with Δt from the IMU time stamps
   (capped at 50 ms after lost frames). The first ``gyro_calibration_s`` of samples (by time stamp)
   are only collected; then :meth:`AttitudeKalmanFilter.calibrate_still` sets roll, pitch and the
   three gyro biases from their means, so the robot must be still while the controller starts.
@@ -21,9 +21,9 @@ import numpy as np
 
 from .attitude import AttitudeFilterConfig, AttitudeKalmanFilter, accel_tilt
 from .imu import Mpu6050Scale
-from .messages import ImuSample, JointState
+from ..io.messages import ImuSample, JointState
 from .observation import JointVelocityEstimator
-from .protocol import elapsed_us
+from ..io.protocol import elapsed_us
 from .sensors import EncoderCalibration
 
 __all__ = ["SensorState"]

@@ -1,8 +1,8 @@
 """``LoopbackRobot``: fake joint drivers and IMU board inside the process — no serial port, no simulator.
 
-It offers the link interface the :class:`~wlocomotion.runtime.controller.Controller` uses
+It offers the link interface the :class:`~wlocomotion.runtime.control.controller.Controller` uses
 (``send(message)``, ``poll()``, ``fileno()``), and every message goes through the real wire format:
-commands are encoded to bytes and decoded by a :class:`~wlocomotion.runtime.framing.FrameDecoder`
+commands are encoded to bytes and decoded by a :class:`~wlocomotion.runtime.io.framing.FrameDecoder`
 on the "driver" side, sensor frames the other way. The mechanics are kinematic, not physical:
 
 - joints: in RUN each joint angle follows its target with a first-order lag ``tau`` (no gravity,
@@ -25,11 +25,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .attitude import body_rates_from_euler_rates, specific_force_at_rest
+from ..sensing.attitude import body_rates_from_euler_rates, specific_force_at_rest
 from .framing import FrameDecoder
-from .imu import Mpu6050Scale
+from ..sensing.imu import Mpu6050Scale
 from .messages import DriveMode, JointCommand, JointState, Message
-from .sensors import EncoderCalibration
+from ..sensing.sensors import EncoderCalibration
 
 __all__ = ["LoopbackRobot"]
 

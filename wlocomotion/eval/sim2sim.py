@@ -2,9 +2,9 @@
 
 The policy was trained in Newton (MuJoCo-Warp, float32, batched). Here the same bundle
 (``policy.pt`` + ``deploy.json``) drives the same MJCF in the ``mujoco`` package (float64, one
-world), through the robot-side :class:`~wlocomotion.runtime.observation.ObservationBuilder`, with
+world), through the robot-side :class:`~wlocomotion.runtime.sensing.observation.ObservationBuilder`, with
 the PD gains, timestep and joint order taken from ``deploy.json`` — what a runtime would do. The
-metrics are those of :func:`wlocomotion.training.evaluate.evaluate_tracking` (``speed_error``,
+metrics are those of :func:`wlocomotion.eval.evaluate.evaluate_tracking` (``speed_error``,
 ``mean_speed``, ``mean_speed_error``, ``falls``, ``yaw_rate``) plus attitude statistics, so the two
 simulators can be compared side by side (``recipes/sim2sim.py``).
 
@@ -348,7 +348,7 @@ def rollout_native(deploy_dir: Path, *, vx: float, seconds: float = 10.0, settle
 
     The robot starts in the standing equilibrium of its constants (as :class:`~wlocomotion.sim.BatchedWorld`
     resets it); every control step builds the observation with
-    :class:`~wlocomotion.runtime.observation.ObservationBuilder` from the MuJoCo state (joint angles
+    :class:`~wlocomotion.runtime.sensing.observation.ObservationBuilder` from the MuJoCo state (joint angles
     and velocities, base angular velocity in the base frame, projected gravity), runs the policy,
     writes ``default_joint_pos + action_scale * clip(action)`` to the position servos and steps the
     physics ``substeps`` times. A fall (base below :data:`FALL_HEIGHT` or tilted beyond
@@ -364,16 +364,16 @@ def rollout_native(deploy_dir: Path, *, vx: float, seconds: float = 10.0, settle
         perturbation: Deliberate model faults (see :class:`Perturbation`).
         check: Run :func:`check_bundle` first (refuse a mismatch); ``False`` rolls out anyway.
         joint_velocity: ``"true"`` (MuJoCo's qvel, as the Newton env observes) or ``"estimated"``
-            (the runtime's :class:`~wlocomotion.runtime.observation.JointVelocityEstimator` on the joint
+            (the runtime's :class:`~wlocomotion.runtime.sensing.observation.JointVelocityEstimator` on the joint
             angles, sampled every physics step).
 
     Raises:
         ValueError: A bundle/model mismatch (with ``check``), a bundle the runtime cannot run
             (privileged inputs), or bad arguments.
     """
-    from .export import load_deployment
-    from .robots import load_robot
-    from .runtime.observation import JointVelocityEstimator, ObservationBuilder
+    from ..export import load_deployment
+    from ..robots import load_robot
+    from ..runtime.sensing.observation import JointVelocityEstimator, ObservationBuilder
 
     if not (math.isfinite(seconds) and seconds > settle_s >= 0):
         raise ValueError(f"seconds={seconds} must exceed settle_s={settle_s} >= 0")

@@ -7,7 +7,7 @@ and in range, and the policy really maps the declared observation to the declare
 - :func:`read_deploy_json` — the file parses as JSON and holds an object;
 - :func:`validate_deployment` — the schema (table below), the limits' consistency, the default
   pose inside the limits, and the observation layout (named, robot-measurable fields that tile
-  their groups; see :class:`~wlocomotion.runtime.observation.ObservationBuilder`);
+  their groups; see :class:`~wlocomotion.runtime.sensing.observation.ObservationBuilder`);
 - :func:`load_policy_file` — ``policy.pt`` matches ``policy_sha256`` and loads as TorchScript (a
   truncated file with a matching hash is caught here);
 - :func:`check_policy` — a dry call with the declared observation size: the output must be a
@@ -20,7 +20,7 @@ per unit action]``.
 | Field               | Type                        | Accepted values                                            |
 |---------------------|-----------------------------|------------------------------------------------------------|
 | ``format``          | int                         | :data:`~wlocomotion.export.DEPLOY_FORMAT` (2)               |
-| ``robot``           | str                         | non-empty (joint limits fall back to ``robots/<robot>/``)   |
+| ``robot``           | str                         | non-empty (joint limits fall back to ``<ROBOTS_DIR>/<robot>/``)   |
 | ``joint_names``     | list of str                 | 1 … 32 unique, non-empty names                              |
 | ``action_dim``      | int                         | = the number of joints (one target per joint)               |
 | ``default_joint_pos`` | list of N numbers         | finite, inside ``[joint_lower, joint_upper]`` [rad]          |
@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .protocol import MAX_JOINTS
+from ..io.protocol import MAX_JOINTS
 
 __all__ = ["MAX_ACTION_CLIP", "MAX_ACTION_SCALE", "BundleError", "check_policy", "describe_error", "load_policy_file",
            "read_deploy_json", "validate_deployment"]
@@ -162,7 +162,7 @@ def validate_deployment(meta, *, source: str = "deploy.json", robots_dir: Path |
     Args:
         meta: The parsed ``deploy.json``.
         source: How messages name the file.
-        robots_dir: Where ``robots/<robot>/constants.py`` is looked up when the bundle has no limits.
+        robots_dir: Where ``<ROBOTS_DIR>/<robot>/constants.py`` is looked up when the bundle has no limits.
 
     Returns:
         ``{"obs_dim", "action_dim", "joint_lower", "joint_upper"}`` (limits as arrays [rad]).
@@ -171,7 +171,7 @@ def validate_deployment(meta, *, source: str = "deploy.json", robots_dir: Path |
         BundleError: Naming the file and the first bad field.
     """
     from .deployment import joint_limits
-    from .observation import ObservationBuilder
+    from ..sensing.observation import ObservationBuilder
 
     if not isinstance(meta, dict):
         raise BundleError(f"{source}: holds a {type(meta).__name__}, expected a JSON object")
@@ -187,7 +187,7 @@ def validate_deployment(meta, *, source: str = "deploy.json", robots_dir: Path |
                           f"(target = default_joint_pos + action_scale * clip(action))")
     robot = meta.get("robot")
     if not isinstance(robot, str) or not robot:
-        _fail(source, "robot", robot, "must be the robot's name (a folder under robots/)")
+        _fail(source, "robot", robot, "must be the robot's name (a folder of wlocomotion.assets.ROBOTS_DIR)")
     names = meta.get("joint_names")
     if not isinstance(names, list) or not 1 <= len(names) <= MAX_JOINTS or \
             not all(isinstance(x, str) and x for x in names) or len(set(names)) != len(names):

@@ -1,4 +1,4 @@
-"""Safety building blocks of the :class:`~wlocomotion.runtime.controller.Controller` (pure, clock-free).
+"""Safety building blocks of the :class:`~wlocomotion.runtime.control.controller.Controller` (pure, clock-free).
 
 - :class:`StartupRamp` — joint targets from the measured pose to the default pose (smoothstep), then held.
 - :class:`TargetLimiter` — per-cycle rate clamp, then joint-limit clamp, on every RUN target.
@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .messages import DriveMode
+from ..io.messages import DriveMode
 
 __all__ = ["SensorWatchdog", "StartupRamp", "TargetLimiter", "TiltGuard", "smoothstep"]
 

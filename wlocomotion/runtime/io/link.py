@@ -4,7 +4,7 @@
 ``/dev/ttyTHS1`` (the Jetson Nano's UART), a pty slave such as ``/dev/pts/3`` (the virtual robot),
 or ``loop://`` (everything sent comes back; for tests). Reads never block: :meth:`SerialLink.poll`
 takes what ``in_waiting`` reports and runs it through a
-:class:`~wlocomotion.runtime.framing.FrameDecoder`. Writes block for at most about ``write_timeout``; a
+:class:`~wlocomotion.runtime.io.framing.FrameDecoder`. Writes block for at most about ``write_timeout``; a
 frame cut off by a timeout fails the receiver's CRC check, and the receiver resynchronises.
 """
 

@@ -2,7 +2,7 @@
 
 Each cycle (``control_rate_hz`` of ``deploy.json``, 100 Hz): take the freshest JOINT_STATE and
 IMU_SAMPLE (drained from the link as they arrive, also while waiting for the next cycle), build the
-observation (:class:`~wlocomotion.runtime.observation.ObservationBuilder`), run the TorchScript
+observation (:class:`~wlocomotion.runtime.sensing.observation.ObservationBuilder`), run the TorchScript
 policy (``torch.no_grad``, one thread), clamp, send one JOINT_COMMAND, log the cycle.
 
 **Phases.** ``WAITING`` (silent until both sensor streams deliver and ``gyro_calibration_s`` of
@@ -31,10 +31,10 @@ then held for ``settle_s``) → ``POLICY`` (or ``STAND``: the default pose, with
   ``last_action`` in the observation stays the policy's clipped action, as in training.
 
 **Contract.** The constructor checks the whole ``deploy.json`` contract
-(:func:`~wlocomotion.runtime.contract.validate_deployment`) and dry-calls the policy with the declared
-observation size (:func:`~wlocomotion.runtime.contract.check_policy`) before anything is sent.
+(:func:`~wlocomotion.runtime.control.contract.validate_deployment`) and dry-calls the policy with the declared
+observation size (:func:`~wlocomotion.runtime.control.contract.check_policy`) before anything is sent.
 
-**Timing.** :class:`~wlocomotion.runtime.scheduler.FixedRateLoop` starts cycles at ``t0 + k / rate``
+**Timing.** :class:`~wlocomotion.runtime.control.scheduler.FixedRateLoop` starts cycles at ``t0 + k / rate``
 on ``time.perf_counter``; between cycles the controller blocks in ``select`` on the port (waking for
 arriving bytes, which it drains) or in 1 ms sleeps, and the loop spins the last ``spin_s``. Start
 errors, compute times and periods are kept (:meth:`Controller.timing`). :meth:`Controller.run` freezes
@@ -61,12 +61,12 @@ import numpy as np
 import serial
 import torch
 
-from .attitude import AttitudeKalmanFilter
+from ..sensing.attitude import AttitudeKalmanFilter
 from .contract import BundleError, check_policy, describe_error, validate_deployment
-from .controller_config import ControllerConfig, EstimatorHook, EstimatorInput, Phase
-from .cyclelog import CycleLog
+from .config import ControllerConfig, EstimatorHook, EstimatorInput, Phase
+from ..io.cyclelog import CycleLog
 from .deployment import joint_limits, mid_travel_calibration
-from .messages import (
+from ..io.messages import (
     DriveMode,
     Fault,
     FaultCode,
@@ -75,11 +75,11 @@ from .messages import (
     JointCommand,
     JointState,
 )
-from .observation import GAIT_PARAM_NAMES, JointVelocityEstimator, ObservationBuilder
+from ..sensing.observation import GAIT_PARAM_NAMES, JointVelocityEstimator, ObservationBuilder
 from .safety import SensorWatchdog, StartupRamp, TargetLimiter, TiltGuard
 from .scheduler import FixedRateLoop
-from .sensing import SensorState
-from .sensors import EncoderCalibration
+from ..sensing.state import SensorState
+from ..sensing.sensors import EncoderCalibration
 
 __all__ = ["Controller", "ControllerConfig", "EstimatorHook", "EstimatorInput", "Phase"]
 
@@ -88,17 +88,17 @@ class Controller:
     """Runs ``policy`` on the robot behind ``link`` (see the module docstring).
 
     Args:
-        link: A :class:`~wlocomotion.runtime.link.SerialLink` or anything with ``send(message)``,
+        link: A :class:`~wlocomotion.runtime.io.link.SerialLink` or anything with ``send(message)``,
             ``poll() -> list[Message]`` and ``fileno() -> int | None``.
         policy: The TorchScript policy: ``(1, obs_dim)`` → ``(1, action_dim)``.
         meta: The parsed ``deploy.json``.
         config: Options.
-        calibration: Encoder calibration; default :func:`~wlocomotion.runtime.deployment.mid_travel_calibration`.
+        calibration: Encoder calibration; default :func:`~wlocomotion.runtime.control.deployment.mid_travel_calibration`.
         clock: Time source [s] (``time.perf_counter``).
 
     Raises:
         BundleError: (a ``ValueError``) ``meta`` breaks the deployment contract or the policy's dry call
-            fails (:mod:`~wlocomotion.runtime.contract`).
+            fails (:mod:`~wlocomotion.runtime.control.contract`).
         ValueError: Limits or calibration do not fit the bundle's joints.
     """
 

@@ -21,7 +21,7 @@ Payloads (``u8/u16/u32`` unsigned, ``i16`` signed, ``f32`` IEEE-754 single; ``N`
 | JOINT_STATE (0x02)   | driver → Jetson | u32 time [µs], u8 flags (bit 0: angles follow), u8 N, N × u16 ADC   | 6 + 2N     |
 |                      |                 | count, then if bit 0: N × f32 joint angle [rad]                     | or 6 + 6N  |
 | IMU_SAMPLE (0x03)    | IMU → Jetson    | u32 time [µs], 3 × i16 accel x/y/z, 3 × i16 gyro x/y/z, i16 temp    | 18         |
-|                      |                 | (raw MPU6050 register values, see :mod:`wlocomotion.runtime.imu`)   |            |
+|                      |                 | (raw MPU6050 register values, see :mod:`wlocomotion.runtime.sensing.imu`)   |            |
 | HEARTBEAT (0x04)     | both            | u32 time [µs], u8 mode (:class:`DriveMode`), u8 status (bit 0:      | 6          |
 |                      |                 | a fault is active)                                                  |            |
 | FAULT (0x05)         | driver → Jetson | u32 time [µs], u8 code (:class:`FaultCode`), u8 joint (0xFF: none), | 8          |
@@ -54,9 +54,9 @@ the receiver check another span of bytes, which must then also pass the CRC):
 The table-driven :func:`crc32_reference` is the byte-by-byte form to port to firmware without a CRC
 unit; :data:`CRC32_TABLE` is its table.
 
-This module holds the frame level; :mod:`~wlocomotion.runtime.messages` the payload dataclasses
-(``encode()`` / ``decode()``), :mod:`~wlocomotion.runtime.framing` the streaming
-:class:`~wlocomotion.runtime.framing.FrameDecoder` that resynchronises after garbage.
+This module holds the frame level; :mod:`~wlocomotion.runtime.io.messages` the payload dataclasses
+(``encode()`` / ``decode()``), :mod:`~wlocomotion.runtime.io.framing` the streaming
+:class:`~wlocomotion.runtime.io.framing.FrameDecoder` that resynchronises after garbage.
 """
 
 from __future__ import annotations

@@ -1,0 +1,1 @@
+"""Helpers shared by several layers (no simulator, no TorchRL): :mod:`.distributed` (data-parallel collectives)."""
