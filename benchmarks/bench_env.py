@@ -12,7 +12,7 @@ world = ``substeps`` physics steps) of:
                  its eager kernels instead of ``torch.compile``'s fused ones (the path before compiling);
 * ``collector``  a torchrl ``Collector`` with a zero-action policy over ``TrotEnv`` (incl. partial resets).
 
-All robots stand on flat ground with zero action (the reference setting of shared/DESIGN.md).
+All robots stand on flat ground with zero action (the reference setting of docs/design.md).
 
 Usage::
 

@@ -1,4 +1,4 @@
-"""Data-parallel scaling of PPO training (issue 7): throughput and time to the tracking target at K processes.
+"""Data-parallel scaling of PPO training: throughput and time to the tracking target at K processes.
 
 For every K in ``--gpus`` it launches
 
@@ -6,7 +6,7 @@ For every K in ``--gpus`` it launches
 
 (each rank steps N worlds on its own GPU, so the batch grows with K, as in rsl_rl / Isaac Lab), reads the
 run's ``summary.json`` and writes a markdown table: env-steps/s over all ranks (collection + update,
-evaluations excluded), the scaling efficiency ``sps_K / (K · sps_1)`` (issue 7's target: ≥ 0.9), and the
+evaluations excluded), the scaling efficiency ``sps_K / (K · sps_1)`` (the target: ≥ 0.9), and the
 training time to the flat-ground tracking target (mean |v_x − 1.5| ≤ 0.1 m/s, no fall; ``ppo_teacher.py``'s
 periodic evaluation on rank 0).
 

@@ -28,7 +28,7 @@ os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.par
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 SETTLE_S = 2.0  # start-up excluded from every metric [s]
-PAPER = {  # Table 4 of 000_a0322c4443d2a7dd.txt, 1.5 m/s rows: (height change m, slide cm, speed m/s)
+PAPER = {  # Table 4 of the paper, 1.5 m/s rows: (height change m, slide cm, speed m/s)
     ("adaptive", 1.0): None, ("fixed", 1.0): (0.0, "0.316 ± 0.0500", 1.5039),
     ("adaptive", 0.2): (-0.038, "0.312 ± 0.0040", 1.5020),
     ("adaptive", 0.05): (-0.061, "0.308 ± 0.0050", 1.4284), ("fixed", 0.05): (0.0, "0.343 ± 0.0800", 1.4550),

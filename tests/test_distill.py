@@ -74,7 +74,7 @@ def test_student_bundle_matches_eager_over_a_trace_with_reset(tmp_path, history_
 
 
 def test_committed_student_trots_on_ice_without_falling():
-    """docs/results/models/trot_student (PPO-fine-tuned on one H100; table4.md, session 10): 1.5 m/s commanded on
+    """docs/results/models/trot_student (PPO-fine-tuned on one H100; table4.md): 1.5 m/s commanded on
     mu = 0.05 with observation noise. Measured 4 envs x 6 s (from standstill): adaptive 1.414 m/s, 1.80 cm per
     stance, -0.068 m, mu_est 0.074; fixed 1.087 m/s, 3.21 cm."""
     from pathlib import Path

@@ -305,7 +305,7 @@ def test_committed_flat_ground_td3_policy_beats_the_open_loop_gait():
 
 
 def test_committed_flat_ground_td3_policy_with_the_full_action_beats_the_open_loop_gait():
-    """docs/results/models/spotdog_td3_0deg_12d (all 12 action dims, pre-tanh penalty 0.1; spotdog.md, session 9):
+    """docs/results/models/spotdog_td3_0deg_12d (all 12 action dims, pre-tanh penalty 0.1; spotdog.md):
     measured 4 envs x 4 s, reward 4.480 vs 4.342 per step, 0.193 vs 0.139 m/s."""
     from wlocomotion.export import load_deployment
     from wlocomotion.eval.evaluate import evaluate_slope_walk
@@ -341,5 +341,5 @@ def test_committed_td3_policy_climbs_its_slope_faster_than_the_open_loop_gait(sl
     for run in (learned, nominal):  # the five reward terms add up to the reward (no env fell or timed out)
         terms = sum(run[f"reward_{t}"] for t in ("roll", "pitch", "yaw", "height", "progress"))
         assert terms == pytest.approx(run["reward_per_step"], rel=1e-4)
-    if slope == 9.0:  # the issue's attitude target; on 5° the policy holds its body nearly level (spotdog.md)
+    if slope == 9.0:  # the attitude target (|roll|, |pitch - slope| < 5° while climbing); on 5° the policy holds its body nearly level (spotdog.md)
         assert learned["pitch_error_mean_deg"] < 5.0

@@ -1,4 +1,4 @@
-"""Command sampling for the execution layer (000_a0322c4443d2a7dd.txt, Table 2).
+"""Command sampling for the execution layer (the paper's Table 2).
 
 Each env carries a command vector, in this order (units):
 

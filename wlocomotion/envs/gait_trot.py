@@ -1,4 +1,4 @@
-"""``GaitTrotEnv``: the paper's execution layer task on the 12-DoF robot (000_a0322c4443d2a7dd.txt).
+"""``GaitTrotEnv``: the paper's execution layer task on the 12-DoF robot (docs/design.md).
 
 The robot follows a CPG gait clock (Table 1 offsets, trot by default) and a 6-entry command
 (Table 2: v_x, v_y, ω_z, f, h_com, h_foot), actuated by the joint PD servos at 100 Hz.

@@ -1,6 +1,6 @@
 """Reward terms and their composition.
 
-The paper's execution layer (000_a0322c4443d2a7dd.txt) multiplies a positive task reward by the
+The paper's execution layer multiplies a positive task reward by the
 exponential of a (negative) sum of constraint penalties:
 
     r_total = r_task · exp(r_aux),    r_task = Σ_i w_i · task_i ≥ 0,    r_aux = −Σ_j w_j · penalty_j ≤ 0,

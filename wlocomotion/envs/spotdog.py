@@ -1,4 +1,4 @@
-"""``SpotDogSlopeEnv``: SpotDog walking up slopes through the semi-elliptical trajectory generator (001_489b9e3e5ad10960.txt).
+"""``SpotDogSlopeEnv``: SpotDog walking up slopes through the semi-elliptical trajectory generator (the thesis).
 
 Robot: ``spotdog`` (:data:`wlocomotion.assets.ROBOTS_DIR`) (8 servos, five-bar legs closed by equality constraints), physics at 2 ms,
 control at 50 Hz (10 substeps; the thesis gives no rate — 50 Hz is the servo-command rate of hobby

@@ -19,8 +19,8 @@ Observation groups (flat float32, sizes in brackets):
   ``[17:21]`` foot slip speed (horizontal speed of each foot while in contact) [m/s];
   ``[21:22]`` episode progress in [0, 1].
 
-Reward (a simple, real velocity-tracking reward; the paper's gait-conditioned ``r_task·exp(r_aux)``
-comes with the PPO issue), per step:
+Reward (a simple velocity-tracking reward; the paper's gait-conditioned ``r_task·exp(r_aux)`` is
+:class:`~wlocomotion.envs.GaitTrotEnv`'s), per step:
 ``exp(-|v_xy - v_cmd|² / 0.25) + 0.5 exp(-(ω_z - ω_cmd)² / 0.25) - 2 v_z² - 0.05 |ω_xy|²
 - 0.01 |a - a_prev|²``.
 

@@ -1,4 +1,4 @@
-"""Desired foot-contact schedules over a gait cycle (000_a0322c4443d2a7dd.txt).
+"""Desired foot-contact schedules over a gait cycle (the paper).
 
 With the leg phase ``t`` in [0, 1) (stance first, swing second half of the cycle):
 

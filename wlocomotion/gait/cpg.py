@@ -1,4 +1,4 @@
-"""CPG-style gait clock of the paper (000_a0322c4443d2a7dd.txt, Table 1).
+"""CPG-style gait clock of the paper (its Table 1).
 
 A global phase ``t`` (in gait cycles, kept in [0, 1)) advances every control step by
 ``t_new = t_old + f_cmd / f_pi`` with ``f_cmd`` the commanded stepping frequency [Hz] and ``f_pi`` the

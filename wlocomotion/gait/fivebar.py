@@ -1,4 +1,4 @@
-"""Planar five-bar leg kinematics of SpotDog (001_489b9e3e5ad10960.txt, eqs 10–15), batched torch.
+"""Planar five-bar leg kinematics of SpotDog (the thesis, eqs 10–15), batched torch.
 
 Leg frame (the leg's sagittal plane): motor 1 at the origin, motor 2 at (l5, 0), x along the line
 from motor 1 to motor 2, y *up* (the foot works at y < 0). All angles q1..q4 are absolute link angles

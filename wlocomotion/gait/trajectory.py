@@ -1,4 +1,4 @@
-"""Semi-elliptical foot trajectories for SpotDog's five-bar legs (001_489b9e3e5ad10960.txt, section 2.2, eq 16).
+"""Semi-elliptical foot trajectories for SpotDog's five-bar legs (the thesis, section 2.2, eq 16).
 
 Each leg's foot follows, in its leg frame (:mod:`wlocomotion.gait.fivebar`: x forward, y up, origin
 at the rear servo), a closed path made of a flat stance line and an elliptical swing arc (eq 16,

@@ -1,4 +1,4 @@
-"""Centre-of-mass height adaptation of the decision layer (000_a0322c4443d2a7dd.txt).
+"""Centre-of-mass height adaptation of the decision layer (the paper).
 
 At every decision step (10 Hz), from the predicted slide ``d_slid``:
 

@@ -1,4 +1,4 @@
-"""The decision layer's terrain estimator (LSTM + self-attention) and its loss (000_a0322c4443d2a7dd.txt).
+"""The decision layer's terrain estimator (LSTM + self-attention) and its loss (the paper).
 
 :class:`TerrainEstimator` reads the last ``L = 50`` paper states ``s_{t−49} … s_t`` (each the 37-dim
 ``s_t`` of :class:`~wlocomotion.envs.GaitTrotEnv`: joint angles and velocities, base angular

@@ -1,4 +1,4 @@
-"""Supervised training of the terrain estimator from simulator rollouts (000_a0322c4443d2a7dd.txt).
+"""Supervised training of the terrain estimator from simulator rollouts (the paper's decision layer).
 
 Labels, defined once and used by the training and by the metrics:
 

@@ -1,6 +1,6 @@
 """PPO for batched locomotion envs, on TorchRL's ``Collector``, ``GAE`` and ``ClipPPOLoss``.
 
-Defaults are the paper's Table 3 (000_a0322c4443d2a7dd.txt): a batch of num_envs × 24 steps,
+Defaults are the paper's Table 3 (docs/design.md): a batch of num_envs × 24 steps,
 mini-batches of num_envs × 6 (4 per epoch), 5 epochs, clip 0.2, entropy 0.01, γ 0.99, λ 0.95 and a
 KL-adaptive learning rate targeting KL 0.01 (rsl_rl's rule: divide the rate by 1.5 when the
 mini-batch KL between the collecting and the current Gaussian policy exceeds 2× the target,

@@ -1,6 +1,6 @@
 """TD3 for batched envs on TorchRL's ``Collector``, ``TD3Loss``, ``SoftUpdate`` and a replay buffer.
 
-Defaults are the thesis' Table 2 (001_489b9e3e5ad10960.txt): mini-batch 256, γ 0.9995, τ 0.005,
+Defaults are the thesis' Table 2 (docs/design.md): mini-batch 256, γ 0.9995, τ 0.005,
 target-policy noise 0.2 clipped at 0.1, actor (and target) update every 2 critic updates, actor
 and critic 600-400 ReLU with a tanh actor output, Adam at 1e-4, a replay buffer of 1,000,000
 transitions. Collection runs all envs at once: each batch is ``num_envs × steps_per_env``

@@ -43,7 +43,7 @@ process with torch loaded otherwise pauses everything for ~0.1 s (measured: 110 
 trip the 30 ms sensor watchdog; afterwards a collection only scans objects made during the run.
 
 **Estimator slot.** :meth:`Controller.set_estimator` registers a hook run every ``rate / 10`` cycles
-during ``POLICY`` (the paper's 10 Hz terrain estimator + CoM-height adapter, from another issue):
+during ``POLICY`` (the paper's 10 Hz terrain estimator + CoM-height adapter; a student bundle carries its own inside):
 it gets an :class:`EstimatorInput` and may return new gait parameters ``{"f", "h_com", "h_foot"}``.
 Nothing is estimated unless a hook is set.
 """

@@ -1,4 +1,4 @@
-"""Constants of SpotDog, the 8-DoF five-bar-leg quadruped of 001_489b9e3e5ad10960.txt.
+"""Constants of SpotDog, the 8-DoF five-bar-leg quadruped of the thesis (docs/design.md).
 
 From the thesis' Table 3: body L = 600 mm, W = 400 mm, 7 kg; cranks l1 = l2 = 110 mm (0.039 kg);
 lower links 200 mm (0.053 kg, on the rear crank, carries the foot) and 250 mm (0.203 kg, front).

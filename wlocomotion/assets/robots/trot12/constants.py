@@ -3,7 +3,7 @@
 Everything here is in SI units (m, rad, kg, N·m/rad). Joint order is the MJCF tree order:
 LF, RF, LH, RH legs, each (HAA, HFE, KFE).
 
-Gains are the paper's joint PD gains (000_a0322c4443d2a7dd.txt: k_p = 20 N·m/rad, k_d = 0.5 N·m·s/rad);
+Gains are the paper's joint PD gains (k_p = 20 N·m/rad, k_d = 0.5 N·m·s/rad);
 ``tests/test_robots.py`` checks that the compiled model carries them.
 
 With k_p = 20 a 12.7 kg robot does not stand *at* its PD target: the static knee torque

@@ -10,7 +10,7 @@
   (foot behind the hip), a negative KFE angle folds the calf forwards.
 
   Actuators are position servos with the paper's joint PD gains Kp = 20 N m/rad, Kd = 0.5 N m s/rad
-  (000_a0322c4443d2a7dd.txt); force limits follow the Go1 motors (23.7 N m hip, 35.55 N m knee).
+  (the paper, docs/design.md); force limits follow the Go1 motors (23.7 N m hip, 35.55 N m knee).
   Collision: trunk box, hip cylinders, thigh and calf capsules, foot spheres. Robot geoms do not
   collide with each other (contype 1 / conaffinity 0 on the robot); the world's terrain collides
   with all of them, so a trunk or thigh touching the ground is seen as a fall.
