@@ -212,7 +212,7 @@ def test_controller_checks_the_contract_of_a_dict_too():
 
 def test_every_committed_robot_bundle_passes(tmp_path):
     """The contract is not stricter than the exporter: every action bundle in docs/ loads."""
-    loaded = 0
+    loaded = []
     for deploy in sorted((REPO / "docs/results/models").glob("*/deploy.json")):
         meta = json.loads(deploy.read_text())
         if (meta.get("output") or {}).get("kind", "action") != "action":
@@ -223,5 +223,5 @@ def test_every_committed_robot_bundle_passes(tmp_path):
             continue  # privileged (teacher) bundles are refused, by design
         policy, loaded_meta = load_bundle(deploy.parent)
         assert loaded_meta == meta
-        loaded += 1
-    assert loaded >= 5
+        loaded.append(deploy.parent.name)
+    assert loaded == ["trot_blind_cpu", "trot_student"]  # the blind policy and the student (policy + estimator)
