@@ -142,7 +142,7 @@ def test_graph_warm_up_does_not_advance_the_env(kind):
         act = torch.randn(4, 12, generator=g).to(DEVICE)
         a._action_in.copy_(act)
         if i in (0, 3):
-            a._without_advancing(a._warm_up)
+            a._without_advancing(lambda: a._warm_up(a._pre_physics, a._post_physics))
         ta = a.step_and_maybe_reset(ta.set("action", act))[1]
         tb = b.step_and_maybe_reset(tb.set("action", act.clone()))[1]
         for key in ta.keys():
