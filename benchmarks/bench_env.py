@@ -107,7 +107,7 @@ def bench(num_worlds: int, device: str, steps: int, repeats: int = REPEATS) -> d
         "collector": (lambda: next(batches), 1, frames),
     }
     out = {"worlds": num_worlds, **{k: 0.0 for k in layers}}
-    for k, (fn, n, per) in layers.items():  # warm-up
+    for fn, n, _ in layers.values():  # warm-up
         for _ in range(max(1, n // 10)):
             fn()
     for _ in range(repeats):  # interleaved, so slow drifts of the machine hit every layer alike
@@ -129,16 +129,25 @@ def table(rows: list[dict], device: str) -> str:
         f"device: {device} ({name}), torch {torch.__version__}, warp {wp.__version__}; "
         f"world-steps/s (one world-step = one 100 Hz control step = 2 physics steps of 5 ms)",
         "",
-        "| worlds | raw Newton | BatchedWorld.step | TrotEnv._step | TrotEnv.step |" + (" TrotEnv.step uncompiled |" if eager else "")
-        + " Collector | world/raw | env/raw |" + (" uncompiled/raw |" if eager else "") + " collector/raw |",
-        "|---:|---:|---:|---:|---:|" + ("---:|" if eager else "") + "---:|---:|---:|" + ("---:|" if eager else "") + "---:|",
+        "| worlds | raw Newton | BatchedWorld.step | TrotEnv._step | TrotEnv.step |"
+        + (" TrotEnv.step uncompiled |" if eager else "")
+        + " Collector | world/raw | env/raw |"
+        + (" uncompiled/raw |" if eager else "")
+        + " collector/raw |",
+        "|---:|---:|---:|---:|---:|"
+        + ("---:|" if eager else "")
+        + "---:|---:|---:|"
+        + ("---:|" if eager else "")
+        + "---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['worlds']} | {r['raw']:,.0f} | {r['world']:,.0f} | {r['env_inner']:,.0f} | {r['env']:,.0f} |"
-            + (f" {r['env_eager']:,.0f} |" if eager else "") + f" {r['collector']:,.0f} "
+            + (f" {r['env_eager']:,.0f} |" if eager else "")
+            + f" {r['collector']:,.0f} "
             f"| {r['world'] / r['raw']:.3f} | {r['env'] / r['raw']:.3f} |"
-            + (f" {r['env_eager'] / r['raw']:.3f} |" if eager else "") + f" {r['collector'] / r['raw']:.3f} |"
+            + (f" {r['env_eager'] / r['raw']:.3f} |" if eager else "")
+            + f" {r['collector'] / r['raw']:.3f} |"
         )
     return "\n".join(lines)
 
@@ -154,7 +163,9 @@ def main(argv=None) -> None:
     rows = []
     for n in args.num_worlds:
         rows.append(bench(n, args.device, args.steps, args.repeats))
-        print(f"{n} worlds: " + ", ".join(f"{k}={v:,.0f}" for k, v in rows[-1].items() if k != "worlds"), file=sys.stderr)
+        print(
+            f"{n} worlds: " + ", ".join(f"{k}={v:,.0f}" for k, v in rows[-1].items() if k != "worlds"), file=sys.stderr
+        )
     text = table(rows, args.device)
     print(text)
     if args.out:

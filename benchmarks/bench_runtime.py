@@ -138,10 +138,17 @@ def bench_loop(seconds: float, realtime: bool) -> dict:
             periods = ctl.loop.periods()
             computes = np.asarray(ctl.loop._computes)
             snap = robot.snapshot()
-            out = {"cycles": len(start), "skipped": ctl.loop.skipped_cycles, "start": _percentiles(start),
-                   "period": _percentiles(np.abs(periods - ctl.period)), "compute": _percentiles(computes),
-                   "wall": time.perf_counter() - t0, "x": float(snap.base_pos[0]), "stop": ctl.stop_reason,
-                   "crc_errors": link.decoder_stats.crc_error_count}
+            out = {
+                "cycles": len(start),
+                "skipped": ctl.loop.skipped_cycles,
+                "start": _percentiles(start),
+                "period": _percentiles(np.abs(periods - ctl.period)),
+                "compute": _percentiles(computes),
+                "wall": time.perf_counter() - t0,
+                "x": float(snap.base_pos[0]),
+                "stop": ctl.stop_reason,
+                "crc_errors": link.decoder_stats.crc_error_count,
+            }
     finally:
         if realtime:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -163,13 +170,18 @@ def bench_frames(n: int = 20000) -> list[tuple[str, float, float]]:
     rows = []
     for name, msg in (("JOINT_COMMAND (12 joints)", cmd), ("JOINT_STATE (12 ADC)", state), ("IMU_SAMPLE", imu)):
         frame = msg.encode()
-        rows.append((f"{name}, {len(frame)} B", _time_per_call(msg.encode, n) * 1e6,
-                     _time_per_call(lambda f=frame: Message.decode(f), n) * 1e6))
+        rows.append(
+            (
+                f"{name}, {len(frame)} B",
+                _time_per_call(msg.encode, n) * 1e6,
+                _time_per_call(lambda f=frame: Message.decode(f), n) * 1e6,
+            )
+        )
     stream = b"".join(m.encode() for m in (state, imu) * 2000)
     dec = FrameDecoder()
     t0 = time.perf_counter()
     for i in range(0, len(stream), 64):  # 64-byte reads, as a UART driver hands them over
-        dec.feed(stream[i:i + 64])
+        dec.feed(stream[i : i + 64])
     per_frame = (time.perf_counter() - t0) / dec.stats.message_count * 1e6
     assert dec.stats.message_count == 4000 and isinstance(ImuSample, type)
     rows.append(("FrameDecoder.feed, JOINT_STATE + IMU_SAMPLE stream in 64 B chunks", float("nan"), per_frame))
@@ -186,8 +198,10 @@ def _machine() -> str:
     except OSError:
         pass
     load = os.getloadavg()
-    return (f"{cpu}, {os.cpu_count()} cores (load average {load[0]:.2f} at start, shared with other jobs); "
-            f"Python {platform.python_version()}, torch {torch.__version__}")
+    return (
+        f"{cpu}, {os.cpu_count()} cores (load average {load[0]:.2f} at start, shared with other jobs); "
+        f"Python {platform.python_version()}, torch {torch.__version__}"
+    )
 
 
 def _us(*values: float) -> str:
@@ -197,47 +211,90 @@ def _us(*values: float) -> str:
 
 def render(machine: str, policies, loops, frames, args, student=None) -> str:
     us = _us
-    lines = ["# Runtime benchmark (CPU)", "", f"Machine: {machine}.", "",
-             (f"Command: `python benchmarks/bench_runtime.py --loop-seconds {args.loop_seconds:g} --calls "
-              f"{args.calls}{' --rt' if args.rt else ''} --write`"), "",
-             "## Policy inference, one CPU thread", "",
-             (f"Median / p99 over {args.calls} calls [µs]. *Step* = the controller's policy step: observation "
-              "build + policy + action bookkeeping (robot-runnable bundles only; the teacher bundles read "
-              "privileged inputs and are refused on the robot)."), "",
-             "| bundle | obs | policy [µs] | step [µs] | robot-runnable |", "|---|---:|---:|---:|:---:|"]
+    lines = [
+        "# Runtime benchmark (CPU)",
+        "",
+        f"Machine: {machine}.",
+        "",
+        (
+            f"Command: `python benchmarks/bench_runtime.py --loop-seconds {args.loop_seconds:g} --calls "
+            f"{args.calls}{' --rt' if args.rt else ''} --write`"
+        ),
+        "",
+        "## Policy inference, one CPU thread",
+        "",
+        (
+            f"Median / p99 over {args.calls} calls [µs]. *Step* = the controller's policy step: observation "
+            "build + policy + action bookkeeping (robot-runnable bundles only; the teacher bundles read "
+            "privileged inputs and are refused on the robot)."
+        ),
+        "",
+        "| bundle | obs | policy [µs] | step [µs] | robot-runnable |",
+        "|---|---:|---:|---:|:---:|",
+    ]
     for r in policies:
         step = us(*r["step"][:2]) if r["step"] else "—"
-        lines.append(f"| {r['bundle']} | {r['obs']} | {us(*r['policy'][:2])} | {step} | {'yes' if r['runnable'] else 'no'} |")
+        lines.append(
+            f"| {r['bundle']} | {r['obs']} | {us(*r['policy'][:2])} | {step} | {'yes' if r['runnable'] else 'no'} |"
+        )
     if student:
-        lines += ["", "## Student bundle (policy + estimator + adapter)", "",
-                  ("A paper-sized student (`StudentPolicy`: LSTM 128 + self-attention over 50 states for a 10 Hz "
-                   "estimate, the LSTM pipelined 5 states per call; MLP 512-256-128 every call), scripted and exported "
-                   "like a trained one. p50 / p99 [µs]."), "",
-                  "| calls | p50 / p99 [µs] |", "|---|---:|",
-                  f"| all | {us(*student['all'][:2])} |", f"| policy-only (9 of 10) | {us(*student['policy'][:2])} |",
-                  f"| decision steps (estimator, 1 of 10) | {us(*student['decision'][:2])} |"]
-    lines += ["", "## Control loop over a pty against the VirtualRobot", "",
-              (f"`Controller` at 100 Hz, blind policy walking at v_x = 0.5 m/s for {args.loop_seconds:g} s after "
-               "the start-up ramp; the VirtualRobot (1 world, 200 Hz physics, JOINT_STATE + IMU_SAMPLE at 200 Hz) "
-               "runs in a child process. Start error = actual − scheduled cycle start; period error = "
-               "|period − 10 ms|. p50 / p99 / max [µs]."), "",
-              "| scheduling | cycles | skipped | start error | period error | compute | walked [m] |",
-              "|---|---:|---:|---:|---:|---:|---:|"]
+        lines += [
+            "",
+            "## Student bundle (policy + estimator + adapter)",
+            "",
+            (
+                "A paper-sized student (`StudentPolicy`: LSTM 128 + self-attention over 50 states for a 10 Hz "
+                "estimate, the LSTM pipelined 5 states per call; MLP 512-256-128 every call), scripted and exported "
+                "like a trained one. p50 / p99 [µs]."
+            ),
+            "",
+            "| calls | p50 / p99 [µs] |",
+            "|---|---:|",
+            f"| all | {us(*student['all'][:2])} |",
+            f"| policy-only (9 of 10) | {us(*student['policy'][:2])} |",
+            f"| decision steps (estimator, 1 of 10) | {us(*student['decision'][:2])} |",
+        ]
+    lines += [
+        "",
+        "## Control loop over a pty against the VirtualRobot",
+        "",
+        (
+            f"`Controller` at 100 Hz, blind policy walking at v_x = 0.5 m/s for {args.loop_seconds:g} s after "
+            "the start-up ramp; the VirtualRobot (1 world, 200 Hz physics, JOINT_STATE + IMU_SAMPLE at 200 Hz) "
+            "runs in a child process. Start error = actual − scheduled cycle start; period error = "
+            "|period − 10 ms|. p50 / p99 / max [µs]."
+        ),
+        "",
+        "| scheduling | cycles | skipped | start error | period error | compute | walked [m] |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
     for name, r in loops:
         if isinstance(r, str):
             lines.append(f"| {name} | {r} | | | | | |")
             continue
         fmt = _us
-        lines.append(f"| {name} | {r['cycles']} | {r['skipped']} | {fmt(*r['start'])} | {fmt(*r['period'])} | "
-                     f"{fmt(*r['compute'])} | {r['x']:.2f} |")
-    lines += ["", ("Reading: the median start error is the scheduler itself (sleep/`select` until 0.5 ms before "
-                   "the start, then a spin): under 1 µs. With normal priority the p99 and max are other processes "
-                   "taking the CPU of this shared 2-core VM (load average above); SCHED_FIFO keeps them off the "
-                   "loop (p99 in µs), and what remains in the max is the host descheduling the vCPU. Compute = "
-                   "one cycle: draining 3–5 frames, attitude and velocity updates, observation, policy, clamps, "
-                   "one command frame. On the robot, run the loop with `--rt-priority` (and ideally its own core)."),
-              "", "## Frames", "", "Per message [µs] (pure Python + the C CRC-32 of `zlib`).", "",
-              "| message | encode [µs] | decode [µs] |", "|---|---:|---:|"]
+        lines.append(
+            f"| {name} | {r['cycles']} | {r['skipped']} | {fmt(*r['start'])} | {fmt(*r['period'])} | "
+            f"{fmt(*r['compute'])} | {r['x']:.2f} |"
+        )
+    lines += [
+        "",
+        (
+            "Reading: the median start error is the scheduler itself (sleep/`select` until 0.5 ms before "
+            "the start, then a spin): under 1 µs. With normal priority the p99 and max are other processes "
+            "taking the CPU of this shared 2-core VM (load average above); SCHED_FIFO keeps them off the "
+            "loop (p99 in µs), and what remains in the max is the host descheduling the vCPU. Compute = "
+            "one cycle: draining 3–5 frames, attitude and velocity updates, observation, policy, clamps, "
+            "one command frame. On the robot, run the loop with `--rt-priority` (and ideally its own core)."
+        ),
+        "",
+        "## Frames",
+        "",
+        "Per message [µs] (pure Python + the C CRC-32 of `zlib`).",
+        "",
+        "| message | encode [µs] | decode [µs] |",
+        "|---|---:|---:|",
+    ]
     for name, enc, dec in frames:
         lines.append(f"| {name} | {'—' if np.isnan(enc) else f'{enc:.1f}'} | {dec:.1f} |")
     lines.append("")

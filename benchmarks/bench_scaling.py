@@ -43,8 +43,10 @@ def main(argv=None) -> list[dict]:
     args = p.parse_args(argv)
     bad = [k for k in args.gpus if k < 1]
     if bad or args.num_envs < 1 or args.iterations < 1:
-        p.error(f"need --gpus >= 1, --num-envs >= 1 and --iterations >= 1, got {args.gpus}, {args.num_envs}, "
-                f"{args.iterations}")
+        p.error(
+            f"need --gpus >= 1, --num-envs >= 1 and --iterations >= 1, got {args.gpus}, {args.num_envs}, "
+            f"{args.iterations}"
+        )
     if args.device == "cuda":
         import torch
 
@@ -55,32 +57,64 @@ def main(argv=None) -> list[dict]:
     rows = []
     for k in args.gpus:
         run_dir = root / f"k{k}"
-        cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={k}",
-               str(ROOT / "recipes/ppo_teacher.py"), "--distributed", "--device", args.device,
-               "--num-envs", str(args.num_envs), "--iterations", str(args.iterations),
-               "--time-limit-min", str(args.time_limit_min), "--eval-interval", str(args.eval_interval),
-               "--run-dir", str(run_dir)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--standalone",
+            f"--nproc-per-node={k}",
+            str(ROOT / "recipes/ppo_teacher.py"),
+            "--distributed",
+            "--device",
+            args.device,
+            "--num-envs",
+            str(args.num_envs),
+            "--iterations",
+            str(args.iterations),
+            "--time-limit-min",
+            str(args.time_limit_min),
+            "--eval-interval",
+            str(args.eval_interval),
+            "--run-dir",
+            str(run_dir),
+        ]
         env = dict(os.environ, NCCL_NVLS_ENABLE="0", PYTHONPATH=f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
         print(f"== K = {k}: {' '.join(cmd[2:])}", flush=True)
         subprocess.run(cmd, check=True, env=env, cwd=ROOT)
         s = json.loads((run_dir / "summary.json").read_text())
         hit = s.get("time_to_target")
-        rows.append({"k": k, "num_envs": args.num_envs * k, "iterations": s["iterations"], "env_steps": s["env_steps"],
-                     "wall_s": s["wall_s"], "env_steps_per_s": s["env_steps_per_s"],
-                     "target_wall_s": None if hit is None else hit["wall_s"],
-                     "target_env_steps": None if hit is None else hit["env_steps"], "gpu": s.get("gpu", args.device)})
+        rows.append(
+            {
+                "k": k,
+                "num_envs": args.num_envs * k,
+                "iterations": s["iterations"],
+                "env_steps": s["env_steps"],
+                "wall_s": s["wall_s"],
+                "env_steps_per_s": s["env_steps_per_s"],
+                "target_wall_s": None if hit is None else hit["wall_s"],
+                "target_env_steps": None if hit is None else hit["env_steps"],
+                "gpu": s.get("gpu", args.device),
+            }
+        )
     base = next((r for r in rows if r["k"] == 1), None)
-    lines = ["| processes | worlds (all ranks) | iterations | env steps | env-steps/s | efficiency vs 1 | "
-             "time to target [s] | steps to target |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| processes | worlds (all ranks) | iterations | env steps | env-steps/s | efficiency vs 1 | "
+        "time to target [s] | steps to target |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for r in rows:
         eff = f"{r['env_steps_per_s'] / (r['k'] * base['env_steps_per_s']):.2f}" if base else "—"
         t = "not reached" if r["target_wall_s"] is None else f"{r['target_wall_s']:.0f}"
         n = "—" if r["target_env_steps"] is None else f"{r['target_env_steps'] / 1e6:.1f} M"
-        lines.append(f"| {r['k']} | {r['num_envs']:,} | {r['iterations']} | {int(r['env_steps']):,} | "
-                     f"{r['env_steps_per_s']:,.0f} | {eff} | {t} | {n} |")
-    text = f"Device: {rows[0]['gpu']} ({args.device}); command per K: `python benchmarks/bench_scaling.py " \
-           f"--device {args.device} --num-envs {args.num_envs} --iterations {args.iterations} " \
-           f"--time-limit-min {args.time_limit_min:g}`\n\n" + "\n".join(lines) + "\n"
+        lines.append(
+            f"| {r['k']} | {r['num_envs']:,} | {r['iterations']} | {int(r['env_steps']):,} | "
+            f"{r['env_steps_per_s']:,.0f} | {eff} | {t} | {n} |"
+        )
+    text = (
+        f"Device: {rows[0]['gpu']} ({args.device}); command per K: `python benchmarks/bench_scaling.py "
+        f"--device {args.device} --num-envs {args.num_envs} --iterations {args.iterations} "
+        f"--time-limit-min {args.time_limit_min:g}`\n\n" + "\n".join(lines) + "\n"
+    )
     print(text)
     if args.write:
         args.write.write_text(text)

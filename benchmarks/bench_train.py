@@ -93,7 +93,9 @@ def bench_td3(env, path: str, steps_per_env: int, warmup: int, iterations: int, 
     from wlocomotion.training.td3 import TD3Config, TD3Trainer
 
     frames = env.num_envs * steps_per_env
-    cfg = TD3Config(steps_per_env=steps_per_env, init_random_steps=frames, fast_update=path != "eager", save_interval=10**9)
+    cfg = TD3Config(
+        steps_per_env=steps_per_env, init_random_steps=frames, fast_update=path != "eager", save_interval=10**9
+    )
     trainer = TD3Trainer(env, cfg, Path(tempfile.mkdtemp(prefix="bench_td3_")))
     counts = []
 
@@ -112,9 +114,17 @@ def bench_td3(env, path: str, steps_per_env: int, warmup: int, iterations: int, 
 
 def _row(algo: str, path: str, r: dict) -> dict:
     total = r["collect_s"] + r["update_s"]
-    return {"algo": algo, "path": path, "collect_ms": 1e3 * r["collect_s"], "update_ms": 1e3 * r["update_s"],
-            "sps": r["frames"] / total, "ups": r["updates"] / r["update_s"], "peak_mib": r["peak_mib"],
-            "frames": r["frames"], "updates": r["updates"]}
+    return {
+        "algo": algo,
+        "path": path,
+        "collect_ms": 1e3 * r["collect_s"],
+        "update_ms": 1e3 * r["update_s"],
+        "sps": r["frames"] / total,
+        "ups": r["updates"] / r["update_s"],
+        "peak_mib": r["peak_mib"],
+        "frames": r["frames"],
+        "updates": r["updates"],
+    }
 
 
 def _mib(value: float) -> str:
@@ -126,23 +136,30 @@ def table(rows: list[dict], device: str, settings: str) -> str:
     import warp as wp
 
     name = torch.cuda.get_device_name() if device.startswith("cuda") else platform.processor() or platform.machine()
-    lines = [f"device: {device} ({name}), torch {torch.__version__}, warp {wp.__version__}; {settings}", "",
-             "| loop | path | batch | collect ms | update ms | env-steps/s | updates/iter | updates/s | peak MiB | speed-up |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        f"device: {device} ({name}), torch {torch.__version__}, warp {wp.__version__}; {settings}",
+        "",
+        "| loop | path | batch | collect ms | update ms | env-steps/s | updates/iter | updates/s | peak MiB | speed-up |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     base = {}
     for r in rows:
         base.setdefault(r["algo"], r)
         ref = base[r["algo"]]
-        lines.append(f"| {r['algo']} | {r['path']} | {r['frames']:,} | {r['collect_ms']:.1f} | {r['update_ms']:.1f} | "
-                     f"{r['sps']:,.0f} | {r['updates']:.0f} | {r['ups']:,.0f} | {_mib(r['peak_mib'])} | "
-                     f"{r['sps'] / ref['sps']:.2f}× steps, {r['ups'] / ref['ups']:.2f}× updates |")
+        lines.append(
+            f"| {r['algo']} | {r['path']} | {r['frames']:,} | {r['collect_ms']:.1f} | {r['update_ms']:.1f} | "
+            f"{r['sps']:,.0f} | {r['updates']:.0f} | {r['ups']:,.0f} | {_mib(r['peak_mib'])} | "
+            f"{r['sps'] / ref['sps']:.2f}× steps, {r['ups'] / ref['ups']:.2f}× updates |"
+        )
     return "\n".join(lines)
 
 
 def _profiler(device):
     import torch
 
-    acts = [torch.profiler.ProfilerActivity.CPU] + ([torch.profiler.ProfilerActivity.CUDA] if device.type == "cuda" else [])
+    acts = [torch.profiler.ProfilerActivity.CPU] + (
+        [torch.profiler.ProfilerActivity.CUDA] if device.type == "cuda" else []
+    )
     return torch.profiler.profile(activities=acts)
 
 
@@ -150,8 +167,13 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--device", default="cpu")
     p.add_argument("--algos", nargs="+", default=["ppo", "td3"], choices=("ppo", "td3"))
-    p.add_argument("--paths", nargs="+", default=["eager", "fast"], choices=PATHS,
-                   help="fast_tf32: the fast path with TF32 matrix products (CUDA; float32 storage, 10-bit mantissa products)")
+    p.add_argument(
+        "--paths",
+        nargs="+",
+        default=["eager", "fast"],
+        choices=PATHS,
+        help="fast_tf32: the fast path with TF32 matrix products (CUDA; float32 storage, 10-bit mantissa products)",
+    )
     p.add_argument("--num-envs", type=int, default=None, help="PPO envs (default: 4096 on CUDA, 64 on CPU)")
     p.add_argument("--steps-per-env", type=int, default=24, help="PPO steps per env per iteration (Table 3: 24)")
     p.add_argument("--td3-envs", type=int, default=None, help="TD3 envs (default: 256 on CUDA, 16 on CPU)")
@@ -184,8 +206,11 @@ def main(argv=None) -> None:
         for path in args.paths:
             if algo == "td3" and path == "fast_tf32":  # TD3's small networks are launch-bound, not FLOP-bound
                 continue
-            env = GaitTrotEnv(n_ppo, device=args.device, seed=0) if algo == "ppo" else \
-                SpotDogSlopeEnv(n_td3, device=args.device, seed=0, slope_deg=9.0)
+            env = (
+                GaitTrotEnv(n_ppo, device=args.device, seed=0)
+                if algo == "ppo"
+                else SpotDogSlopeEnv(n_td3, device=args.device, seed=0, slope_deg=9.0)
+            )
             env.compile_step = path != "eager"  # the eager path is the code before: env step uncompiled too
             if cuda:
                 torch.cuda.reset_peak_memory_stats(dev)
@@ -201,14 +226,21 @@ def main(argv=None) -> None:
                 torch.backends.cuda.matmul.allow_tf32 = False
                 del env
             r = rows[-1]
-            print(f"{algo} {path}: collect {r['collect_ms']:.1f} ms, update {r['update_ms']:.1f} ms, "
-                  f"{r['sps']:,.0f} env-steps/s, {r['ups']:,.0f} updates/s", file=sys.stderr)
+            print(
+                f"{algo} {path}: collect {r['collect_ms']:.1f} ms, update {r['update_ms']:.1f} ms, "
+                f"{r['sps']:,.0f} env-steps/s, {r['ups']:,.0f} updates/s",
+                file=sys.stderr,
+            )
             if prof is not None:
                 key = "self_cuda_time_total" if cuda else "self_cpu_time_total"
-                profiles.append(f"### {algo} fast path: torch.profiler, {args.iterations} iterations\n\n```\n"
-                                f"{prof.key_averages().table(sort_by=key, row_limit=25)}\n```")
-    settings = (f"PPO {n_ppo} envs × {args.steps_per_env} steps, TD3 {n_td3} envs × {args.td3_steps_per_env} steps; "
-                f"median of {args.iterations} iterations after {args.warmup} warm-up")
+                profiles.append(
+                    f"### {algo} fast path: torch.profiler, {args.iterations} iterations\n\n```\n"
+                    f"{prof.key_averages().table(sort_by=key, row_limit=25)}\n```"
+                )
+    settings = (
+        f"PPO {n_ppo} envs × {args.steps_per_env} steps, TD3 {n_td3} envs × {args.td3_steps_per_env} steps; "
+        f"median of {args.iterations} iterations after {args.warmup} warm-up"
+    )
     text = table(rows, args.device, settings)
     print(text)
     if args.out:

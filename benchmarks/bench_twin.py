@@ -51,8 +51,13 @@ def run_once(robot, bundle, seconds: float, mode: str, twin=None) -> dict:
     robot.reset()
     robot.start()
     with SerialLink(robot.port) as link:
-        ctl = Controller(link if twin is None else twin.tap(link), policy, meta, calibration=calibration,
-                         config=ControllerConfig(ramp_s=2.0, settle_s=0.5))
+        ctl = Controller(
+            link if twin is None else twin.tap(link),
+            policy,
+            meta,
+            calibration=calibration,
+            config=ControllerConfig(ramp_s=2.0, settle_s=0.5),
+        )
         ctl.command = (0.5, 0.0, 0.0)
         if mode == "thread":
             twin.start()
@@ -62,8 +67,15 @@ def run_once(robot, bundle, seconds: float, mode: str, twin=None) -> dict:
     if robot.error is not None:
         raise RuntimeError(robot.error)
     snap = robot.snapshot()
-    return {"mode": mode, "attempts": 1, "timing": ctl.timing(), "stop": ctl.stop_reason, "walked": float(snap.base_pos[0]),
-            "summary": None if twin is None else twin.summary(), "twin": twin}
+    return {
+        "mode": mode,
+        "attempts": 1,
+        "timing": ctl.timing(),
+        "stop": ctl.stop_reason,
+        "walked": float(snap.base_pos[0]),
+        "summary": None if twin is None else twin.summary(),
+        "twin": twin,
+    }
 
 
 def _fmt(s: dict) -> str:
@@ -71,69 +83,109 @@ def _fmt(s: dict) -> str:
 
 
 def report(results: list[dict], args, load: float) -> str:
-    lines = ["# Digital-twin benchmark (CPU)", "",
-             (f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (load average {load:.2f} "
-             f"at start, shared with other jobs); Python {platform.python_version()}, torch {torch.__version__}."), "",
-             f"Command: `python benchmarks/bench_twin.py --seconds {args.seconds:g} --write`", "",
-             ("The Controller drives the VirtualRobot (child process; JOINT_STATE + IMU_SAMPLE at 200 Hz each, encoder "
-             "noise 1 count, gyro 0.01 rad/s, accelerometer 0.1 m/s²) over a real pty: 2 s ramp, 0.5 s settle, then "
-             f"the blind policy walking at v_x = 0.5 m/s for {args.seconds:g} s. The DigitalTwin taps the link "
-             "(`Controller(twin.tap(link), ...)`): its mirror is a 1-world BatchedWorld set kinematically from every "
-             "sample, its shadow a second one stepped with every command."), "",
-             "## Mirroring latency", "",
-             ("Arrival (just before the `poll` that decoded the sample) → mirrored model updated, `time.perf_counter`; "
-             "p50 / p99 / max [ms]. *From device stamp*: mirrored − device time stamp, minus the smallest such "
-             "difference (the fastest sample = 0; includes the virtual robot's own scheduling lag on this box)."), "",
-             "| twin | samples | arrival → mirror [ms] | from device stamp [ms] | ≤ 20 ms at p99 |",
-             "|---|---:|---:|---:|:---:|"]
+    lines = [
+        "# Digital-twin benchmark (CPU)",
+        "",
+        (
+            f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (load average {load:.2f} "
+            f"at start, shared with other jobs); Python {platform.python_version()}, torch {torch.__version__}."
+        ),
+        "",
+        f"Command: `python benchmarks/bench_twin.py --seconds {args.seconds:g} --write`",
+        "",
+        (
+            "The Controller drives the VirtualRobot (child process; JOINT_STATE + IMU_SAMPLE at 200 Hz each, encoder "
+            "noise 1 count, gyro 0.01 rad/s, accelerometer 0.1 m/s²) over a real pty: 2 s ramp, 0.5 s settle, then "
+            f"the blind policy walking at v_x = 0.5 m/s for {args.seconds:g} s. The DigitalTwin taps the link "
+            "(`Controller(twin.tap(link), ...)`): its mirror is a 1-world BatchedWorld set kinematically from every "
+            "sample, its shadow a second one stepped with every command."
+        ),
+        "",
+        "## Mirroring latency",
+        "",
+        (
+            "Arrival (just before the `poll` that decoded the sample) → mirrored model updated, `time.perf_counter`; "
+            "p50 / p99 / max [ms]. *From device stamp*: mirrored − device time stamp, minus the smallest such "
+            "difference (the fastest sample = 0; includes the virtual robot's own scheduling lag on this box)."
+        ),
+        "",
+        "| twin | samples | arrival → mirror [ms] | from device stamp [ms] | ≤ 20 ms at p99 |",
+        "|---|---:|---:|---:|:---:|",
+    ]
     for r in results:
         s = r["summary"]
         if s is None:
             continue
-        lines.append(f"| {r['mode']} | {s['latency_ms']['count']} | {_fmt(s['latency_ms'])} | "
-                     f"{_fmt(s['latency_from_device_stamp_ms'])} | {'yes' if s['latency_ms']['p99'] <= 20 else 'no'} |")
-    lines += ["", "## Tracking: mirror (measured) − shadow (commands simulated)", "",
-              "At each command, before it is simulated. RMS / max.", "",
-              "| twin | commands | joints [rad] | worst joint RMS [rad] | roll [deg] | pitch [deg] |",
-              "|---|---:|---:|---:|---:|---:|"]
+        lines.append(
+            f"| {r['mode']} | {s['latency_ms']['count']} | {_fmt(s['latency_ms'])} | "
+            f"{_fmt(s['latency_from_device_stamp_ms'])} | {'yes' if s['latency_ms']['p99'] <= 20 else 'no'} |"
+        )
+    lines += [
+        "",
+        "## Tracking: mirror (measured) − shadow (commands simulated)",
+        "",
+        "At each command, before it is simulated. RMS / max.",
+        "",
+        "| twin | commands | joints [rad] | worst joint RMS [rad] | roll [deg] | pitch [deg] |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
     for r in results:
         s = r["summary"]
         if s is None:
             continue
         t = s["tracking"]
-        lines.append(f"| {r['mode']} | {s['commands']} | {t['rms_rad']:.4f} / {t['max_rad']:.3f} | "
-                     f"{max(t['joint_rms_rad']):.4f} | {t['roll_rms_deg']:.2f} / {t['roll_max_deg']:.2f} | "
-                     f"{t['pitch_rms_deg']:.2f} / {t['pitch_max_deg']:.2f} |")
-    lines += ["", "## Cost to the control loop", "",
-              ("Controller timing with and without the twin, p50 / p99 / max [ms]; walked = base x at the end [m]; "
-              "runs = attempts (a run starved into a safety stop by the shared box is repeated once)."), "",
-              "| twin | start error | compute | period | skipped | walked [m] | stop | runs |", "|---|---:|---:|---:|---:|---:|---|---:|"]
+        lines.append(
+            f"| {r['mode']} | {s['commands']} | {t['rms_rad']:.4f} / {t['max_rad']:.3f} | "
+            f"{max(t['joint_rms_rad']):.4f} | {t['roll_rms_deg']:.2f} / {t['roll_max_deg']:.2f} | "
+            f"{t['pitch_rms_deg']:.2f} / {t['pitch_max_deg']:.2f} |"
+        )
+    lines += [
+        "",
+        "## Cost to the control loop",
+        "",
+        (
+            "Controller timing with and without the twin, p50 / p99 / max [ms]; walked = base x at the end [m]; "
+            "runs = attempts (a run starved into a safety stop by the shared box is repeated once)."
+        ),
+        "",
+        "| twin | start error | compute | period | skipped | walked [m] | stop | runs |",
+        "|---|---:|---:|---:|---:|---:|---|---:|",
+    ]
     for r in results:
         t = r["timing"]
-        lines.append(f"| {r['mode']} | {t['start_error_ms_p50']:.3f} / {t['start_error_ms_p99']:.2f} / "
-                     f"{t['start_error_ms_max']:.2f} | {t['compute_ms_p50']:.2f} / {t['compute_ms_p99']:.2f} / "
-                     f"{t['compute_ms_max']:.2f} | {t['period_ms_p50']:.2f} / {t['period_ms_p99']:.2f} / "
-                     f"{t['period_ms_max']:.2f} | {t['skipped_cycles']} | {r['walked']:.2f} | {r['stop'] or '—'} | {r['attempts']} |")
+        lines.append(
+            f"| {r['mode']} | {t['start_error_ms_p50']:.3f} / {t['start_error_ms_p99']:.2f} / "
+            f"{t['start_error_ms_max']:.2f} | {t['compute_ms_p50']:.2f} / {t['compute_ms_p99']:.2f} / "
+            f"{t['compute_ms_max']:.2f} | {t['period_ms_p50']:.2f} / {t['period_ms_p99']:.2f} / "
+            f"{t['period_ms_max']:.2f} | {t['skipped_cycles']} | {r['walked']:.2f} | {r['stop'] or '—'} | {r['attempts']} |"
+        )
     by = {r["mode"]: r for r in results}
     thr, inl = (by[m]["summary"]["latency_ms"] for m in ("thread", "inline"))
     cost = [by[m]["timing"]["compute_ms_p50"] for m in ("none", "thread", "inline")]
-    lines += ["", "![twin](img/twin_pty.png)", "",
-              (f"Reading: the thesis's twin lagged the robot by ~0.5 s; here a sample is in the mirrored model "
-               f"{thr['p50']:.1f} ms (p50) after it arrives with the threaded twin, {inl['p50']:.1f} ms inline; the "
-               f"p99 ({thr['p99']:.1f} / {inl['p99']:.1f} ms) "
-               f"{'stays under' if max(thr['p99'], inl['p99']) <= 20 else 'does not stay under'} the 20 ms target on "
-               "this loaded box. The "
-               "work per sample is ~0.1–0.2 ms (ADC → angle, the attitude filter, one `BatchedWorld.reset` with "
-               "explicit state, i.e. forward kinematics, no stepping); the rest is reading and decoding the batch "
-               "and, threaded, the hand-over to the twin's thread: the GIL and the other jobs of this shared 2-core "
-               "VM. The twin shares the controller's process: loop compute p50 "
-               f"{cost[0]:.2f} ms without it, {cost[1]:.2f} ms threaded, {cost[2]:.2f} ms inline in this run (the "
-               "other jobs on this box move these by about a millisecond between runs); on the Jetson give the twin "
-               "its own core, "
-               "or run it on a ground station from the recorded log. The shadow, the same commands simulated "
-               "with dynamics (1 world, no noise, flat ground), stays about a hundredth of a radian RMS from the "
-               "measured joints while walking; its roll/pitch error of a few degrees is the gait's body sway, "
-               "which an open-loop simulation of the commands reproduces only roughly."), ""]
+    lines += [
+        "",
+        "![twin](img/twin_pty.png)",
+        "",
+        (
+            f"Reading: the thesis's twin lagged the robot by ~0.5 s; here a sample is in the mirrored model "
+            f"{thr['p50']:.1f} ms (p50) after it arrives with the threaded twin, {inl['p50']:.1f} ms inline; the "
+            f"p99 ({thr['p99']:.1f} / {inl['p99']:.1f} ms) "
+            f"{'stays under' if max(thr['p99'], inl['p99']) <= 20 else 'does not stay under'} the 20 ms target on "
+            "this loaded box. The "
+            "work per sample is ~0.1–0.2 ms (ADC → angle, the attitude filter, one `BatchedWorld.reset` with "
+            "explicit state, i.e. forward kinematics, no stepping); the rest is reading and decoding the batch "
+            "and, threaded, the hand-over to the twin's thread: the GIL and the other jobs of this shared 2-core "
+            "VM. The twin shares the controller's process: loop compute p50 "
+            f"{cost[0]:.2f} ms without it, {cost[1]:.2f} ms threaded, {cost[2]:.2f} ms inline in this run (the "
+            "other jobs on this box move these by about a millisecond between runs); on the Jetson give the twin "
+            "its own core, "
+            "or run it on a ground station from the recorded log. The shadow, the same commands simulated "
+            "with dynamics (1 world, no noise, flat ground), stays about a hundredth of a radian RMS from the "
+            "measured joints while walking; its roll/pitch error of a few degrees is the gait's body sway, "
+            "which an open-loop simulation of the commands reproduces only roughly."
+        ),
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -159,7 +211,9 @@ def main() -> None:
                 t0 = time.perf_counter()
                 r = run_once(robot, bundle, args.seconds, mode, twin)
                 r["attempts"] = attempt
-                print(f"{mode} (attempt {attempt}): {time.perf_counter() - t0:.1f} s, stop {r['stop']}", file=sys.stderr)
+                print(
+                    f"{mode} (attempt {attempt}): {time.perf_counter() - t0:.1f} s, stop {r['stop']}", file=sys.stderr
+                )
                 if r["stop"] is None:
                     break
             results.append(r)

@@ -31,8 +31,10 @@ def load_history(path: Path) -> list[dict]:
 
 def time_to_target(history: list[dict], target_error: float) -> dict | None:
     """The first iteration whose evaluation tracks within ``target_error`` m/s without a fall."""
-    return next((h for h in history if h.get("eval/speed_error", float("inf")) <= target_error
-                 and h.get("eval/falls", 1) == 0), None)
+    return next(
+        (h for h in history if h.get("eval/speed_error", float("inf")) <= target_error and h.get("eval/falls", 1) == 0),
+        None,
+    )
 
 
 def plot(histories: dict[str, list[dict]], out: Path, target_error: float = 0.1) -> Path:
@@ -47,11 +49,21 @@ def plot(histories: dict[str, list[dict]], out: Path, target_error: float = 0.1)
         for col, xkey in enumerate(("iteration", "wall_s")):
             x = [h[xkey] for h in hist]
             axes[0, col].plot(x, [h["reward"] for h in hist], color=color, label=label)
-            axes[1, col].plot(x, [h.get("lin_vel_error", float("nan")) for h in hist], color=color, alpha=0.5,
-                              label=f"{label}: training batch")
+            axes[1, col].plot(
+                x,
+                [h.get("lin_vel_error", float("nan")) for h in hist],
+                color=color,
+                alpha=0.5,
+                label=f"{label}: training batch",
+            )
             ev = [h for h in hist if "eval/speed_error" in h]
-            axes[1, col].plot([h[xkey] for h in ev], [h["eval/speed_error"] for h in ev], "o-", color=color,
-                              label=f"{label}: evaluation at the target speed")
+            axes[1, col].plot(
+                [h[xkey] for h in ev],
+                [h["eval/speed_error"] for h in ev],
+                "o-",
+                color=color,
+                label=f"{label}: evaluation at the target speed",
+            )
             if hit is not None:
                 for row in (0, 1):
                     axes[row, col].axvline(hit[xkey], color=color, ls=":", lw=1)
@@ -64,7 +76,9 @@ def plot(histories: dict[str, list[dict]], out: Path, target_error: float = 0.1)
     axes[1, 1].set_xlabel("training wall-clock [s] (evaluations excluded)")
     axes[0, 0].legend()
     axes[1, 1].legend(fontsize=7)
-    fig.suptitle(f"same learning per iteration, less time per iteration (dotted: tracking target ≤ {target_error} m/s met)")
+    fig.suptitle(
+        f"same learning per iteration, less time per iteration (dotted: tracking target ≤ {target_error} m/s met)"
+    )
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
@@ -88,8 +102,10 @@ def main(argv=None) -> None:
     histories = {label: load_history(r) for label, r in zip(labels, args.runs)}
     for label, hist in histories.items():
         hit = time_to_target(hist, args.target_error)
-        print(f"{label}: {len(hist)} iterations, {hist[-1]['wall_s']:.1f} s; target at "
-              + ("-" if hit is None else f"iteration {hit['iteration']}, {hit['wall_s']:.1f} s"))
+        print(
+            f"{label}: {len(hist)} iterations, {hist[-1]['wall_s']:.1f} s; target at "
+            + ("-" if hit is None else f"iteration {hit['iteration']}, {hit['wall_s']:.1f} s")
+        )
     print(f"wrote {plot(histories, args.out, args.target_error)}")
 
 

@@ -40,64 +40,135 @@ def main(argv=None) -> Path:
     from wlocomotion.training.config import add_dataclass_args, check_args, dataclass_from_args, prepare_run_dir
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--teacher", type=Path, default=ROOT / "docs/results/models/trot_teacher", help="exported teacher bundle")
-    p.add_argument("--estimator", type=Path, default=None,
-                   help="a trained estimator.pt (skips step 1); with --init-student it replaces that student's estimator")
-    p.add_argument("--init-student", type=Path, default=None,
-                   help="warm start: the student (policy and estimator) weights of this distill_student run "
-                        "folder's student.pt, e.g. to adapt it to a new teacher (skips step 1)")
+    p.add_argument(
+        "--teacher", type=Path, default=ROOT / "docs/results/models/trot_teacher", help="exported teacher bundle"
+    )
+    p.add_argument(
+        "--estimator",
+        type=Path,
+        default=None,
+        help="a trained estimator.pt (skips step 1); with --init-student it replaces that student's estimator",
+    )
+    p.add_argument(
+        "--init-student",
+        type=Path,
+        default=None,
+        help="warm start: the student (policy and estimator) weights of this distill_student run "
+        "folder's student.pt, e.g. to adapt it to a new teacher (skips step 1)",
+    )
     p.add_argument("--num-envs", type=int, default=None, help="default: 4096 on CUDA, 32 on CPU")
     p.add_argument("--device", default="cpu")
     p.add_argument("--run-dir", type=Path, default=Path("runs/student"))
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the run in --run-dir (its student.pt, checkpoints and metric CSVs are deleted first)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the run in --run-dir (its student.pt, checkpoints and metric CSVs are deleted first)",
+    )
     p.add_argument("--friction-range", type=float, nargs=2, default=(0.05, 1.0), help="training friction range")
-    p.add_argument("--heldout-friction", type=float, nargs="+", default=(0.1, 0.5, 0.9),
-                   help="friction values of the held-out estimator test")
-    p.add_argument("--estimator-steps", type=int, default=None, help="control steps of estimator data (default 300 CPU, 1000 CUDA)")
-    p.add_argument("--estimator-record-every", type=int, default=None,
-                   help="keep the estimator samples of every n-th step (default 10 on CUDA: memory; 1 on CPU)")
+    p.add_argument(
+        "--heldout-friction",
+        type=float,
+        nargs="+",
+        default=(0.1, 0.5, 0.9),
+        help="friction values of the held-out estimator test",
+    )
+    p.add_argument(
+        "--estimator-steps", type=int, default=None, help="control steps of estimator data (default 300 CPU, 1000 CUDA)"
+    )
+    p.add_argument(
+        "--estimator-record-every",
+        type=int,
+        default=None,
+        help="keep the estimator samples of every n-th step (default 10 on CUDA: memory; 1 on CPU)",
+    )
     p.add_argument("--estimator-epochs", type=int, default=3)
     p.add_argument("--vx-range", type=float, nargs=2, default=(0.5, 1.5), help="forward command range [m/s]")
-    p.add_argument("--estimator-only", action="store_true",
-                   help="stop after step 1 (train and test the estimator; e.g. with --friction-range 1 1, the paper's data)")
+    p.add_argument(
+        "--estimator-only",
+        action="store_true",
+        help="stop after step 1 (train and test the estimator; e.g. with --friction-range 1 1, the paper's data)",
+    )
     p.add_argument("--no-adaptive", action="store_true", help="fixed centroid height (Table 4's baseline)")
-    p.add_argument("--adapter-gain", type=float, default=0.02,
-                   help="the centroid adapter's c [m per unit relative slide deviation; with --adapter-rule friction: "
-                        "m of lowering at mu_est = 0]; the paper gives no value")
-    p.add_argument("--adapter-rule", choices=("slide", "friction"), default="slide",
-                   help="slide: the paper's rule (relative slide deviation); friction: lower by c*(1 - mu_est/mu_ref)")
+    p.add_argument(
+        "--adapter-gain",
+        type=float,
+        default=0.02,
+        help="the centroid adapter's c [m per unit relative slide deviation; with --adapter-rule friction: "
+        "m of lowering at mu_est = 0]; the paper gives no value",
+    )
+    p.add_argument(
+        "--adapter-rule",
+        choices=("slide", "friction"),
+        default="slide",
+        help="slide: the paper's rule (relative slide deviation); friction: lower by c*(1 - mu_est/mu_ref)",
+    )
     p.add_argument("--adapter-mu-ref", type=float, default=0.5, help="mu_ref of --adapter-rule friction")
     p.add_argument("--history-length", type=int, default=50)
     p.add_argument("--eval-vx", type=float, default=1.0, help="forward command of the final evaluation [m/s]")
     p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
     p.add_argument("--ppo-iterations", type=int, default=0, help="PPO fine-tuning iterations after DAgger (0: none)")
-    p.add_argument("--ppo-learning-rate", type=float, default=1e-4,
-                   help="initial PPO learning rate (KL-adaptive); 0 freezes the actor and critic weights (the observation "
-                        "normaliser still updates), so that with --ppo-estimator-lr > 0 only the estimator is refitted, "
-                        "on the student's own gait")
+    p.add_argument(
+        "--ppo-learning-rate",
+        type=float,
+        default=1e-4,
+        help="initial PPO learning rate (KL-adaptive); 0 freezes the actor and critic weights (the observation "
+        "normaliser still updates), so that with --ppo-estimator-lr > 0 only the estimator is refitted, "
+        "on the student's own gait",
+    )
     p.add_argument("--ppo-init-std", type=float, default=0.5, help="initial exploration std of the fine-tuned actor")
     p.add_argument("--ppo-entropy-coeff", type=float, default=0.0, help="entropy bonus of the fine-tuning")
-    p.add_argument("--ppo-critic-warmup", type=int, default=None,
-                   help="critic-only iterations first (default: 0 with the teacher's critic, 50 with a fresh one)")
-    p.add_argument("--ppo-critic", type=Path, default=None,
-                   help="checkpoint.pt whose critic starts the fine-tuning (default: the teacher's, when the teacher "
-                        "folder has one), e.g. <earlier run>/finetune/checkpoint.pt to continue a fine-tuning")
-    p.add_argument("--ppo-estimator-lr", type=float, default=3e-4,
-                   help="refit the estimator on every fine-tuning batch at this learning rate, so that it follows the "
-                        "changing gait (0: keep it frozen)")
-    p.add_argument("--ppo-estimator-samples", type=int, default=256,
-                   help="labelled samples of each fine-tuning batch the estimator refit uses")
-    p.add_argument("--ppo-random-episode-start", action="store_true",
-                   help="spread the robots' episode clocks at the start of the fine-tuning, so that they do not all "
-                        "time out together (legged_gym's init_at_random_ep_len)")
+    p.add_argument(
+        "--ppo-critic-warmup",
+        type=int,
+        default=None,
+        help="critic-only iterations first (default: 0 with the teacher's critic, 50 with a fresh one)",
+    )
+    p.add_argument(
+        "--ppo-critic",
+        type=Path,
+        default=None,
+        help="checkpoint.pt whose critic starts the fine-tuning (default: the teacher's, when the teacher "
+        "folder has one), e.g. <earlier run>/finetune/checkpoint.pt to continue a fine-tuning",
+    )
+    p.add_argument(
+        "--ppo-estimator-lr",
+        type=float,
+        default=3e-4,
+        help="refit the estimator on every fine-tuning batch at this learning rate, so that it follows the "
+        "changing gait (0: keep it frozen)",
+    )
+    p.add_argument(
+        "--ppo-estimator-samples",
+        type=int,
+        default=256,
+        help="labelled samples of each fine-tuning batch the estimator refit uses",
+    )
+    p.add_argument(
+        "--ppo-random-episode-start",
+        action="store_true",
+        help="spread the robots' episode clocks at the start of the fine-tuning, so that they do not all "
+        "time out together (legged_gym's init_at_random_ep_len)",
+    )
     p.add_argument("--ppo-time-limit-min", type=float, default=0.0, help="stop the fine-tuning after this many minutes")
     add_dataclass_args(p, "wlocomotion.training.distill:DistillConfig")  # read from the source: no torch yet
     args = p.parse_args(argv)
-    check_args(p, args, positive=("steps_per_iteration", "epochs", "batch_size", "max_samples", "estimator_steps",
-                                  "estimator_record_every", "estimator_epochs", "history_length", "eval_seconds",
-                                  "ppo_estimator_samples"),
-               non_negative=("iterations", "heldout_friction", "ppo_critic_warmup", "ppo_time_limit_min"))
+    check_args(
+        p,
+        args,
+        positive=(
+            "steps_per_iteration",
+            "epochs",
+            "batch_size",
+            "max_samples",
+            "estimator_steps",
+            "estimator_record_every",
+            "estimator_epochs",
+            "history_length",
+            "eval_seconds",
+            "ppo_estimator_samples",
+        ),
+        non_negative=("iterations", "heldout_friction", "ppo_critic_warmup", "ppo_time_limit_min"),
+    )
     if not (args.teacher / "deploy.json").is_file():
         p.error(f"--teacher {args.teacher}: no deploy.json (an exported bundle folder)")
     if args.ppo_iterations < 0:
@@ -117,8 +188,12 @@ def main(argv=None) -> Path:
     for flag, path in (("--estimator", args.estimator), ("--ppo-critic", args.ppo_critic)):
         if path is not None and not path.is_file():
             p.error(f"{flag}: no such file {path}")
-    prepare_run_dir(p, args.run_dir, overwrite=args.overwrite, sources=[
-        args.estimator, args.ppo_critic, args.init_student and args.init_student / "student.pt"])
+    prepare_run_dir(
+        p,
+        args.run_dir,
+        overwrite=args.overwrite,
+        sources=[args.estimator, args.ppo_critic, args.init_student and args.init_student / "student.pt"],
+    )
     cuda = args.device.startswith("cuda")
     from wlocomotion.training.distill import DistillConfig
 
@@ -133,14 +208,18 @@ def main(argv=None) -> Path:
     wp.config.quiet = True
     from wlocomotion.envs import GaitTrotEnv, GaitTrotEnvConfig
     from wlocomotion.envs.gait_trot import default_commands
+    from wlocomotion.eval.evaluate import evaluate_tracking, make_tracking_env
     from wlocomotion.export import export_student, load_deployment
     from wlocomotion.modules.adapter import CentroidAdapter
     from wlocomotion.modules.estimator import TerrainEstimator
     from wlocomotion.modules.student import StudentPolicy
     from wlocomotion.training.distill import StudentDistiller
-    from wlocomotion.training.estimation import (EstimatorTrainConfig, collect_estimator_data, evaluate_estimator,
-                                                 train_estimator)
-    from wlocomotion.eval.evaluate import evaluate_tracking, make_tracking_env
+    from wlocomotion.training.estimation import (
+        EstimatorTrainConfig,
+        collect_estimator_data,
+        evaluate_estimator,
+        train_estimator,
+    )
     from wlocomotion.training.logging import plot_history
 
     args.run_dir.mkdir(parents=True, exist_ok=True)
@@ -149,8 +228,17 @@ def main(argv=None) -> Path:
     keys = [o["key"] for o in meta["observation"]]
     commands = default_commands()
     commands.ranges.update(vx=tuple(args.vx_range), vy=(0.0, 0.0), wz=(0.0, 0.0))
-    env = GaitTrotEnv(n, device=args.device, seed=cfg.seed, config=GaitTrotEnvConfig(
-        commands=commands, obs_noise=1.0, friction_range=tuple(args.friction_range), history_length=args.history_length))
+    env = GaitTrotEnv(
+        n,
+        device=args.device,
+        seed=cfg.seed,
+        config=GaitTrotEnvConfig(
+            commands=commands,
+            obs_noise=1.0,
+            friction_range=tuple(args.friction_range),
+            history_length=args.history_length,
+        ),
+    )
 
     # (1) the terrain estimator
     estimator = TerrainEstimator()
@@ -162,46 +250,78 @@ def main(argv=None) -> Path:
     if args.init_student is not None:
         summary["init_student"] = str(args.init_student)  # the estimator comes with the student's weights
     if args.estimator is None and args.init_student is None:
-        data = collect_estimator_data(env, teacher, keys, est_steps, friction_range=tuple(args.friction_range),
-                                      seed=cfg.seed, record_every=record_every)
-        curve = train_estimator(estimator, data, EstimatorTrainConfig(epochs=args.estimator_epochs, seed=cfg.seed),
-                                device=args.device)
+        data = collect_estimator_data(
+            env,
+            teacher,
+            keys,
+            est_steps,
+            friction_range=tuple(args.friction_range),
+            seed=cfg.seed,
+            record_every=record_every,
+        )
+        curve = train_estimator(
+            estimator, data, EstimatorTrainConfig(epochs=args.estimator_epochs, seed=cfg.seed), device=args.device
+        )
         held = {}
         for mu in args.heldout_friction:
-            test = collect_estimator_data(env, teacher, keys, max(20, est_steps // 5), friction_range=(mu, mu),
-                                          seed=cfg.seed + 99, record_every=record_every, progress=False)
+            test = collect_estimator_data(
+                env,
+                teacher,
+                keys,
+                max(20, est_steps // 5),
+                friction_range=(mu, mu),
+                seed=cfg.seed + 99,
+                record_every=record_every,
+                progress=False,
+            )
             held[f"{mu:g}"] = evaluate_estimator(estimator, test, device=args.device)
         summary["estimator"] = {"train_samples": int(data["mu"].shape[0]), "curve": curve, "heldout": held}
         (args.run_dir / "estimator.json").write_text(json.dumps(summary["estimator"], indent=2))
         torch.save(estimator.state_dict(), args.run_dir / "estimator.pt")
-        print("estimator held-out:", {k: f"mu RMSE {v['mu_rmse']:.3f}, slide RMSE {100 * v['slide_rmse_m']:.2f} cm"
-                                      for k, v in held.items()})
+        print(
+            "estimator held-out:",
+            {k: f"mu RMSE {v['mu_rmse']:.3f}, slide RMSE {100 * v['slide_rmse_m']:.2f} cm" for k, v in held.items()},
+        )
         if args.estimator_only:
             (args.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
             return args.run_dir
 
     # (2) DAgger
     lo_h = float(env.command_sampler.low[4].item()) if "h_com" in commands.active else -0.08
-    adapter = CentroidAdapter(n, h_min=min(lo_h, -0.01), h_max=0.0, dt=0.1, gain=args.adapter_gain,
-                              rule=args.adapter_rule, mu_ref=args.adapter_mu_ref)
-    student = StudentPolicy(estimator.to(args.device), adapter, history_length=args.history_length,
-                            adaptive=not args.no_adaptive).to(args.device)
+    adapter = CentroidAdapter(
+        n,
+        h_min=min(lo_h, -0.01),
+        h_max=0.0,
+        dt=0.1,
+        gain=args.adapter_gain,
+        rule=args.adapter_rule,
+        mu_ref=args.adapter_mu_ref,
+    )
+    student = StudentPolicy(
+        estimator.to(args.device), adapter, history_length=args.history_length, adaptive=not args.no_adaptive
+    ).to(args.device)
     if args.init_student is not None:
         try:
-            student.load_weights(torch.load(args.init_student / "student.pt", map_location=args.device, weights_only=True))
+            student.load_weights(
+                torch.load(args.init_student / "student.pt", map_location=args.device, weights_only=True)
+            )
         except ValueError as e:
             raise SystemExit(f"--init-student: {args.init_student}/student.pt: {e}") from None
         if est_state is not None:  # --estimator wins over the student's own estimator
             student.estimator.load_state_dict(est_state)
-        print(f"initialised the student from {args.init_student}/student.pt"
-              + (f", its estimator from {args.estimator}" if args.estimator is not None else ""))
+        print(
+            f"initialised the student from {args.init_student}/student.pt"
+            + (f", its estimator from {args.estimator}" if args.estimator is not None else "")
+        )
     history = []
     if cfg.iterations > 0:
         distiller = StudentDistiller(env, teacher, keys, student, cfg, args.run_dir)
         history = distiller.train()
-        plot_history([{**h, "env_steps": h["iteration"] * cfg.steps_per_iteration * n} for h in history],
-                     args.run_dir / "learning_curves.png",
-                     keys=("action_mse_online", "action_mse_fit", "lin_vel_error", "falls"))
+        plot_history(
+            [{**h, "env_steps": h["iteration"] * cfg.steps_per_iteration * n} for h in history],
+            args.run_dir / "learning_curves.png",
+            keys=("action_mse_online", "action_mse_fit", "lin_vel_error", "falls"),
+        )
     if args.ppo_iterations > 0:
         summary["finetune"] = _finetune(args, env, student, cfg.seed)
     ckpt = args.run_dir / "student.pt"
@@ -216,10 +336,13 @@ def main(argv=None) -> Path:
         result = evaluate_tracking(eval_env, runner, ["policy"], vx=args.eval_vx, seconds=args.eval_seconds)
     summary.update(distill=history[-1] if history else None, eval={"vx": args.eval_vx, **result})
     (args.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"student at {args.eval_vx} m/s on mu = 1: speed error {result['speed_error']:.3f} m/s, "
-          f"mean speed {result['mean_speed']:.3f} m/s, falls {result['falls']}")
-    wrote = ["policy.pt", "deploy.json", "student.pt", "summary.json"] + [f for f in ("estimator.pt", "finetune_curves.png")
-                                                                       if (args.run_dir / f).is_file()]
+    print(
+        f"student at {args.eval_vx} m/s on mu = 1: speed error {result['speed_error']:.3f} m/s, "
+        f"mean speed {result['mean_speed']:.3f} m/s, falls {result['falls']}"
+    )
+    wrote = ["policy.pt", "deploy.json", "student.pt", "summary.json"] + [
+        f for f in ("estimator.pt", "finetune_curves.png") if (args.run_dir / f).is_file()
+    ]
     print(f"wrote {args.run_dir}/" + ", ".join(wrote))
     return args.run_dir
 
@@ -241,25 +364,51 @@ def _finetune(args, env, student, seed: int) -> dict:
         critic_state = ckpt["critic"]
         base = {k: tuple(ckpt["config"][k]) for k in ("critic_keys", "critic_hidden")}
     warmup = args.ppo_critic_warmup if args.ppo_critic_warmup is not None else (0 if critic_state is not None else 50)
-    cfg = PPOConfig(iterations=args.ppo_iterations, learning_rate=args.ppo_learning_rate, init_std=args.ppo_init_std,
-                    entropy_coeff=args.ppo_entropy_coeff, critic_warmup=warmup, time_limit_min=args.ppo_time_limit_min,
-                    random_episode_start=args.ppo_random_episode_start,
-                    seed=seed, **base)
-    print(f"PPO fine-tuning: {args.ppo_iterations} iterations, critic "
-          + (f"from {source}" if critic_state is not None else f"fresh, {warmup} warm-up iterations"))
-    trainer = make_student_ppo(env, student, cfg, args.run_dir / "finetune", critic_state=critic_state,
-                               estimator_lr=args.ppo_estimator_lr, estimator_samples=args.ppo_estimator_samples)
+    cfg = PPOConfig(
+        iterations=args.ppo_iterations,
+        learning_rate=args.ppo_learning_rate,
+        init_std=args.ppo_init_std,
+        entropy_coeff=args.ppo_entropy_coeff,
+        critic_warmup=warmup,
+        time_limit_min=args.ppo_time_limit_min,
+        random_episode_start=args.ppo_random_episode_start,
+        seed=seed,
+        **base,
+    )
+    print(
+        f"PPO fine-tuning: {args.ppo_iterations} iterations, critic "
+        + (f"from {source}" if critic_state is not None else f"fresh, {warmup} warm-up iterations")
+    )
+    trainer = make_student_ppo(
+        env,
+        student,
+        cfg,
+        args.run_dir / "finetune",
+        critic_state=critic_state,
+        estimator_lr=args.ppo_estimator_lr,
+        estimator_samples=args.ppo_estimator_samples,
+    )
     history = trainer.train()
     copy_actor_into_student(trainer, student)
     if args.ppo_estimator_lr > 0:  # the refitted estimator, for --estimator of a later run
         torch.save(student.estimator.state_dict(), args.run_dir / "estimator.pt")
-    plot_history(history, args.run_dir / "finetune_curves.png",
-                 keys=("reward", "lin_vel_error", "estimator_mu_rmse", "estimator_slide_rmse_cm"))
+    plot_history(
+        history,
+        args.run_dir / "finetune_curves.png",
+        keys=("reward", "lin_vel_error", "estimator_mu_rmse", "estimator_slide_rmse_cm"),
+    )
     last = history[-1] if history else {}
-    return {"critic_from": str(source) if critic_state is not None else None, "critic_warmup": warmup,
-            "estimator_lr": args.ppo_estimator_lr, "estimator_mu_rmse": last.get("estimator_mu_rmse"),
-            "iterations": trainer.iteration, "env_steps": trainer.env_steps, "wall_s": last.get("wall_s"),
-            "reward": last.get("reward"), "lin_vel_error": last.get("lin_vel_error")}
+    return {
+        "critic_from": str(source) if critic_state is not None else None,
+        "critic_warmup": warmup,
+        "estimator_lr": args.ppo_estimator_lr,
+        "estimator_mu_rmse": last.get("estimator_mu_rmse"),
+        "iterations": trainer.iteration,
+        "env_steps": trainer.env_steps,
+        "wall_s": last.get("wall_s"),
+        "reward": last.get("reward"),
+        "lin_vel_error": last.get("lin_vel_error"),
+    }
 
 
 if __name__ == "__main__":

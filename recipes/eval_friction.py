@@ -29,9 +29,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 SETTLE_S = 2.0  # start-up excluded from every metric [s]
 PAPER = {  # Table 4 of the paper, 1.5 m/s rows: (height change m, slide cm, speed m/s)
-    ("adaptive", 1.0): None, ("fixed", 1.0): (0.0, "0.316 ± 0.0500", 1.5039),
+    ("adaptive", 1.0): None,
+    ("fixed", 1.0): (0.0, "0.316 ± 0.0500", 1.5039),
     ("adaptive", 0.2): (-0.038, "0.312 ± 0.0040", 1.5020),
-    ("adaptive", 0.05): (-0.061, "0.308 ± 0.0050", 1.4284), ("fixed", 0.05): (0.0, "0.343 ± 0.0800", 1.4550),
+    ("adaptive", 0.05): (-0.061, "0.308 ± 0.0050", 1.4284),
+    ("fixed", 0.05): (0.0, "0.343 ± 0.0800", 1.4550),
 }
 
 
@@ -42,17 +44,29 @@ def main(argv=None) -> list[dict]:
     src.add_argument("--policy", type=Path, help="a plain exported bundle (evaluated with a fixed centroid)")
     p.add_argument("--frictions", type=float, nargs="+", default=(0.05, 0.2, 1.0))
     p.add_argument("--speeds", type=float, nargs="+", default=(1.5, 2.0))
-    p.add_argument("--h-com", type=float, default=None,
-                   help="hold the h_com command at this offset [m] in the fixed-centroid rows (default: the env's 0); "
-                        "checks that the execution layer follows h_com at all")
-    p.add_argument("--adapter-rule", choices=("slide", "friction"), default=None,
-                   help="override the student's adapter rule (see CentroidAdapter); default: the student's own")
+    p.add_argument(
+        "--h-com",
+        type=float,
+        default=None,
+        help="hold the h_com command at this offset [m] in the fixed-centroid rows (default: the env's 0); "
+        "checks that the execution layer follows h_com at all",
+    )
+    p.add_argument(
+        "--adapter-rule",
+        choices=("slide", "friction"),
+        default=None,
+        help="override the student's adapter rule (see CentroidAdapter); default: the student's own",
+    )
     p.add_argument("--adapter-gain", type=float, default=None, help="override the student's adapter gain c")
     p.add_argument("--adapter-mu-ref", type=float, default=None, help="override mu_ref of the friction rule")
     p.add_argument("--num-envs", type=int, default=16)
-    p.add_argument("--obs-noise", type=float, default=1.0,
-                   help="observation noise scale (1: the training noise). With 0 the simulation is deterministic and "
-                        "all envs run the same episode (copies, not samples)")
+    p.add_argument(
+        "--obs-noise",
+        type=float,
+        default=1.0,
+        help="observation noise scale (1: the training noise). With 0 the simulation is deterministic and "
+        "all envs run the same episode (copies, not samples)",
+    )
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", type=Path, default=Path("runs/table4"))
@@ -72,9 +86,9 @@ def main(argv=None) -> list[dict]:
     import warp as wp
 
     wp.config.quiet = True
+    from wlocomotion.eval.evaluate import evaluate_friction, make_tracking_env
     from wlocomotion.export import load_deployment
     from wlocomotion.modules.student import load_student
-    from wlocomotion.eval.evaluate import evaluate_friction, make_tracking_env
 
     modes = ["adaptive", "fixed"] if args.student else ["fixed"]
     fixed_h = None if args.h_com is None else torch.full((args.num_envs,), args.h_com, device=args.device)
@@ -106,13 +120,18 @@ def main(argv=None) -> list[dict]:
                 with torch.no_grad():
                     r = evaluate_friction(env, controller, vx=vx, seconds=args.seconds, settle_s=SETTLE_S)
                 if args.student:  # the estimator on this (unseen) rollout, after the same settling time
-                    est = torch.stack(mu_log[round(SETTLE_S / env.world.control_dt):])
-                    r.update(mu_est_mean=float(est.mean()), mu_est_std=float(est.std()),
-                             mu_rmse=float((est - mu).square().mean().sqrt()))
+                    est = torch.stack(mu_log[round(SETTLE_S / env.world.control_dt) :])
+                    r.update(
+                        mu_est_mean=float(est.mean()),
+                        mu_est_std=float(est.std()),
+                        mu_rmse=float((est - mu).square().mean().sqrt()),
+                    )
                 rows.append({"adaptive": mode, "mu": mu, "vx_cmd": vx, **r})
-                print(f"mu {mu:<5g} v {vx:<4g} {mode:8s} height {r['height_change']:+.3f} m, slide "
-                      f"{r['slide_mean_cm']:.3f} ± {r['slide_std_cm']:.3f} cm, speed {r['mean_speed']:.3f} m/s, falls {r['falls']}"
-                      + (f", mu_est {r['mu_est_mean']:.3f} (RMSE {r['mu_rmse']:.3f})" if args.student else ""))
+                print(
+                    f"mu {mu:<5g} v {vx:<4g} {mode:8s} height {r['height_change']:+.3f} m, slide "
+                    f"{r['slide_mean_cm']:.3f} ± {r['slide_std_cm']:.3f} cm, speed {r['mean_speed']:.3f} m/s, falls {r['falls']}"
+                    + (f", mu_est {r['mu_est_mean']:.3f} (RMSE {r['mu_rmse']:.3f})" if args.student else "")
+                )
     args.out.mkdir(parents=True, exist_ok=True)
     _write(rows, args)
     return rows
@@ -133,20 +152,25 @@ def _write(rows: list[dict], args) -> None:
         src += f" --h-com {args.h_com:g}"
     for name, value in args.overrides.items():
         src += f" --adapter-{name.replace('_', '-')} {value:g}" if name != "rule" else f" --adapter-rule {value}"
-    lines = [f"Command: `python recipes/eval_friction.py {src} --num-envs {args.num_envs} --seconds {args.seconds:g} "
-             f"--obs-noise {args.obs_noise:g} --frictions {' '.join(f'{m:g}' for m in args.frictions)} "
-             f"--speeds {' '.join(f'{v:g}' for v in args.speeds)}`", "",
-             "| adaptive | μ | v_cmd [m/s] | centroid height change [m] | foot sliding [cm] | actual speed [m/s] | falls "
-             + ("| μ_est: mean ± std (RMSE) " if args.student else "")
-             + "| paper (1.5 m/s): height, sliding, speed |",
-             "|---|---:|---:|---:|---:|---:|---:|" + ("---:|" if args.student else "") + "---|"]
+    lines = [
+        f"Command: `python recipes/eval_friction.py {src} --num-envs {args.num_envs} --seconds {args.seconds:g} "
+        f"--obs-noise {args.obs_noise:g} --frictions {' '.join(f'{m:g}' for m in args.frictions)} "
+        f"--speeds {' '.join(f'{v:g}' for v in args.speeds)}`",
+        "",
+        "| adaptive | μ | v_cmd [m/s] | centroid height change [m] | foot sliding [cm] | actual speed [m/s] | falls "
+        + ("| μ_est: mean ± std (RMSE) " if args.student else "")
+        + "| paper (1.5 m/s): height, sliding, speed |",
+        "|---|---:|---:|---:|---:|---:|---:|" + ("---:|" if args.student else "") + "---|",
+    ]
     for r in rows:
         paper = PAPER.get((r["adaptive"], r["mu"])) if r["vx_cmd"] == 1.5 else None
         ref = f"{paper[0]:+.3f}, {paper[1]}, {paper[2]:.4f}" if paper else ""
         est = f"{r['mu_est_mean']:.3f} ± {r['mu_est_std']:.3f} ({r['mu_rmse']:.3f}) | " if args.student else ""
-        lines.append(f"| {'yes' if r['adaptive'] == 'adaptive' else 'no'} | {r['mu']:g} | {r['vx_cmd']:g} | "
-                     f"{r['height_change']:+.4f} | {r['slide_mean_cm']:.3f} ± {r['slide_std_cm']:.3f} | "
-                     f"{r['mean_speed']:.4f} | {r['falls']} | {est}{ref} |")
+        lines.append(
+            f"| {'yes' if r['adaptive'] == 'adaptive' else 'no'} | {r['mu']:g} | {r['vx_cmd']:g} | "
+            f"{r['height_change']:+.4f} | {r['slide_mean_cm']:.3f} ± {r['slide_std_cm']:.3f} | "
+            f"{r['mean_speed']:.4f} | {r['falls']} | {est}{ref} |"
+        )
     (args.out / "table4.md").write_text("\n".join(lines) + "\n")
     fig, ax = plt.subplots(1, 3, figsize=(12, 3.5))
     labels = [f"μ={r['mu']:g}, {r['vx_cmd']:g} m/s" for r in rows]
@@ -157,12 +181,17 @@ def _write(rows: list[dict], args) -> None:
     ax[1].bar(x, [r["height_change"] for r in rows], color=colors)
     ax[1].set_ylabel("centroid height change [m]")
     ax[2].bar(x, [r["mean_speed"] for r in rows], color=colors)
-    ax[2].scatter(x, [0.95 * r["vx_cmd"] for r in rows], marker="_", s=120, color="k", zorder=3, label="95 % of command")
+    ax[2].scatter(
+        x, [0.95 * r["vx_cmd"] for r in rows], marker="_", s=120, color="k", zorder=3, label="95 % of command"
+    )
     ax[2].set_ylabel("actual speed [m/s]")
     ax[2].legend(fontsize=7, loc="upper left")
     if any(r["adaptive"] == "adaptive" for r in rows):
-        ax[0].legend(handles=[plt.Rectangle((0, 0), 1, 1, color="C0"), plt.Rectangle((0, 0), 1, 1, color="0.6")],
-                     labels=["adaptive", "fixed"], fontsize=7)
+        ax[0].legend(
+            handles=[plt.Rectangle((0, 0), 1, 1, color="C0"), plt.Rectangle((0, 0), 1, 1, color="0.6")],
+            labels=["adaptive", "fixed"],
+            fontsize=7,
+        )
     for a in ax:
         a.set_xticks(x, labels, fontsize=7, rotation=60, ha="right")
         a.grid(alpha=0.3, axis="y")

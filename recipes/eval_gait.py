@@ -44,8 +44,8 @@ def main(argv=None) -> list[dict]:
     import warp as wp
 
     wp.config.quiet = True
-    from wlocomotion.export import load_deployment
     from wlocomotion.eval.evaluate import gait_similarity, make_tracking_env
+    from wlocomotion.export import load_deployment
 
     rows = []
     for run in args.runs:
@@ -53,7 +53,11 @@ def main(argv=None) -> list[dict]:
         policy = policy.to(args.device)
         keys = [o["key"] for o in meta["observation"]]
         gait = meta["gait"]["name"]
-        schedule = json.loads((run / "summary.json").read_text()).get("schedule", "?") if (run / "summary.json").is_file() else "?"
+        schedule = (
+            json.loads((run / "summary.json").read_text()).get("schedule", "?")
+            if (run / "summary.json").is_file()
+            else "?"
+        )
         env = make_tracking_env(args.num_envs, args.vx, device=args.device, gait=gait)
         with torch.no_grad():
             sim = gait_similarity(env, policy, keys, seconds=args.seconds)
@@ -64,9 +68,13 @@ def main(argv=None) -> list[dict]:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    lines = [f"Command: `python recipes/eval_gait.py --runs {' '.join(str(r) for r in args.runs)} --vx {args.vx:g} "
-             f"--seconds {args.seconds:g} --num-envs {args.num_envs}`", "",
-             "| run | gait | schedule | gait similarity [%] |", "|---|---|---|---:|"]
+    lines = [
+        f"Command: `python recipes/eval_gait.py --runs {' '.join(str(r) for r in args.runs)} --vx {args.vx:g} "
+        f"--seconds {args.seconds:g} --num-envs {args.num_envs}`",
+        "",
+        "| run | gait | schedule | gait similarity [%] |",
+        "|---|---|---|---:|",
+    ]
     lines += [f"| {r['run']} | {r['gait']} | {r['schedule']} | {100 * r['similarity']:.2f} |" for r in rows]
     groups: dict[tuple[str, str], list[float]] = {}
     for r in rows:
@@ -78,10 +86,14 @@ def main(argv=None) -> list[dict]:
         lines.append(f"| {gait} | {schedule} | {len(v)} | {float(t.mean()):.2f} ± {std:.2f} |")
     for gait in sorted({g for g, _ in groups}):
         if (gait, "smooth") in groups and (gait, "discrete") in groups:
-            diff = 100 * (sum(groups[(gait, "smooth")]) / len(groups[(gait, "smooth")])
-                          - sum(groups[(gait, "discrete")]) / len(groups[(gait, "discrete")]))
-            lines.append(f"\n{gait}: smooth − discrete = {diff:+.2f} percentage points (the paper reports +3.96 % for "
-                         "trot and +8.93 % for pronk with its continuous schedule)")
+            diff = 100 * (
+                sum(groups[(gait, "smooth")]) / len(groups[(gait, "smooth")])
+                - sum(groups[(gait, "discrete")]) / len(groups[(gait, "discrete")])
+            )
+            lines.append(
+                f"\n{gait}: smooth − discrete = {diff:+.2f} percentage points (the paper reports +3.96 % for "
+                "trot and +8.93 % for pronk with its continuous schedule)"
+            )
     (args.out / "gait_similarity.md").write_text("\n".join(lines) + "\n")
     return rows
 

@@ -33,7 +33,9 @@ def main(argv=None) -> dict:
     p.add_argument("--num-envs", type=int, default=16)
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/eval_tracking/<deploy folder name>)")
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: runs/eval_tracking/<deploy folder name>)"
+    )
     args = p.parse_args(argv)
     from wlocomotion.training.config import check_args
 
@@ -46,13 +48,14 @@ def main(argv=None) -> dict:
     import warp as wp
 
     wp.config.quiet = True
-    from wlocomotion.export import load_deployment
     from wlocomotion.eval.evaluate import evaluate_tracking, make_tracking_env
+    from wlocomotion.export import load_deployment
 
     policy, meta = load_deployment(args.deploy)
     policy = policy.to(args.device)
-    env = make_tracking_env(args.num_envs, args.vx, device=args.device, friction=args.friction, robot=meta["robot"],
-                            seed=args.seed)
+    env = make_tracking_env(
+        args.num_envs, args.vx, device=args.device, friction=args.friction, robot=meta["robot"], seed=args.seed
+    )
     if list(env.robot.joint_names) != meta["joint_names"]:
         raise SystemExit(f"joint order of {args.deploy} does not match robot {meta['robot']}")
     keys = [o["key"] for o in meta["observation"]]
@@ -62,8 +65,10 @@ def main(argv=None) -> dict:
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"eval_vx{args.vx:g}_mu{args.friction:g}.json"
     path.write_text(json.dumps(result, indent=2))
-    print(f"speed error {result['speed_error']:.3f} m/s, mean speed {result['mean_speed']:.3f} m/s "
-          f"(command {args.vx}), falls {result['falls']}, |yaw rate| {result['yaw_rate']:.3f} rad/s -> {path}")
+    print(
+        f"speed error {result['speed_error']:.3f} m/s, mean speed {result['mean_speed']:.3f} m/s "
+        f"(command {args.vx}), falls {result['falls']}, |yaw rate| {result['yaw_rate']:.3f} rad/s -> {path}"
+    )
     return result
 
 

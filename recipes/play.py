@@ -35,14 +35,23 @@ class MujocoRenderer:
     def __init__(self, robot, width: int = 480, height: int = 360):
         import mujoco
 
-        xml = robot.mjcf_xml.replace("<worldbody>", '<worldbody><light pos="0 0 3" dir="0 0 -1"/>'
-                                     '<geom name="wl_floor" type="plane" size="0 0 1" material="wl_grid"/>', 1)
-        xml = xml.replace("</mujoco>", f'<asset>{_FLOOR}</asset><visual><headlight ambient=".45 .45 .45" '
-                          'diffuse=".7 .7 .7"/></visual></mujoco>')
+        xml = robot.mjcf_xml.replace(
+            "<worldbody>",
+            '<worldbody><light pos="0 0 3" dir="0 0 -1"/>'
+            '<geom name="wl_floor" type="plane" size="0 0 1" material="wl_grid"/>',
+            1,
+        )
+        xml = xml.replace(
+            "</mujoco>",
+            f'<asset>{_FLOOR}</asset><visual><headlight ambient=".45 .45 .45" diffuse=".7 .7 .7"/></visual></mujoco>',
+        )
         self.mujoco = mujoco
         self.model = mujoco.MjModel.from_xml_string(xml)
         self.data = mujoco.MjData(self.model)
-        self.qadr = [self.model.jnt_qposadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in robot.joint_names]
+        self.qadr = [
+            self.model.jnt_qposadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)]
+            for j in robot.joint_names
+        ]
         self.renderer = mujoco.Renderer(self.model, height, width)
         self.camera = mujoco.MjvCamera()
         self.camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
@@ -90,8 +99,13 @@ def main(argv=None) -> Path:
     commands = default_commands()
     commands.ranges.update(vx=(args.vx, args.vx), vy=(0.0, 0.0), wz=(0.0, 0.0))
     commands.resample_interval_s = 1e9
-    env = GaitTrotEnv(1, seed=0, config=GaitTrotEnvConfig(robot=meta["robot"], commands=commands, friction=args.friction,
-                                                          reset_yaw_range=0.0, reset_joint_noise=0.0))
+    env = GaitTrotEnv(
+        1,
+        seed=0,
+        config=GaitTrotEnvConfig(
+            robot=meta["robot"], commands=commands, friction=args.friction, reset_yaw_range=0.0, reset_joint_noise=0.0
+        ),
+    )
     if list(env.robot.joint_names) != meta["joint_names"]:
         raise SystemExit(f"joint order of {args.deploy} does not match robot {meta['robot']}")
     renderer = MujocoRenderer(env.robot)

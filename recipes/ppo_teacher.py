@@ -33,44 +33,98 @@ def main(argv=None) -> Path:
     p.add_argument("--device", default="cpu")
     p.add_argument("--run-dir", type=Path, default=Path("runs/ppo_teacher"))
     p.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the run in --run-dir (its checkpoint and metric CSVs are deleted first)")
-    p.add_argument("--init-from", type=Path, default=None,
-                   help="warm start: load the actor and critic of this checkpoint.pt (or run folder holding one) "
-                        "and train them afresh on this run's task, e.g. a mu = 1 teacher on randomized friction")
-    p.add_argument("--distributed", action="store_true",
-                   help="data-parallel over torchrun's processes (one GPU each; gloo on CPU); --num-envs is per rank")
-    p.add_argument("--vx-range", type=float, nargs=2, default=None,
-                   help="forward command range [m/s] (default: 0 1.5 on CPU, -1 2 on CUDA)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the run in --run-dir (its checkpoint and metric CSVs are deleted first)",
+    )
+    p.add_argument(
+        "--init-from",
+        type=Path,
+        default=None,
+        help="warm start: load the actor and critic of this checkpoint.pt (or run folder holding one) "
+        "and train them afresh on this run's task, e.g. a mu = 1 teacher on randomized friction",
+    )
+    p.add_argument(
+        "--distributed",
+        action="store_true",
+        help="data-parallel over torchrun's processes (one GPU each; gloo on CPU); --num-envs is per rank",
+    )
+    p.add_argument(
+        "--vx-range",
+        type=float,
+        nargs=2,
+        default=None,
+        help="forward command range [m/s] (default: 0 1.5 on CPU, -1 2 on CUDA)",
+    )
     p.add_argument("--vy-range", type=float, nargs=2, default=None, help="(default: 0 0 on CPU, -0.5 0.5 on CUDA)")
     p.add_argument("--wz-range", type=float, nargs=2, default=None, help="(default: 0 0 on CPU, -1 1 on CUDA)")
     p.add_argument("--obs-noise", type=float, default=1.0, help="scale of the policy observation noise")
-    p.add_argument("--friction-range", type=float, nargs=2, default=None,
-                   help="draw each env's friction uniformly from [LO, HI] at its resets (default: mu = 1)")
-    p.add_argument("--active-commands", nargs="+", default=None,
-                   help="commands sampled from their ranges (default: vx vy wz; add h_com f h_foot for Table 2's others)")
-    p.add_argument("--gait", default="trot", help="gait of the clock (trot, pronk, pace, bound, ...; wlocomotion.gait.GAIT_OFFSETS)")
-    p.add_argument("--schedule", default="smooth", choices=("smooth", "discrete"),
-                   help="desired-contact schedule of the gait reward (the paper's smooth C_foot or a 0/1 step)")
-    p.add_argument("--eval-interval", type=int, default=None,
-                   help="evaluate the mean action at --eval-vx every n iterations and at the end (default: 25 on "
-                        "CUDA, 0 = off on CPU); its time is excluded from wall_s")
+    p.add_argument(
+        "--friction-range",
+        type=float,
+        nargs=2,
+        default=None,
+        help="draw each env's friction uniformly from [LO, HI] at its resets (default: mu = 1)",
+    )
+    p.add_argument(
+        "--active-commands",
+        nargs="+",
+        default=None,
+        help="commands sampled from their ranges (default: vx vy wz; add h_com f h_foot for Table 2's others)",
+    )
+    p.add_argument(
+        "--gait",
+        default="trot",
+        help="gait of the clock (trot, pronk, pace, bound, ...; wlocomotion.gait.GAIT_OFFSETS)",
+    )
+    p.add_argument(
+        "--schedule",
+        default="smooth",
+        choices=("smooth", "discrete"),
+        help="desired-contact schedule of the gait reward (the paper's smooth C_foot or a 0/1 step)",
+    )
+    p.add_argument(
+        "--eval-interval",
+        type=int,
+        default=None,
+        help="evaluate the mean action at --eval-vx every n iterations and at the end (default: 25 on "
+        "CUDA, 0 = off on CPU); its time is excluded from wall_s",
+    )
     p.add_argument("--eval-vx", type=float, default=1.5, help="forward command of the evaluation [m/s]")
     p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the evaluation [s]")
     p.add_argument("--eval-envs", type=int, default=None, help="evaluation envs (default: 64 on CUDA, 8 on CPU)")
-    p.add_argument("--target-error", type=float, default=0.1,
-                   help="tracking target [m/s]: the first evaluation with speed_error <= this and no fall is "
-                        "reported as time-to-target in summary.json")
+    p.add_argument(
+        "--target-error",
+        type=float,
+        default=0.1,
+        help="tracking target [m/s]: the first evaluation with speed_error <= this and no fall is "
+        "reported as time-to-target in summary.json",
+    )
     add_dataclass_args(p, "wlocomotion.training.ppo:PPOConfig")  # read from the source: torch is not imported yet
     args = p.parse_args(argv)
-    check_args(p, args, positive=("iterations", "steps_per_env", "save_interval", "num_minibatches", "epochs",
-                                  "eval_envs", "eval_seconds"),
-               non_negative=("eval_interval", "critic_warmup", "time_limit_min", "obs_noise"))
+    check_args(
+        p,
+        args,
+        positive=(
+            "iterations",
+            "steps_per_env",
+            "save_interval",
+            "num_minibatches",
+            "epochs",
+            "eval_envs",
+            "eval_seconds",
+        ),
+        non_negative=("eval_interval", "critic_warmup", "time_limit_min", "obs_noise"),
+    )
     cuda = args.device.startswith("cuda")
     # CPU: a forward-only first training that finishes in ~7-10 min on 2 cores and visibly learns
     # (docs/results/ppo_teacher_cpu.md); CUDA: the paper's scale with the full command ranges.
-    base = {"iterations": 1500} if cuda else {"iterations": 450, "actor_hidden": (256, 128, 64),
-                                              "critic_hidden": (256, 128, 64)}
+    base = (
+        {"iterations": 1500}
+        if cuda
+        else {"iterations": 450, "actor_hidden": (256, 128, 64), "critic_hidden": (256, 128, 64)}
+    )
     init_from = source = None
     if args.init_from is not None:
         init_from = source = args.init_from / "checkpoint.pt" if args.init_from.is_dir() else args.init_from
@@ -84,7 +138,11 @@ def main(argv=None) -> Path:
 
         source_cfg = torch.load(source, map_location="cpu", weights_only=False)["config"]
         base.update({k: tuple(source_cfg[k]) for k in ("actor_hidden", "critic_hidden", "actor_keys", "critic_keys")})
-    ranges = {"vx": (-1.0, 2.0), "vy": (-0.5, 0.5), "wz": (-1.0, 1.0)} if cuda else {"vx": (0.0, 1.5), "vy": (0.0, 0.0), "wz": (0.0, 0.0)}
+    ranges = (
+        {"vx": (-1.0, 2.0), "vy": (-0.5, 0.5), "wz": (-1.0, 1.0)}
+        if cuda
+        else {"vx": (0.0, 1.5), "vy": (0.0, 0.0), "wz": (0.0, 0.0)}
+    )
     for k in ranges:
         given = getattr(args, f"{k}_range")
         if given is not None:
@@ -107,9 +165,9 @@ def main(argv=None) -> Path:
         print(f"rank {rank} of {world} on {args.device}")
     from wlocomotion.envs import GaitTrotEnv, GaitTrotEnvConfig
     from wlocomotion.envs.gait_trot import default_commands
+    from wlocomotion.eval.evaluate import evaluate_tracking, make_tracking_env
     from wlocomotion.export import export_policy
     from wlocomotion.training import PPOTrainer
-    from wlocomotion.eval.evaluate import evaluate_tracking, make_tracking_env
     from wlocomotion.training.logging import plot_history
 
     commands = default_commands()
@@ -117,9 +175,14 @@ def main(argv=None) -> Path:
     if args.active_commands:
         commands.active = tuple(args.active_commands)
     friction = tuple(args.friction_range) if args.friction_range else None
-    env = GaitTrotEnv(num_envs, device=args.device, seed=cfg.seed + 7919 * rank,  # each rank its own seed stream
-                      config=GaitTrotEnvConfig(commands=commands, obs_noise=args.obs_noise, friction_range=friction,
-                                               gait=args.gait, schedule=args.schedule))
+    env = GaitTrotEnv(
+        num_envs,
+        device=args.device,
+        seed=cfg.seed + 7919 * rank,  # each rank its own seed stream
+        config=GaitTrotEnvConfig(
+            commands=commands, obs_noise=args.obs_noise, friction_range=friction, gait=args.gait, schedule=args.schedule
+        ),
+    )
     trainer = PPOTrainer(env, cfg, args.run_dir)
     ckpt = args.run_dir / "checkpoint.pt"
     if args.resume:
@@ -130,17 +193,21 @@ def main(argv=None) -> Path:
         print(f"initialised the actor and critic from {init_from}")
     on_iteration = None
     if eval_interval > 0 and rank == 0:
-        eval_env = make_tracking_env(args.eval_envs or (64 if cuda else 8), args.eval_vx, device=args.device,
-                                     seed=cfg.seed + 1000)
+        eval_env = make_tracking_env(
+            args.eval_envs or (64 if cuda else 8), args.eval_vx, device=args.device, seed=cfg.seed + 1000
+        )
         head = trainer.actor.module[0].module
 
         def on_iteration(tr, metrics):
             if tr.iteration % eval_interval and tr.iteration < tr.cfg.iterations:
                 return None
-            result = evaluate_tracking(eval_env, lambda obs: head(obs)[0], list(cfg.actor_keys), vx=args.eval_vx,
-                                       seconds=args.eval_seconds)
-            tqdm_write(f"eval @ {tr.iteration}: speed error {result['speed_error']:.3f} m/s, mean speed "
-                       f"{result['mean_speed']:.3f} m/s, falls {result['falls']}, wall {metrics['wall_s']:.0f} s")
+            result = evaluate_tracking(
+                eval_env, lambda obs: head(obs)[0], list(cfg.actor_keys), vx=args.eval_vx, seconds=args.eval_seconds
+            )
+            tqdm_write(
+                f"eval @ {tr.iteration}: speed error {result['speed_error']:.3f} m/s, mean speed "
+                f"{result['mean_speed']:.3f} m/s, falls {result['falls']}, wall {metrics['wall_s']:.0f} s"
+            )
             return {f"eval/{k}": v for k, v in result.items()}
 
     history = trainer.train(on_iteration=on_iteration)
@@ -149,17 +216,30 @@ def main(argv=None) -> Path:
 
         dist.destroy_process_group()
         return args.run_dir
-    plot_history(history, args.run_dir / "learning_curves.png",
-                 keys=("reward", "lin_vel_error", "eval/speed_error", "eval/falls", "done_fraction", "learning_rate"))
+    plot_history(
+        history,
+        args.run_dir / "learning_curves.png",
+        keys=("reward", "lin_vel_error", "eval/speed_error", "eval/falls", "done_fraction", "learning_rate"),
+    )
     _write_summary(args.run_dir / "summary.json", history, args, num_envs)
     head = trainer.actor.module[0].module
     observation = {k: env.observation_spec[k].shape[-1] for k in cfg.actor_keys}
-    export_policy(head, args.run_dir, robot=env.robot, observation=observation, action_scale=env.cfg.action_scale,
-                  action_clip=env.action_clip, control_rate_hz=1.0 / env.world.control_dt, source_checkpoint=ckpt,
-                  env_info=env.deploy_info())
+    export_policy(
+        head,
+        args.run_dir,
+        robot=env.robot,
+        observation=observation,
+        action_scale=env.cfg.action_scale,
+        action_clip=env.action_clip,
+        control_rate_hz=1.0 / env.world.control_dt,
+        source_checkpoint=ckpt,
+        env_info=env.deploy_info(),
+    )
     last = history[-1] if history else {}
-    print(f"done: {trainer.iteration} iterations, {int(last.get('env_steps', trainer.env_steps)):,} env steps, "
-          f"reward {last.get('reward', float('nan')):.3f}, tracking error {last.get('lin_vel_error', float('nan')):.3f} m/s")
+    print(
+        f"done: {trainer.iteration} iterations, {int(last.get('env_steps', trainer.env_steps)):,} env steps, "
+        f"reward {last.get('reward', float('nan')):.3f}, tracking error {last.get('lin_vel_error', float('nan')):.3f} m/s"
+    )
     print(f"wrote {args.run_dir}/policy.pt, deploy.json, learning_curves.png, checkpoint.pt")
     if args.distributed:
         import torch.distributed as dist
@@ -184,13 +264,24 @@ def _write_summary(path: Path, history: list[dict], args, num_envs: int) -> None
     hit = next((h for h in evals if h["eval/speed_error"] <= args.target_error and h["eval/falls"] == 0), None)
     last = history[-1]
     summary = {
-        "device": args.device, "num_envs": num_envs, "gait": args.gait, "schedule": args.schedule,
-        "friction_range": args.friction_range, "iterations": last["iteration"], "env_steps": last["env_steps"],
-        "wall_s": last["wall_s"], "env_steps_per_s": last["env_steps"] / max(last["wall_s"], 1e-9),
-        "eval": {"vx": args.eval_vx, "seconds": args.eval_seconds, "target_error": args.target_error,
-                 "last": {k[5:]: v for k, v in evals[-1].items() if k.startswith("eval/")} if evals else None},
-        "time_to_target": None if hit is None else
-        {"iteration": hit["iteration"], "env_steps": hit["env_steps"], "wall_s": hit["wall_s"]},
+        "device": args.device,
+        "num_envs": num_envs,
+        "gait": args.gait,
+        "schedule": args.schedule,
+        "friction_range": args.friction_range,
+        "iterations": last["iteration"],
+        "env_steps": last["env_steps"],
+        "wall_s": last["wall_s"],
+        "env_steps_per_s": last["env_steps"] / max(last["wall_s"], 1e-9),
+        "eval": {
+            "vx": args.eval_vx,
+            "seconds": args.eval_seconds,
+            "target_error": args.target_error,
+            "last": {k[5:]: v for k, v in evals[-1].items() if k.startswith("eval/")} if evals else None,
+        },
+        "time_to_target": None
+        if hit is None
+        else {"iteration": hit["iteration"], "env_steps": hit["env_steps"], "wall_s": hit["wall_s"]},
     }
     try:
         import torch

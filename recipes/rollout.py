@@ -64,8 +64,10 @@ def main(argv=None) -> Path:
         w.writerow(["time_s", "mean_base_height_m", "mean_vx_mps", "mean_total_normal_force_N"])
         w.writerows(rows)
     _plot(args.run_dir / "rollout.png", env, torch.stack(heights), torch.stack(vx), torch.stack(fz))
-    print(f"{steps} steps x {args.num_envs} envs at {rate:,.0f} env-steps/s; "
-          f"mean base height {rows[-1][1]:.3f} m (nominal {env.robot.nominal_base_height:.3f} m)")
+    print(
+        f"{steps} steps x {args.num_envs} envs at {rate:,.0f} env-steps/s; "
+        f"mean base height {rows[-1][1]:.3f} m (nominal {env.robot.nominal_base_height:.3f} m)"
+    )
     print(f"wrote {args.run_dir / 'rollout.png'} and {args.run_dir / 'rollout.csv'}")
     return args.run_dir
 

@@ -29,13 +29,21 @@ from pathlib import Path
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-_ROWS = [("speed_error", "speed error: mean abs(v_x − v_cmd) [m/s]", 3), ("mean_speed", "mean speed [m/s]", 3),
-         ("mean_speed_error", "abs(mean speed − v_cmd) [m/s]", 3), ("falls", "falls", 0),
-         ("yaw_rate", "yaw rate: mean abs(ω_z) [rad/s]", 3), ("roll_mean_deg", "roll mean [deg]", 2),
-         ("roll_std_deg", "roll std [deg]", 2), ("roll_abs_max_deg", "max abs(roll) [deg]", 2),
-         ("pitch_mean_deg", "pitch mean [deg]", 2), ("pitch_std_deg", "pitch std [deg]", 2),
-         ("pitch_abs_max_deg", "max abs(pitch) [deg]", 2), ("base_height_mean", "base height mean [m]", 3),
-         ("base_height_std", "base height std [m]", 4)]
+_ROWS = [
+    ("speed_error", "speed error: mean abs(v_x − v_cmd) [m/s]", 3),
+    ("mean_speed", "mean speed [m/s]", 3),
+    ("mean_speed_error", "abs(mean speed − v_cmd) [m/s]", 3),
+    ("falls", "falls", 0),
+    ("yaw_rate", "yaw rate: mean abs(ω_z) [rad/s]", 3),
+    ("roll_mean_deg", "roll mean [deg]", 2),
+    ("roll_std_deg", "roll std [deg]", 2),
+    ("roll_abs_max_deg", "max abs(roll) [deg]", 2),
+    ("pitch_mean_deg", "pitch mean [deg]", 2),
+    ("pitch_std_deg", "pitch std [deg]", 2),
+    ("pitch_abs_max_deg", "max abs(pitch) [deg]", 2),
+    ("base_height_mean", "base height mean [m]", 3),
+    ("base_height_std", "base height std [m]", 4),
+]
 
 
 def run_newton(meta: dict, *, vx: float, seconds: float, settle_s: float, num_envs: int, friction: float, policy):
@@ -49,9 +57,9 @@ def run_newton(meta: dict, *, vx: float, seconds: float, settle_s: float, num_en
     import numpy as np
     import torch
 
-    from wlocomotion.sim.kinematics import quat_rotate_inv, quat_to_euler_xyz
-    from wlocomotion.eval.sim2sim import attitude_metrics
     from wlocomotion.eval.evaluate import evaluate_tracking, make_tracking_env
+    from wlocomotion.eval.sim2sim import attitude_metrics
+    from wlocomotion.sim.kinematics import quat_rotate_inv, quat_to_euler_xyz
 
     env = make_tracking_env(num_envs, vx, friction=friction, robot=meta["robot"])
     if list(env.robot.joint_names) != meta["joint_names"]:
@@ -75,9 +83,14 @@ def run_newton(meta: dict, *, vx: float, seconds: float, settle_s: float, num_en
     metrics = evaluate_tracking(env, recording_policy, keys, vx=vx, seconds=seconds, settle_s=settle_s)
     sample()  # state after the last step
     rpy = torch.stack(rec["rpy"]).numpy()
-    trace = {"t": np.arange(len(rpy)) * w.control_dt, "forward_speed": torch.stack(rec["forward_speed"]).numpy(),
-             "roll": rpy[..., 0], "pitch": rpy[..., 1], "yaw": rpy[..., 2],
-             "base_height": torch.stack(rec["base_height"]).numpy()}
+    trace = {
+        "t": np.arange(len(rpy)) * w.control_dt,
+        "forward_speed": torch.stack(rec["forward_speed"]).numpy(),
+        "roll": rpy[..., 0],
+        "pitch": rpy[..., 1],
+        "yaw": rpy[..., 2],
+        "base_height": torch.stack(rec["base_height"]).numpy(),
+    }
     after = slice(round(settle_s / w.control_dt) + 1, None)
     metrics.update(attitude_metrics(trace["roll"][after], trace["pitch"][after], trace["base_height"][after]))
     metrics["env_spread_speed"] = float(trace["forward_speed"].std(axis=1).max())
@@ -162,8 +175,8 @@ def run_ablation(args, options, newton: dict, robot_name: str) -> dict:
     """Native rollouts with other solver settings and with broken models (checks off); prints a table."""
     from dataclasses import replace
 
-    from wlocomotion.robots import load_robot
     from wlocomotion.eval.sim2sim import Perturbation, rollout_native
+    from wlocomotion.robots import load_robot
 
     n = load_robot(robot_name).num_joints
     swap = list(range(n))
@@ -171,7 +184,9 @@ def run_ablation(args, options, newton: dict, robot_name: str) -> dict:
     variants = {
         "native, Newton's solver options (as above)": (options, Perturbation()),
         "native, MuJoCo default solver options (100 it., 50 ls, tol 1e-8)": (
-            replace(options, iterations=100, ls_iterations=50, tolerance=1e-8), Perturbation()),
+            replace(options, iterations=100, ls_iterations=50, tolerance=1e-8),
+            Perturbation(),
+        ),
         "native, elliptic friction cone": (replace(options, cone="elliptic"), Perturbation()),
         "native, Euler integrator": (replace(options, integrator="euler"), Perturbation()),
         "broken: Kp × 1.5": (options, Perturbation(kp_scale=1.5)),
@@ -182,8 +197,16 @@ def run_ablation(args, options, newton: dict, robot_name: str) -> dict:
     }
     rows = {"Newton (reference)": newton}
     for name, (opts, pert) in variants.items():
-        rows[name] = rollout_native(args.deploy, vx=args.vx, seconds=args.seconds, settle_s=args.settle,
-                                    friction=args.friction, options=opts, perturbation=pert, check=False).metrics
+        rows[name] = rollout_native(
+            args.deploy,
+            vx=args.vx,
+            seconds=args.seconds,
+            settle_s=args.settle,
+            friction=args.friction,
+            options=opts,
+            perturbation=pert,
+            check=False,
+        ).metrics
     keys = ("speed_error", "mean_speed", "falls", "yaw_rate", "roll_std_deg", "pitch_std_deg")
     lines = ["| run | " + " | ".join(keys) + " |", "|---" + "|---:" * len(keys) + "|"]
     for name, m in rows.items():
@@ -202,15 +225,22 @@ def main(argv=None) -> dict:
     p.add_argument("--friction", type=float, default=1.0)
     p.add_argument("--num-envs", type=int, default=2, help="Newton envs (identical starts; keep small on CPU)")
     p.add_argument("--out", type=Path, default=Path("runs/sim2sim"), help="output folder")
-    p.add_argument("--no-estimator", action="store_true", help="skip the rollout with the runtime's joint-velocity estimator")
+    p.add_argument(
+        "--no-estimator", action="store_true", help="skip the rollout with the runtime's joint-velocity estimator"
+    )
     p.add_argument("--kp-scale", type=float, default=1.0, help="perturbation: native Kp × this")
     p.add_argument("--kd-scale", type=float, default=1.0, help="perturbation: native Kd × this")
     p.add_argument("--timestep", type=float, default=None, help="perturbation: native timestep [s]")
-    p.add_argument("--permute", type=str, default=None, help="perturbation: joint wiring, e.g. 3,4,5,0,1,2,6,7,8,9,10,11")
+    p.add_argument(
+        "--permute", type=str, default=None, help="perturbation: joint wiring, e.g. 3,4,5,0,1,2,6,7,8,9,10,11"
+    )
     p.add_argument("--no-check", action="store_true", help="roll out a mismatched bundle/model anyway")
-    p.add_argument("--ablation", action="store_true",
-                   help="also run native variants (MuJoCo's default solver options, elliptic cone, Euler) and "
-                        "deliberately broken models (unchecked) and print a second table")
+    p.add_argument(
+        "--ablation",
+        action="store_true",
+        help="also run native variants (MuJoCo's default solver options, elliptic cone, Euler) and "
+        "deliberately broken models (unchecked) and print a second table",
+    )
     args = p.parse_args(argv)
     from wlocomotion.training.config import check_args
 
@@ -223,22 +253,40 @@ def main(argv=None) -> dict:
     import warp as wp
 
     wp.config.quiet = True
-    from wlocomotion.export import load_deployment
     from wlocomotion.eval.sim2sim import Perturbation, SolverOptions, rollout_native
+    from wlocomotion.export import load_deployment
 
     perm = tuple(int(i) for i in args.permute.split(",")) if args.permute else None
-    perturbation = Perturbation(kp_scale=args.kp_scale, kd_scale=args.kd_scale, timestep=args.timestep, joint_permutation=perm)
+    perturbation = Perturbation(
+        kp_scale=args.kp_scale, kd_scale=args.kd_scale, timestep=args.timestep, joint_permutation=perm
+    )
     policy, meta = load_deployment(args.deploy)
     with torch.no_grad():
-        newton, newton_trace, world = run_newton(meta, vx=args.vx, seconds=args.seconds, settle_s=args.settle,
-                                                 num_envs=args.num_envs, friction=args.friction, policy=policy)
+        newton, newton_trace, world = run_newton(
+            meta,
+            vx=args.vx,
+            seconds=args.seconds,
+            settle_s=args.settle,
+            num_envs=args.num_envs,
+            friction=args.friction,
+            policy=policy,
+        )
     options = SolverOptions.from_newton(world)
     mjcf_dt = float(mujoco.MjModel.from_xml_path(str(world.robot.mjcf_path)).opt.timestep)
     if abs(world.sim_dt - mjcf_dt) > 1e-9:
-        print(f"warning: the Newton env steps sim_dt={world.sim_dt:g} s but the MJCF says timestep={mjcf_dt:g} s; "
-              f"the native model uses the MJCF's")
-    common = dict(vx=args.vx, seconds=args.seconds, settle_s=args.settle, friction=args.friction, options=options,
-                  perturbation=perturbation, check=not args.no_check)
+        print(
+            f"warning: the Newton env steps sim_dt={world.sim_dt:g} s but the MJCF says timestep={mjcf_dt:g} s; "
+            f"the native model uses the MJCF's"
+        )
+    common = dict(
+        vx=args.vx,
+        seconds=args.seconds,
+        settle_s=args.settle,
+        friction=args.friction,
+        options=options,
+        perturbation=perturbation,
+        check=not args.no_check,
+    )
     native = rollout_native(args.deploy, **common)
     columns = {f"Newton (MuJoCo-Warp, {args.num_envs} envs)": newton, "native MuJoCo": native.metrics}
     estimated = None
@@ -248,23 +296,36 @@ def main(argv=None) -> dict:
     table = markdown_table(columns)
     print(table)
     obs_diff = first_observation_diff(meta, newton_trace.pop("first_observation"), native.first_observation)
-    print("first observation, max abs(native − Newton) per field: "
-          + ", ".join(f"{k} {v:.1e}" for k, v in obs_diff.items()))
+    print(
+        "first observation, max abs(native − Newton) per field: "
+        + ", ".join(f"{k} {v:.1e}" for k, v in obs_diff.items())
+    )
     rms = trace_rms_diff(newton_trace, native.trace, settle_s=args.settle)
-    print("time series after the start-up, RMS(native − Newton env 0): "
-          f"forward speed {rms['forward_speed']:.3f} m/s, roll {rms['roll']:.2f} deg, pitch {rms['pitch']:.2f} deg")
+    print(
+        "time series after the start-up, RMS(native − Newton env 0): "
+        f"forward speed {rms['forward_speed']:.3f} m/s, roll {rms['roll']:.2f} deg, pitch {rms['pitch']:.2f} deg"
+    )
 
     ablation = run_ablation(args, options, newton, meta["robot"]) if args.ablation else None
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     result = {
-        "deploy": str(args.deploy), "vx": args.vx, "seconds": args.seconds, "settle_s": args.settle,
-        "friction": args.friction, "num_envs": args.num_envs,
+        "deploy": str(args.deploy),
+        "vx": args.vx,
+        "seconds": args.seconds,
+        "settle_s": args.settle,
+        "friction": args.friction,
+        "num_envs": args.num_envs,
         "newton": {"metrics": newton, "sim_dt": world.sim_dt, "substeps": world.substeps},
         "native": {"metrics": native.metrics, "timestep": native.timestep, "substeps": native.substeps},
         "native_estimated_joint_vel": None if estimated is None else {"metrics": estimated.metrics},
-        "first_observation_max_abs_diff": obs_diff, "trace_rms_diff": rms, "solver_options": asdict(options), "perturbation": asdict(perturbation), "checked": not args.no_check,
-        "table_markdown": table, "ablation": ablation,
+        "first_observation_max_abs_diff": obs_diff,
+        "trace_rms_diff": rms,
+        "solver_options": asdict(options),
+        "perturbation": asdict(perturbation),
+        "checked": not args.no_check,
+        "table_markdown": table,
+        "ablation": ablation,
         "trace": {"newton_env0": _jsonable(newton_trace, env=0), "native": _jsonable(native.trace)},
     }
     (out / "sim2sim.json").write_text(json.dumps(result, indent=1))

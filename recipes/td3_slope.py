@@ -37,35 +37,74 @@ def main(argv=None) -> Path:
     from wlocomotion.training.config import add_dataclass_args, check_args, dataclass_from_args, prepare_run_dir
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--slope-deg", type=float, nargs="+", default=[9.0],
-                   help="slope of the training terrain [deg] (0 = flat); several values train one policy on all of "
-                        "them (world i gets the (i mod n)-th), e.g. 0 5 9 for a policy that also walks the hill")
+    p.add_argument(
+        "--slope-deg",
+        type=float,
+        nargs="+",
+        default=[9.0],
+        help="slope of the training terrain [deg] (0 = flat); several values train one policy on all of "
+        "them (world i gets the (i mod n)-th), e.g. 0 5 9 for a policy that also walks the hill",
+    )
     p.add_argument("--num-envs", type=int, default=None, help="default: 256 on CUDA, 16 on CPU")
-    p.add_argument("--steps", type=int, default=None, help="env transitions in all (default: 100k CPU, 600k CUDA: with 0.25 updates per transition, the "
-                        "thesis' ~150k updates; the updates, not the worlds, bound TD3's speed)")
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="env transitions in all (default: 100k CPU, 600k CUDA: with 0.25 updates per transition, the "
+        "thesis' ~150k updates; the updates, not the worlds, bound TD3's speed)",
+    )
     p.add_argument("--device", default="cpu")
     p.add_argument("--run-dir", type=Path, default=Path("runs/td3_slope"))
     p.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the run in --run-dir (its checkpoint, replay buffer and metric CSVs are deleted first)")
-    p.add_argument("--init-from", type=Path, default=None,
-                   help="warm start (curriculum): actor and critics of another run's checkpoint.pt (a run folder or the "
-                        "file), e.g. the 9° policy to start the flat-ground run; counters and replay start fresh")
-    p.add_argument("--distributed", action="store_true",
-                   help="data-parallel over torchrun's processes (one GPU each; gloo on CPU); --num-envs is per rank")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the run in --run-dir (its checkpoint, replay buffer and metric CSVs are deleted first)",
+    )
+    p.add_argument(
+        "--init-from",
+        type=Path,
+        default=None,
+        help="warm start (curriculum): actor and critics of another run's checkpoint.pt (a run folder or the "
+        "file), e.g. the 9° policy to start the flat-ground run; counters and replay start fresh",
+    )
+    p.add_argument(
+        "--distributed",
+        action="store_true",
+        help="data-parallel over torchrun's processes (one GPU each; gloo on CPU); --num-envs is per rank",
+    )
     p.add_argument("--eval-seconds", type=float, default=10.0, help="length of the final evaluation [s]")
-    p.add_argument("--periodic-eval-seconds", type=float, default=5.0,
-                   help="length of the evaluations every --eval-interval batches (CUDA default 20, CPU 0 = off) [s]; "
-                        "the best evaluated actor is the one exported")
+    p.add_argument(
+        "--periodic-eval-seconds",
+        type=float,
+        default=5.0,
+        help="length of the evaluations every --eval-interval batches (CUDA default 20, CPU 0 = off) [s]; "
+        "the best evaluated actor is the one exported",
+    )
     p.add_argument("--no-hill", action="store_true", help="skip the hill-course roll/pitch trace")
-    p.add_argument("--eval-only", action="store_true",
-                   help="with --resume: no training; evaluate, export and trace the hill course with the checkpoint's actors")
+    p.add_argument(
+        "--eval-only",
+        action="store_true",
+        help="with --resume: no training; evaluate, export and trace the hill course with the checkpoint's actors",
+    )
     p.add_argument("--hill-seconds", type=float, default=60.0, help="time limit of the hill-course walk [s]")
     add_dataclass_args(p, "wlocomotion.training.td3:TD3Config")  # read from the source: torch is not imported yet
     args = p.parse_args(argv)
-    check_args(p, args, positive=("steps", "total_steps", "steps_per_env", "save_interval", "batch_size", "buffer_size",
-                                  "policy_delay", "hill_seconds"),
-               non_negative=("init_random_steps", "updates_per_step", "eval_interval", "time_limit_min"))
+    check_args(
+        p,
+        args,
+        positive=(
+            "steps",
+            "total_steps",
+            "steps_per_env",
+            "save_interval",
+            "batch_size",
+            "buffer_size",
+            "policy_delay",
+            "hill_seconds",
+        ),
+        non_negative=("init_random_steps", "updates_per_step", "eval_interval", "time_limit_min"),
+    )
     if args.eval_seconds <= 1.0:
         p.error(f"--eval-seconds {args.eval_seconds} must exceed the 1 s settling time of the evaluation")
     if args.init_from is not None and args.resume:
@@ -78,12 +117,16 @@ def main(argv=None) -> Path:
     if args.eval_only and not args.resume:
         p.error("--eval-only needs --resume (it evaluates the checkpoint in --run-dir)")
     if args.periodic_eval_seconds <= 1.0:
-        p.error(f"--periodic-eval-seconds {args.periodic_eval_seconds} must exceed the 1 s settling time of the evaluation")
+        p.error(
+            f"--periodic-eval-seconds {args.periodic_eval_seconds} must exceed the 1 s settling time of the evaluation"
+        )
     cuda = args.device.startswith("cuda")
     from wlocomotion.training.checkpoint import resume
     from wlocomotion.training.td3 import TD3Config
 
-    cfg = dataclass_from_args(TD3Config, args, total_steps=600_000 if cuda else 100_000, eval_interval=20 if cuda else 0)
+    cfg = dataclass_from_args(
+        TD3Config, args, total_steps=600_000 if cuda else 100_000, eval_interval=20 if cuda else 0
+    )
     if args.steps is not None:
         cfg.total_steps = args.steps
     num_envs = args.num_envs or (256 if cuda else 16)
@@ -97,8 +140,8 @@ def main(argv=None) -> Path:
 
     wp.config.quiet = True
     from wlocomotion.envs import SpotDogSlopeEnv
-    from wlocomotion.export import export_trajectory_policy
     from wlocomotion.eval.evaluate import evaluate_slope_walk
+    from wlocomotion.export import export_trajectory_policy
     from wlocomotion.training.td3 import TD3Trainer
 
     rank = 0
@@ -112,11 +155,18 @@ def main(argv=None) -> Path:
     def per_world(n: int):  # one slope for all worlds, or the values cycled over the worlds
         return slopes[0] if len(slopes) == 1 else tuple(slopes[i % len(slopes)] for i in range(n))
 
-    env = SpotDogSlopeEnv(num_envs, device=args.device, seed=cfg.seed + 7919 * rank, terrain=terrain,
-                          slope_deg=per_world(num_envs))
+    env = SpotDogSlopeEnv(
+        num_envs, device=args.device, seed=cfg.seed + 7919 * rank, terrain=terrain, slope_deg=per_world(num_envs)
+    )
     n_eval = max(min(num_envs, 16), len(slopes))
-    eval_env = SpotDogSlopeEnv(n_eval, device=args.device, seed=cfg.seed + 1000, terrain=terrain,
-                               slope_deg=per_world(n_eval), reset_joint_noise=0.0)
+    eval_env = SpotDogSlopeEnv(
+        n_eval,
+        device=args.device,
+        seed=cfg.seed + 1000,
+        terrain=terrain,
+        slope_deg=per_world(n_eval),
+        reset_joint_noise=0.0,
+    )
 
     def periodic_eval(actor):
         return evaluate_slope_walk(eval_env, actor, seconds=args.periodic_eval_seconds)
@@ -150,23 +200,39 @@ def main(argv=None) -> Path:
         actor, result = trainer.policy_module(), final
     export_trajectory_policy(actor, env, args.run_dir, source_checkpoint=ckpt)
     _write_episodes(args.run_dir, trainer.episodes)
-    summary = {"slope_deg": slopes[0] if len(slopes) == 1 else slopes, "device": args.device, "num_envs": num_envs, "env_steps": trainer.env_steps,
-               "updates": trainer.updates, "episodes": len(trainer.episodes), "init_from": None if init_from is None else str(init_from),
-               "wall_s": history[-1]["wall_s"] if history else 0.0, "eval": result, "eval_final_actor": final,
-               "eval_open_loop": open_loop,
-               "exported": ("best evaluated actor, at env step {env_steps} / update {updates}".format(**trainer.best)
-                            if trainer.best is not None else "final actor")}
+    summary = {
+        "slope_deg": slopes[0] if len(slopes) == 1 else slopes,
+        "device": args.device,
+        "num_envs": num_envs,
+        "env_steps": trainer.env_steps,
+        "updates": trainer.updates,
+        "episodes": len(trainer.episodes),
+        "init_from": None if init_from is None else str(init_from),
+        "wall_s": history[-1]["wall_s"] if history else 0.0,
+        "eval": result,
+        "eval_final_actor": final,
+        "eval_open_loop": open_loop,
+        "exported": (
+            "best evaluated actor, at env step {env_steps} / update {updates}".format(**trainer.best)
+            if trainer.best is not None
+            else "final actor"
+        ),
+    }
     if len(slopes) > 1:  # the mixture's evaluations above average over the slopes; here each one on its own
-        summary["eval_by_slope"] = _eval_by_slope(actor, slopes, device=args.device, seconds=args.eval_seconds,
-                                                  seed=cfg.seed + 1000)
+        summary["eval_by_slope"] = _eval_by_slope(
+            actor, slopes, device=args.device, seconds=args.eval_seconds, seed=cfg.seed + 1000
+        )
     if not args.no_hill:
-        summary["hill"] = _hill_trace(actor, args.run_dir, device=args.device, slope_deg=max(max(slopes), 5.0),
-                                       max_seconds=args.hill_seconds)
+        summary["hill"] = _hill_trace(
+            actor, args.run_dir, device=args.device, slope_deg=max(max(slopes), 5.0), max_seconds=args.hill_seconds
+        )
     (args.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"done: {trainer.env_steps:,} steps, {len(trainer.episodes)} episodes; on {'/'.join(f'{s:g}' for s in slopes)}°: |roll| "
-          f"{result['roll_error_mean_deg']:.1f}° (p95 {result['roll_error_p95_deg']:.1f}°), |pitch - slope| "
-          f"{result['pitch_error_mean_deg']:.1f}° (p95 {result['pitch_error_p95_deg']:.1f}°), speed "
-          f"{result['forward_speed']:.3f} m/s, falls {result['falls']}")
+    print(
+        f"done: {trainer.env_steps:,} steps, {len(trainer.episodes)} episodes; on {'/'.join(f'{s:g}' for s in slopes)}°: |roll| "
+        f"{result['roll_error_mean_deg']:.1f}° (p95 {result['roll_error_p95_deg']:.1f}°), |pitch - slope| "
+        f"{result['pitch_error_mean_deg']:.1f}° (p95 {result['pitch_error_p95_deg']:.1f}°), speed "
+        f"{result['forward_speed']:.3f} m/s, falls {result['falls']}"
+    )
     print(f"wrote {args.run_dir}/policy.pt, deploy.json, rewards.png, summary.json")
     return args.run_dir
 
@@ -187,11 +253,14 @@ def _eval_by_slope(actor, slopes: list[float], *, device: str, seconds: float, s
 
     out = {}
     for s in dict.fromkeys(slopes):
-        env = SpotDogSlopeEnv(8, device=device, seed=seed, terrain="slope" if s > 0 else "flat", slope_deg=s,
-                              reset_joint_noise=0.0)
+        env = SpotDogSlopeEnv(
+            8, device=device, seed=seed, terrain="slope" if s > 0 else "flat", slope_deg=s, reset_joint_noise=0.0
+        )
         with torch.no_grad():
-            out[f"{s:g}"] = {"policy": evaluate_slope_walk(env, actor, seconds=seconds),
-                             "open_loop": evaluate_slope_walk(env, _open_loop, seconds=seconds)}
+            out[f"{s:g}"] = {
+                "policy": evaluate_slope_walk(env, actor, seconds=seconds),
+                "open_loop": evaluate_slope_walk(env, _open_loop, seconds=seconds),
+            }
     return out
 
 
@@ -208,7 +277,7 @@ def _write_episodes(run_dir: Path, episodes: list[dict]) -> None:
         for i, e in enumerate(episodes):
             w.writerow([i + 1, e["env_steps"], f"{e['return']:.3f}", e["length"]])
     returns = [e["return"] for e in episodes]
-    avg = [sum(returns[max(0, i - 9): i + 1]) / len(returns[max(0, i - 9): i + 1]) for i in range(len(returns))]
+    avg = [sum(returns[max(0, i - 9) : i + 1]) / len(returns[max(0, i - 9) : i + 1]) for i in range(len(returns))]
     fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     ax[0].plot(range(1, len(returns) + 1), returns, lw=0.8)
     ax[0].set_ylabel("episode reward")
@@ -267,8 +336,13 @@ def _hill_trace(actor, run_dir: Path, *, device: str, slope_deg: float, max_seco
     fig.tight_layout()
     fig.savefig(run_dir / "hill.png", dpi=100)
     plt.close(fig)
-    return {"steps": len(rows), "final_x_m": rows[-1][1] if rows else 0.0, "completed": bool(rows) and rows[-1][1] > end,
-            "fell": fell, "max_abs_roll_deg": max(abs(r[2]) for r in rows) if rows else 0.0}
+    return {
+        "steps": len(rows),
+        "final_x_m": rows[-1][1] if rows else 0.0,
+        "completed": bool(rows) and rows[-1][1] > end,
+        "fell": fell,
+        "max_abs_roll_deg": max(abs(r[2]) for r in rows) if rows else 0.0,
+    }
 
 
 if __name__ == "__main__":

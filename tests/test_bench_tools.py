@@ -11,10 +11,37 @@ def test_bench_train_times_both_paths_of_both_loops(tmp_path):
     import bench_train
 
     out = tmp_path / "bench.md"
-    bench_train.main(["--device", "cpu", "--num-envs", "8", "--steps-per-env", "4", "--td3-envs", "2",
-                      "--td3-steps-per-env", "8", "--iterations", "1", "--warmup", "1", "--out", str(out)])
-    rows = [line.split("|")[1:-1] for line in out.read_text().splitlines() if line.startswith("| ppo") or line.startswith("| td3")]
-    assert [(r[0].strip(), r[1].strip()) for r in rows] == [("ppo", "eager"), ("ppo", "fast"), ("td3", "eager"), ("td3", "fast")]
+    bench_train.main(
+        [
+            "--device",
+            "cpu",
+            "--num-envs",
+            "8",
+            "--steps-per-env",
+            "4",
+            "--td3-envs",
+            "2",
+            "--td3-steps-per-env",
+            "8",
+            "--iterations",
+            "1",
+            "--warmup",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
+    rows = [
+        line.split("|")[1:-1]
+        for line in out.read_text().splitlines()
+        if line.startswith("| ppo") or line.startswith("| td3")
+    ]
+    assert [(r[0].strip(), r[1].strip()) for r in rows] == [
+        ("ppo", "eager"),
+        ("ppo", "fast"),
+        ("td3", "eager"),
+        ("td3", "fast"),
+    ]
     for r in rows:
         batch, collect_ms, update_ms, sps, updates = (float(c.replace(",", "")) for c in r[2:7])
         assert collect_ms > 0 and update_ms > 0 and sps > 0

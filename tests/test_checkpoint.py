@@ -90,8 +90,12 @@ def test_resume_after_a_kill_between_saves_gives_contiguous_metric_logs(tmp_path
     env = TrotEnv(4, seed=0)
     cfg = dict(steps_per_env=4, epochs=1, num_minibatches=1, actor_hidden=(16,), critic_hidden=(16,), save_interval=2)
     first = PPOTrainer(env, PPOConfig(iterations=5, **cfg), tmp_path)
+
     # a kill after iteration 5, before the save at the end: the last checkpoint is iteration 4's
-    first.save = lambda path=None: Checkpointing.save(first, path) if first.iteration % 2 == 0 else None
+    def save_every_other(path=None, trainer=first):
+        return Checkpointing.save(trainer, path) if trainer.iteration % 2 == 0 else None
+
+    first.save = save_every_other
     first.train()
     csvs = sorted((tmp_path / "ppo" / "scalars").rglob("*.csv"))
     assert len(csvs) >= 5 and all(_steps(c) == [1, 2, 3, 4, 5] for c in csvs)
@@ -105,7 +109,9 @@ def test_resume_after_a_kill_between_saves_gives_contiguous_metric_logs(tmp_path
     assert [h["iteration"] for h in history] == list(range(1, 8))
     for c in sorted((tmp_path / "ppo" / "scalars").rglob("*.csv")):
         assert _steps(c) == list(range(1, 8)), c.name
-    rewards = [float(line.split(",")[1]) for line in (tmp_path / "ppo" / "scalars" / "reward.csv").read_text().splitlines()]
+    rewards = [
+        float(line.split(",")[1]) for line in (tmp_path / "ppo" / "scalars" / "reward.csv").read_text().splitlines()
+    ]
     assert rewards == pytest.approx([h["reward"] for h in history])  # the log is the checkpoint's history
 
 

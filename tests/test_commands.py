@@ -11,7 +11,7 @@ def make(cfg, n=2000, dt=0.01):
 def test_samples_cover_table_2_ranges():
     s = make(CommandConfig())
     s.resample(torch.ones(2000, dtype=torch.bool))
-    for i, (name, (lo, hi)) in enumerate(TABLE2_RANGES.items()):
+    for name, (lo, hi) in TABLE2_RANGES.items():
         c = s[name]
         assert c.min() >= lo and c.max() <= hi
         assert c.min() < lo + 0.05 * (hi - lo) and c.max() > hi - 0.05 * (hi - lo)  # uniform over the range

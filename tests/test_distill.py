@@ -2,8 +2,8 @@
 
 import pytest
 import torch
-
 from conftest import DEVICE
+
 from wlocomotion.envs import GaitTrotEnv
 from wlocomotion.modules.adapter import CentroidAdapter
 from wlocomotion.modules.estimator import TerrainEstimator
@@ -13,8 +13,12 @@ from wlocomotion.training.distill import DistillConfig, StudentDistiller
 
 def _student(batch: int, history_length: int = 8) -> StudentPolicy:
     torch.manual_seed(0)
-    return StudentPolicy(TerrainEstimator(hidden=16, heads=2), CentroidAdapter(batch, h_min=-0.05), hidden=(32, 32),
-                         history_length=history_length).to(DEVICE)
+    return StudentPolicy(
+        TerrainEstimator(hidden=16, heads=2),
+        CentroidAdapter(batch, h_min=-0.05),
+        hidden=(32, 32),
+        history_length=history_length,
+    ).to(DEVICE)
 
 
 def test_load_weights_skips_the_runtime_state_and_names_what_does_not_fit():
@@ -36,9 +40,14 @@ def test_dagger_fits_the_teacher(tmp_path):
         return torch.tanh(x @ w)
 
     student = _student(4)
-    d = StudentDistiller(env, teacher, ["policy", "privileged"], student,
-                         DistillConfig(iterations=3, steps_per_iteration=20, epochs=20, batch_size=64, learning_rate=3e-3),
-                         tmp_path)
+    d = StudentDistiller(
+        env,
+        teacher,
+        ["policy", "privileged"],
+        student,
+        DistillConfig(iterations=3, steps_per_iteration=20, epochs=20, batch_size=64, learning_rate=3e-3),
+        tmp_path,
+    )
     hist = d.train()
     assert [h["beta"] for h in hist] == [1.0, 0.5, 0.25]
     assert hist[-1]["samples"] == 3 * 20 * 4
@@ -79,8 +88,8 @@ def test_committed_student_trots_on_ice_without_falling():
     stance, -0.068 m, mu_est 0.074; fixed 1.087 m/s, 3.21 cm."""
     from pathlib import Path
 
-    from wlocomotion.modules.student import load_student
     from wlocomotion.eval.evaluate import evaluate_friction, make_tracking_env
+    from wlocomotion.modules.student import load_student
 
     bundle = Path(__file__).resolve().parent.parent / "docs/results/models/trot_student"
     runs, mu_est = {}, {}
@@ -98,7 +107,9 @@ def test_committed_student_trots_on_ice_without_falling():
 
         with torch.no_grad():
             runs[adaptive] = evaluate_friction(env, controller, vx=1.5, seconds=6.0)
-        mu_est[adaptive] = float(torch.stack(estimates[100:]).mean())  # from 1 s on (the 50-step history fills in 0.5 s)
+        mu_est[adaptive] = float(
+            torch.stack(estimates[100:]).mean()
+        )  # from 1 s on (the 50-step history fills in 0.5 s)
     on, off = runs[True], runs[False]
     assert on["falls"] == 0 and on["mean_speed"] > 1.3, on
     assert on["height_change"] < -0.05 and on["slide_mean_cm"] < 0.75 * off["slide_mean_cm"], (on, off)
@@ -110,8 +121,8 @@ def test_committed_teacher_v3_follows_the_height_command():
     """docs/results/models/trot_teacher_v3_cpu: the base follows h_com (teacher v2 did not; table4.md)."""
     from pathlib import Path
 
-    from wlocomotion.export import load_deployment
     from wlocomotion.eval.evaluate import evaluate_friction, make_tracking_env
+    from wlocomotion.export import load_deployment
 
     policy, meta = load_deployment(Path(__file__).resolve().parent.parent / "docs/results/models/trot_teacher_v3_cpu")
     policy = policy.to(DEVICE)
@@ -121,8 +132,12 @@ def test_committed_teacher_v3_follows_the_height_command():
         env = make_tracking_env(4, 1.5, device=DEVICE, friction=1.0)
         command = torch.full((4,), h, device=DEVICE)
         with torch.no_grad():
-            r = evaluate_friction(env, lambda td: (policy(torch.cat([td[k] for k in keys], -1)), command), vx=1.5,
-                                  seconds=4.0)
+            r = evaluate_friction(
+                env,
+                lambda td, command=command: (policy(torch.cat([td[k] for k in keys], -1)), command),
+                vx=1.5,
+                seconds=4.0,
+            )
         assert r["falls"] == 0, (h, r)
         heights[h] = r["height_change"]
     # measured (8 envs, 6 s): -0.008 m at h_com = 0 and -0.076 m at -0.1; within 3 cm of each command here
@@ -147,8 +162,9 @@ def test_committed_student_friction_rule_lowers_more_on_ice():
         assert student.adapter.rule == "friction" and student.adaptive
         student.reset(torch.ones(4, dtype=torch.bool, device=DEVICE))
         with torch.no_grad():
-            r = evaluate_friction(env, lambda td: (student(td["policy"]), student.height_command()), vx=1.5,
-                                  seconds=5.0)
+            r = evaluate_friction(
+                env, lambda td, student=student: (student(td["policy"]), student.height_command()), vx=1.5, seconds=5.0
+            )
         assert r["falls"] == 0, (mu, r)
         heights[mu] = r["height_change"]
     assert -0.08 < heights[0.05] < -0.055 and -0.06 < heights[1.0] < -0.03, heights

@@ -16,8 +16,9 @@ def _free_port() -> int:
 
 
 def _worker(rank: int, world: int, out: str, port: int) -> None:
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
-                      LOCAL_RANK=str(rank))
+    os.environ.update(
+        MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank)
+    )
     os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
     import torch.distributed as dist
     import warp as wp
@@ -42,8 +43,16 @@ def _worker(rank: int, world: int, out: str, port: int) -> None:
     trainer._update = recorded
     trainer.train()
     norm = trainer.actor.module[0].module.norm
-    torch.save({"params": snapshots, "local": trainer.local_history, "history": trainer.history, "lr": trainer.lr,
-                "norm": (norm.mean.clone(), norm.var.clone(), norm.count.clone())}, Path(out) / f"rank{rank}.pt")
+    torch.save(
+        {
+            "params": snapshots,
+            "local": trainer.local_history,
+            "history": trainer.history,
+            "lr": trainer.lr,
+            "norm": (norm.mean.clone(), norm.var.clone(), norm.count.clone()),
+        },
+        Path(out) / f"rank{rank}.pt",
+    )
     dist.destroy_process_group()
 
 
@@ -67,8 +76,9 @@ def test_two_gloo_ranks_stay_identical_and_metrics_aggregate(tmp_path):
 
 
 def _td3_worker(rank: int, world: int, out: str, port: int) -> None:
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
-                      LOCAL_RANK=str(rank))
+    os.environ.update(
+        MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank)
+    )
     os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
     import torch.distributed as dist
     import warp as wp
@@ -80,8 +90,15 @@ def _td3_worker(rank: int, world: int, out: str, port: int) -> None:
 
     init_from_env("cpu")
     env = SpotDogSlopeEnv(2, seed=10 + rank, slope_deg=5.0)
-    cfg = TD3Config(total_steps=64, steps_per_env=8, init_random_steps=16, batch_size=16, actor_hidden=(16,),
-                    critic_hidden=(16,), updates_per_step=0.5)
+    cfg = TD3Config(
+        total_steps=64,
+        steps_per_env=8,
+        init_random_steps=16,
+        batch_size=16,
+        actor_hidden=(16,),
+        critic_hidden=(16,),
+        updates_per_step=0.5,
+    )
     trainer = TD3Trainer(env, cfg, Path(out) / "td3")
     trainer.train()
     torch.save({k: v.clone() for k, v in trainer.loss.state_dict().items()}, Path(out) / f"td3_rank{rank}.pt")

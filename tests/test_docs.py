@@ -11,7 +11,10 @@ ROOT = Path(__file__).resolve().parent.parent
 def test_mkdocs_build_strict(tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "mkdocs", "build", "--strict", "-d", str(tmp_path / "site")],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert result.returncode == 0, result.stdout + result.stderr
     assert (tmp_path / "site" / "tutorials" / "01_first_env" / "index.html").is_file()
@@ -29,8 +32,13 @@ BUNDLE_FILES = {"policy.pt", "deploy.json", "summary.json", "config.json", "stud
 
 
 def _pages_and_tests() -> str:
-    files = [*ROOT.glob("*.md"), *(ROOT / "docs").rglob("*.md"), *(ROOT / "tests").glob("*.py"),
-             *(ROOT / "recipes").glob("*.py"), *(ROOT / "benchmarks").glob("*.py")]
+    files = [
+        *ROOT.glob("*.md"),
+        *(ROOT / "docs").rglob("*.md"),
+        *(ROOT / "tests").glob("*.py"),
+        *(ROOT / "recipes").glob("*.py"),
+        *(ROOT / "benchmarks").glob("*.py"),
+    ]
     return "\n".join(f.read_text() for f in files)
 
 
@@ -67,8 +75,13 @@ def test_results_stay_small_and_hold_no_optimiser_state():
 
 def test_docs_stand_alone():
     """No file of the repository points at notes outside it or at the source documents by storage name."""
-    result = subprocess.run(["git", "grep", "-n", "-e", "shared/" + "DESIGN", "-e", "000_" + "a0322",
-                             "-e", "001_" + "4891"], cwd=ROOT, capture_output=True, text=True, check=False)
+    result = subprocess.run(
+        ["git", "grep", "-n", "-e", "shared/" + "DESIGN", "-e", "000_" + "a0322", "-e", "001_" + "4891"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert result.returncode == 1 and not result.stdout, result.stdout
     thesis = "Design Intelligent Controller for Quadruped Robot via Digital Twin"
     for name in ("README.md", "CITATION.cff", "docs/design.md"):

@@ -10,9 +10,20 @@ from wlocomotion.envs.spotdog import SpotDogSlopeEnvConfig
 from wlocomotion.envs.trot import TrotEnvConfig
 
 
-@pytest.mark.parametrize("field, value", [("action_scale", math.nan), ("action_scale", -0.25), ("action_scale", math.inf),
-                                          ("episode_length_s", -1.0), ("episode_length_s", 0.0), ("sim_dt", 0.0),
-                                          ("action_clip", math.nan), ("friction", -0.1), ("substeps", 0)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("action_scale", math.nan),
+        ("action_scale", -0.25),
+        ("action_scale", math.inf),
+        ("episode_length_s", -1.0),
+        ("episode_length_s", 0.0),
+        ("sim_dt", 0.0),
+        ("action_clip", math.nan),
+        ("friction", -0.1),
+        ("substeps", 0),
+    ],
+)
 def test_trot_env_refuses_a_bad_field(field, value):
     with pytest.raises(ValueError, match=rf"TrotEnvConfig\.{field} = {value!r}: must be a finite number"):
         TrotEnv(2, **{field: value})  # refused before any world is built

@@ -2,8 +2,8 @@
 
 import pytest
 import torch
-
 from conftest import DEVICE
+
 from wlocomotion.modules.adapter import CentroidAdapter
 from wlocomotion.modules.estimator import ALPHA, BETA, TerrainEstimator, estimator_loss, make_estimator_module
 
@@ -18,8 +18,14 @@ def test_shapes_and_tensordict_keys(estimator):
     from tensordict import TensorDict
 
     b = 6
-    td = TensorDict({"history": torch.randn(b, 50, 37), "history_mask": torch.ones(b, 50, dtype=torch.bool),
-                     "command": torch.randn(b, 3)}, batch_size=[b])
+    td = TensorDict(
+        {
+            "history": torch.randn(b, 50, 37),
+            "history_mask": torch.ones(b, 50, dtype=torch.bool),
+            "command": torch.randn(b, 3),
+        },
+        batch_size=[b],
+    )
     out = make_estimator_module(estimator)(td)
     assert out["mu_est"].shape == (b, 1) and out["slide_est"].shape == (b, 1)
     assert bool((out["mu_est"] > 0).all()) and bool((out["slide_est"] >= 0).all())
@@ -99,7 +105,9 @@ def test_adapter_friction_rule_lowers_on_low_friction_only():
     with pytest.raises(ValueError, match="'speed'"):
         CentroidAdapter(1, rule="speed")
     scripted = torch.jit.script(CentroidAdapter(2, h_min=-0.1, gain=0.1, rule="friction"))
-    assert torch.allclose(scripted(torch.zeros(2), None, torch.tensor([0.0, 1.0])), torch.tensor([-0.01, 0.0]))  # rate limit
+    assert torch.allclose(
+        scripted(torch.zeros(2), None, torch.tensor([0.0, 1.0])), torch.tensor([-0.01, 0.0])
+    )  # rate limit
 
 
 def test_env_history_buffer_resets_per_env():
@@ -142,17 +150,30 @@ def test_future_slide_label_definition():
 
 def test_collect_and_train_estimator_tiny(tmp_path):
     from wlocomotion.envs import GaitTrotEnv
-    from wlocomotion.training.estimation import (EstimatorTrainConfig, collect_estimator_data, evaluate_estimator,
-                                                 train_estimator)
+    from wlocomotion.training.estimation import (
+        EstimatorTrainConfig,
+        collect_estimator_data,
+        evaluate_estimator,
+        train_estimator,
+    )
 
     env = GaitTrotEnv(2, device=DEVICE, history_length=8)
-    data = collect_estimator_data(env, lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device), ["policy"], 30,
-                                  friction_range=(0.1, 0.9), friction_interval=10, progress=False)
+    data = collect_estimator_data(
+        env,
+        lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device),
+        ["policy"],
+        30,
+        friction_range=(0.1, 0.9),
+        friction_interval=10,
+        progress=False,
+    )
     assert data["history"].shape[1:] == (8, 37) and data["mu"].shape[0] == 2 * (30 - 10 + 1)
     assert float(data["mu"].min()) >= 0.1 and float(data["mu"].max()) <= 0.9
     est = TerrainEstimator(hidden=16, heads=2)
     before = evaluate_estimator(est, data)["mu_rmse"]
-    hist = train_estimator(est, data, EstimatorTrainConfig(epochs=15, batch_size=16, learning_rate=3e-3), progress=False)
+    hist = train_estimator(
+        est, data, EstimatorTrainConfig(epochs=15, batch_size=16, learning_rate=3e-3), progress=False
+    )
     assert hist[-1]["loss"] < hist[0]["loss"]
     assert evaluate_estimator(est, data)["mu_rmse"] < before
 
@@ -164,8 +185,18 @@ def test_estimator_data_record_every_keeps_every_nth_step():
     def zero(obs):
         return torch.zeros(obs.shape[0], 12, device=obs.device)
 
-    full, sub = (collect_estimator_data(GaitTrotEnv(2, device=DEVICE, history_length=8, seed=3), zero, ["policy"], 30,
-                                        friction_range=(0.3, 0.3), record_every=r, progress=False) for r in (1, 5))
+    full, sub = (
+        collect_estimator_data(
+            GaitTrotEnv(2, device=DEVICE, history_length=8, seed=3),
+            zero,
+            ["policy"],
+            30,
+            friction_range=(0.3, 0.3),
+            record_every=r,
+            progress=False,
+        )
+        for r in (1, 5)
+    )
     rows = torch.arange(30 - 10 + 1).reshape(-1, 1) * 2 + torch.arange(2)  # (step, env) rows of the full data
     keep = rows[::5].flatten()
     assert sub["history"].shape[0] == keep.numel() == 2 * 5

@@ -4,10 +4,10 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from conftest import DEVICE
-from wlocomotion.export import load_deployment
+
 from wlocomotion.eval.evaluate import evaluate_friction, gait_similarity, make_tracking_env
+from wlocomotion.export import load_deployment
 
 TEACHER = Path(__file__).resolve().parent.parent / "docs" / "results" / "models" / "trot_teacher"
 
@@ -21,8 +21,8 @@ def teacher():
 
 
 def test_slip_speed_is_zero_standing_and_the_sliding_speed_on_ice():
-    from wlocomotion.sim import BatchedWorld, Terrain
     from wlocomotion.robots import load_robot
+    from wlocomotion.sim import BatchedWorld, Terrain
 
     robot = load_robot("trot12")
     w = BatchedWorld(robot, 2, device=DEVICE, terrain=Terrain.slope((0.0, 9.0)))  # world 0 flat, world 1 a 9° slope

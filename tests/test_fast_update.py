@@ -10,8 +10,8 @@ import math
 
 import pytest
 import torch
-
 from conftest import DEVICE
+
 from wlocomotion.envs import SpotDogSlopeEnv, TrotEnv
 from wlocomotion.training import PPOConfig, PPOTrainer
 from wlocomotion.training.ppo_update import LR_FACTOR, LR_MAX, LR_MIN, adapt_learning_rate
@@ -32,6 +32,7 @@ def no_host_reads():
     def refuse(name):
         def read(self, *args, **kwargs):
             raise RuntimeError(f"host read: Tensor.{name}")
+
         return read
 
     for name in saved:
@@ -112,8 +113,17 @@ def test_the_recorded_functions_read_nothing_back_to_the_host(trot_env, tmp_path
     with torch.no_grad():
         trainer.gae(batch)
     flat = batch.select(*trainer._loss_keys()).reshape(-1)
-    update = PPOUpdate(trainer.loss, trainer.actor, trainer.optim, trainer._lr, epochs=2, num_minibatches=2,
-                       desired_kl=0.01, max_grad_norm=1.0, capture=False)
+    update = PPOUpdate(
+        trainer.loss,
+        trainer.actor,
+        trainer.optim,
+        trainer._lr,
+        epochs=2,
+        num_minibatches=2,
+        desired_kl=0.01,
+        max_grad_norm=1.0,
+        capture=False,
+    )
     perms = update.permutations(flat.shape[0], flat.device)
     with no_host_reads():
         metrics = update(flat, perms)
@@ -124,8 +134,18 @@ def test_the_recorded_functions_read_nothing_back_to_the_host(trot_env, tmp_path
         plain(flat[:8])
     # TD3: one chunk of updates, sampling on the device
     env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
-    td3 = TD3Trainer(env, TD3Config(steps_per_env=8, batch_size=8, actor_hidden=(16,), critic_hidden=(16,),
-                                    preactivation_penalty=0.01, updates_per_graph=4), tmp_path / "t")
+    td3 = TD3Trainer(
+        env,
+        TD3Config(
+            steps_per_env=8,
+            batch_size=8,
+            actor_hidden=(16,),
+            critic_hidden=(16,),
+            preactivation_penalty=0.01,
+            updates_per_graph=4,
+        ),
+        tmp_path / "t",
+    )
     collector = td3.make_collector()
     td3.store(next(iter(collector)))
     collector.shutdown()
@@ -159,8 +179,16 @@ def test_uniform_indices_draw_the_replay_samplers_distribution():
 
 def test_fast_td3_chunk_equals_eager_updates_on_the_same_samples(tmp_path, monkeypatch):
     env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
-    cfg = dict(steps_per_env=8, init_random_steps=16, batch_size=8, actor_hidden=(16,), critic_hidden=(16,),
-               updates_per_step=0.5, updates_per_graph=2, preactivation_penalty=0.01)
+    cfg = dict(
+        steps_per_env=8,
+        init_random_steps=16,
+        batch_size=8,
+        actor_hidden=(16,),
+        critic_hidden=(16,),
+        updates_per_step=0.5,
+        updates_per_graph=2,
+        preactivation_penalty=0.01,
+    )
     eager = TD3Trainer(env, TD3Config(fast_update=False, **cfg), tmp_path / "e")
     fast = TD3Trainer(env, TD3Config(fast_update=True, **cfg), tmp_path / "f")
     collector = eager.make_collector()
@@ -189,8 +217,12 @@ def test_fast_td3_chunk_equals_eager_updates_on_the_same_samples(tmp_path, monke
 
 
 def test_trainer_configs_are_checked_before_anything_is_built(trot_env, tmp_path):
-    for bad, match in ((dict(save_interval=0), "save_interval = 0"), (dict(epochs=-1), "epochs = -1"),
-                       (dict(learning_rate=float("nan")), "learning_rate = nan"), (dict(actor_hidden=(64, 0)), "actor_hidden")):
+    for bad, match in (
+        (dict(save_interval=0), "save_interval = 0"),
+        (dict(epochs=-1), "epochs = -1"),
+        (dict(learning_rate=float("nan")), "learning_rate = nan"),
+        (dict(actor_hidden=(64, 0)), "actor_hidden"),
+    ):
         with pytest.raises(ValueError, match=match):
             PPOTrainer(trot_env, PPOConfig(**{**SMALL, **bad}), tmp_path / "bad")
     with pytest.raises(ValueError, match="batch_size = 0"):

@@ -51,8 +51,12 @@ def test_psi_and_schedule_match_formulas():
     # stance in the first half, swing in the second, continuous across the wrap
     assert contact_schedule(torch.tensor(0.25), 0.02) > 0.999
     assert contact_schedule(torch.tensor(0.75), 0.02) < 0.001
-    assert torch.allclose(contact_schedule(torch.tensor(0.0), 0.02), contact_schedule(torch.tensor(1 - 1e-7), 0.02), atol=1e-4)
-    assert torch.equal(discrete_contact_schedule(torch.tensor([0.1, 0.49, 0.5, 0.9])), torch.tensor([1.0, 1.0, 0.0, 0.0]))
+    assert torch.allclose(
+        contact_schedule(torch.tensor(0.0), 0.02), contact_schedule(torch.tensor(1 - 1e-7), 0.02), atol=1e-4
+    )
+    assert torch.equal(
+        discrete_contact_schedule(torch.tensor([0.1, 0.49, 0.5, 0.9])), torch.tensor([1.0, 1.0, 0.0, 0.0])
+    )
     with pytest.raises(ValueError, match="sigma"):
         psi(x, 0.0)
 

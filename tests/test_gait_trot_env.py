@@ -2,9 +2,9 @@
 
 import pytest
 import torch
+from conftest import DEVICE
 from torchrl.envs.utils import check_env_specs
 
-from conftest import DEVICE
 from wlocomotion.envs import GaitTrotEnv
 from wlocomotion.envs.rewards import compose
 

@@ -74,9 +74,17 @@ def test_exported_policy_equals_eager_actor(forward_env, tmp_path):
     trainer.train()
     head = trainer.actor.module[0].module
     obs = {"policy": 45, "privileged": 22}
-    export_policy(head, tmp_path / "export", robot=forward_env.robot, observation=obs, action_scale=0.25,
-                  action_clip=4.0, control_rate_hz=100.0, source_checkpoint=tmp_path / "checkpoint.pt",
-                  env_info=forward_env.deploy_info())
+    export_policy(
+        head,
+        tmp_path / "export",
+        robot=forward_env.robot,
+        observation=obs,
+        action_scale=0.25,
+        action_clip=4.0,
+        control_rate_hz=100.0,
+        source_checkpoint=tmp_path / "checkpoint.pt",
+        env_info=forward_env.deploy_info(),
+    )
     policy, meta = load_deployment(tmp_path / "export")
     assert meta["joint_names"] == list(forward_env.robot.joint_names) and meta["kp"] == 20.0
     assert [o["key"] for o in meta["observation"]] == ["policy", "privileged"]
@@ -88,8 +96,16 @@ def test_exported_policy_equals_eager_actor(forward_env, tmp_path):
     names = [f["name"] for f in meta["observation"][0]["fields"]]
     assert names[:3] == ["base_ang_vel", "projected_gravity", "command_vel"]
     with pytest.raises(ValueError, match="cover"):
-        export_policy(head, tmp_path / "bad", robot=forward_env.robot, observation={"policy": 44, "privileged": 22},
-                      action_scale=0.25, action_clip=4.0, control_rate_hz=100.0, env_info=forward_env.deploy_info())
+        export_policy(
+            head,
+            tmp_path / "bad",
+            robot=forward_env.robot,
+            observation={"policy": 44, "privileged": 22},
+            action_scale=0.25,
+            action_clip=4.0,
+            control_rate_hz=100.0,
+            env_info=forward_env.deploy_info(),
+        )
     td = forward_env.reset()
     for _ in range(100):
         x = torch.cat([td["policy"], td["privileged"]], dim=-1)

@@ -40,8 +40,17 @@ BAD_FLAGS = [  # (recipe, argv, what the message says)
     ("rollout", ["--num-envs", "0"], "--num-envs 0: must be > 0"),
 ]
 TRAINING = ("ppo_teacher", "td3_slope", "distill_student")
-OUTPUT_FLAG = {"ppo_teacher": "--run-dir", "td3_slope": "--run-dir", "distill_student": "--run-dir", "rollout": "--run-dir",
-               "eval_tracking": "--out", "play": "--out", "eval_friction": "--out", "eval_gait": "--out", "sim2sim": "--out"}
+OUTPUT_FLAG = {
+    "ppo_teacher": "--run-dir",
+    "td3_slope": "--run-dir",
+    "distill_student": "--run-dir",
+    "rollout": "--run-dir",
+    "eval_tracking": "--out",
+    "play": "--out",
+    "eval_friction": "--out",
+    "eval_gait": "--out",
+    "sim2sim": "--out",
+}
 
 
 def _refused(recipe: str, argv: list[str], capsys) -> str:
@@ -125,8 +134,19 @@ def test_the_check_runs_before_torch_and_the_simulator_are_imported(recipe, tmp_
 
 
 def test_the_command_line_exit_code_is_2_without_a_traceback(tmp_path):
-    result = subprocess.run([sys.executable, str(ROOT / "recipes" / "ppo_teacher.py"), "--num-envs", "0",
-                             "--run-dir", str(tmp_path / "run")], capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "recipes" / "ppo_teacher.py"),
+            "--num-envs",
+            "0",
+            "--run-dir",
+            str(tmp_path / "run"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert result.stderr.splitlines()[-1] == "ppo_teacher.py: error: --num-envs 0: must be > 0"
     assert not (tmp_path / "run").exists()
@@ -134,8 +154,11 @@ def test_the_command_line_exit_code_is_2_without_a_traceback(tmp_path):
 
 # ---------------------------------------------------------------------------------------------- existing runs
 def _old_run(run_dir: Path) -> dict[Path, str]:
-    files = {run_dir / "checkpoint.pt": "old checkpoint", run_dir / "ppo" / "scalars" / "reward.csv": "1,0.5\n2,0.6\n",
-             run_dir / "config.json": "{}"}
+    files = {
+        run_dir / "checkpoint.pt": "old checkpoint",
+        run_dir / "ppo" / "scalars" / "reward.csv": "1,0.5\n2,0.6\n",
+        run_dir / "config.json": "{}",
+    }
     for path, text in files.items():
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text)
@@ -172,8 +195,15 @@ def test_overwrite_clears_the_old_run_but_not_other_files(tmp_path):
     from wlocomotion.training.config import prepare_run_dir
 
     _old_run(tmp_path)
-    for name in ("finetune/checkpoint.pt", "finetune/ppo/scalars/reward.csv", "replay/storage.memmap", "summary.json",
-                 "student.pt", "policy.pt", "notes.txt"):
+    for name in (
+        "finetune/checkpoint.pt",
+        "finetune/ppo/scalars/reward.csv",
+        "replay/storage.memmap",
+        "summary.json",
+        "student.pt",
+        "policy.pt",
+        "notes.txt",
+    ):
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_text("old")
     prepare_run_dir(argparse.ArgumentParser(), tmp_path, overwrite=True)
@@ -185,8 +215,23 @@ def test_rerun_with_overwrite_starts_the_metric_logs_afresh(tmp_path):
     import ppo_teacher
 
     _old_run(tmp_path)
-    ppo_teacher.main(["--num-envs", "2", "--iterations", "1", "--steps-per-env", "4", "--run-dir", str(tmp_path),
-                      "--actor-hidden", "16", "--critic-hidden", "16", "--overwrite"])
+    ppo_teacher.main(
+        [
+            "--num-envs",
+            "2",
+            "--iterations",
+            "1",
+            "--steps-per-env",
+            "4",
+            "--run-dir",
+            str(tmp_path),
+            "--actor-hidden",
+            "16",
+            "--critic-hidden",
+            "16",
+            "--overwrite",
+        ]
+    )
     assert [line.split(",")[0] for line in (tmp_path / "ppo/scalars/reward.csv").read_text().splitlines()] == ["1"]
     assert json.loads((tmp_path / "summary.json").read_text())["iterations"] == 1
 
@@ -204,8 +249,14 @@ def test_eval_tracking_writes_under_runs_not_into_the_bundle(tmp_path, monkeypat
 
 
 # ---------------------------------------------------------------------------------------------- the parser
-@pytest.mark.parametrize("name", ["wlocomotion.training.ppo:PPOConfig", "wlocomotion.training.td3:TD3Config",
-                                  "wlocomotion.training.distill:DistillConfig"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "wlocomotion.training.ppo:PPOConfig",
+        "wlocomotion.training.td3:TD3Config",
+        "wlocomotion.training.distill:DistillConfig",
+    ],
+)
 def test_config_fields_read_from_the_source_equal_the_imported_dataclass(name):
     import importlib
 

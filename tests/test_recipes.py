@@ -36,23 +36,51 @@ def _renderer_available() -> bool:
 def test_ppo_teacher_then_play(tmp_path):
     import ppo_teacher
 
-    run = ppo_teacher.main(["--num-envs", "4", "--iterations", "2", "--run-dir", str(tmp_path),
-                            "--actor-hidden", "32", "32", "--critic-hidden", "32", "32"])
+    run = ppo_teacher.main(
+        [
+            "--num-envs",
+            "4",
+            "--iterations",
+            "2",
+            "--run-dir",
+            str(tmp_path),
+            "--actor-hidden",
+            "32",
+            "32",
+            "--critic-hidden",
+            "32",
+            "32",
+        ]
+    )
     for name in ("policy.pt", "deploy.json", "checkpoint.pt", "learning_curves.png", "config.json"):
         assert (run / name).is_file(), name
     # --resume takes the network sizes from the run's checkpoint, not from the CPU defaults
     resumed = ppo_teacher.main(["--num-envs", "4", "--iterations", "3", "--run-dir", str(tmp_path), "--resume"])
     assert (resumed / "ppo" / "scalars" / "reward.csv").read_text().count("\n") >= 3
     # warm start on another task: the network sizes come from the checkpoint, the counters start at 0
-    tuned = ppo_teacher.main(["--num-envs", "4", "--iterations", "1", "--run-dir", str(tmp_path / "tuned"),
-                              "--init-from", str(run), "--friction-range", "0.1", "0.5"])
+    tuned = ppo_teacher.main(
+        [
+            "--num-envs",
+            "4",
+            "--iterations",
+            "1",
+            "--run-dir",
+            str(tmp_path / "tuned"),
+            "--init-from",
+            str(run),
+            "--friction-range",
+            "0.1",
+            "0.5",
+        ]
+    )
     config = json.loads((tuned / "config.json").read_text())
     assert config["actor_hidden"] == [32, 32] and config["critic_hidden"] == [32, 32]
     assert json.loads((tuned / "summary.json").read_text())["iterations"] == 1
     import eval_tracking
 
-    result = eval_tracking.main(["--deploy", str(run), "--vx", "1.0", "--seconds", "1.2", "--num-envs", "2",
-                                 "--out", str(tmp_path / "eval")])
+    result = eval_tracking.main(
+        ["--deploy", str(run), "--vx", "1.0", "--seconds", "1.2", "--num-envs", "2", "--out", str(tmp_path / "eval")]
+    )
     assert 0.0 <= result["speed_error"] < 5.0 and result["falls"] >= 0
     assert (tmp_path / "eval" / "eval_vx1_mu1.json").is_file()
     if not _renderer_available():
@@ -68,12 +96,45 @@ def test_td3_slope_recipe(tmp_path):
 
     import td3_slope
 
-    run = td3_slope.main(["--num-envs", "2", "--steps", "96", "--init-random-steps", "32", "--batch-size", "16",
-                          "--actor-hidden", "16", "--critic-hidden", "16", "--run-dir", str(tmp_path),
-                          "--eval-seconds", "1.5", "--slope-deg", "5", "--hill-seconds", "0.5",
-                          "--eval-interval", "4", "--periodic-eval-seconds", "1.2"])
-    for name in ("policy.pt", "deploy.json", "checkpoint.pt", "rewards.png", "episodes.csv", "summary.json",
-                 "hill.png", "hill.csv", "config.json"):
+    run = td3_slope.main(
+        [
+            "--num-envs",
+            "2",
+            "--steps",
+            "96",
+            "--init-random-steps",
+            "32",
+            "--batch-size",
+            "16",
+            "--actor-hidden",
+            "16",
+            "--critic-hidden",
+            "16",
+            "--run-dir",
+            str(tmp_path),
+            "--eval-seconds",
+            "1.5",
+            "--slope-deg",
+            "5",
+            "--hill-seconds",
+            "0.5",
+            "--eval-interval",
+            "4",
+            "--periodic-eval-seconds",
+            "1.2",
+        ]
+    )
+    for name in (
+        "policy.pt",
+        "deploy.json",
+        "checkpoint.pt",
+        "rewards.png",
+        "episodes.csv",
+        "summary.json",
+        "hill.png",
+        "hill.csv",
+        "config.json",
+    ):
         assert (run / name).is_file(), name
     summary = json.loads((run / "summary.json").read_text())
     assert summary["env_steps"] == 96 and summary["eval"]["falls"] >= 0
@@ -82,10 +143,36 @@ def test_td3_slope_recipe(tmp_path):
     assert summary["exported"] == "best evaluated actor, at env step 64 / update 12"
     assert summary["eval_open_loop"]["falls"] >= 0 and "reward_per_step" in summary["eval"]
     # --eval-only re-evaluates the checkpoint without training: same step count, same best actor
-    td3_slope.main(["--num-envs", "2", "--steps", "96", "--init-random-steps", "32", "--batch-size", "16",
-                    "--actor-hidden", "16", "--critic-hidden", "16", "--run-dir", str(tmp_path),
-                    "--eval-seconds", "1.5", "--slope-deg", "5", "--hill-seconds", "1.0",
-                    "--eval-interval", "4", "--periodic-eval-seconds", "1.2", "--resume", "--eval-only"])
+    td3_slope.main(
+        [
+            "--num-envs",
+            "2",
+            "--steps",
+            "96",
+            "--init-random-steps",
+            "32",
+            "--batch-size",
+            "16",
+            "--actor-hidden",
+            "16",
+            "--critic-hidden",
+            "16",
+            "--run-dir",
+            str(tmp_path),
+            "--eval-seconds",
+            "1.5",
+            "--slope-deg",
+            "5",
+            "--hill-seconds",
+            "1.0",
+            "--eval-interval",
+            "4",
+            "--periodic-eval-seconds",
+            "1.2",
+            "--resume",
+            "--eval-only",
+        ]
+    )
     again = json.loads((run / "summary.json").read_text())
     assert again["env_steps"] == 96 and again["updates"] == summary["updates"]
     assert again["exported"] == summary["exported"] and again["hill"]["steps"] > summary["hill"]["steps"]
@@ -96,9 +183,28 @@ def test_td3_slope_recipe_on_a_mixture_of_slopes(tmp_path):
 
     import td3_slope
 
-    run = td3_slope.main(["--num-envs", "2", "--steps", "32", "--init-random-steps", "32", "--actor-hidden", "16",
-                          "--critic-hidden", "16", "--run-dir", str(tmp_path), "--eval-seconds", "1.5",
-                          "--slope-deg", "0", "9", "--no-hill"])
+    run = td3_slope.main(
+        [
+            "--num-envs",
+            "2",
+            "--steps",
+            "32",
+            "--init-random-steps",
+            "32",
+            "--actor-hidden",
+            "16",
+            "--critic-hidden",
+            "16",
+            "--run-dir",
+            str(tmp_path),
+            "--eval-seconds",
+            "1.5",
+            "--slope-deg",
+            "0",
+            "9",
+            "--no-hill",
+        ]
+    )
     summary = json.loads((run / "summary.json").read_text())
     assert summary["slope_deg"] == [0.0, 9.0] and set(summary["eval_by_slope"]) == {"0", "9"}
     for s in ("0", "9"):
@@ -109,15 +215,50 @@ def test_td3_slope_recipe_on_a_mixture_of_slopes(tmp_path):
     # --init-from: a new flat-ground run starts from these networks (no update yet in 16 steps)
     import torch
 
-    flat = td3_slope.main(["--num-envs", "2", "--steps", "16", "--init-random-steps", "32", "--actor-hidden", "16",
-                           "--critic-hidden", "16", "--run-dir", str(tmp_path / "flat"), "--eval-seconds", "1.5",
-                           "--slope-deg", "0", "--no-hill", "--init-from", str(run)])
+    flat = td3_slope.main(
+        [
+            "--num-envs",
+            "2",
+            "--steps",
+            "16",
+            "--init-random-steps",
+            "32",
+            "--actor-hidden",
+            "16",
+            "--critic-hidden",
+            "16",
+            "--run-dir",
+            str(tmp_path / "flat"),
+            "--eval-seconds",
+            "1.5",
+            "--slope-deg",
+            "0",
+            "--no-hill",
+            "--init-from",
+            str(run),
+        ]
+    )
     assert json.loads((flat / "summary.json").read_text())["init_from"] == str(run / "checkpoint.pt")
     old, new = (torch.load(d / "checkpoint.pt", weights_only=False)["loss"] for d in (run, flat))
     assert old.keys() == new.keys() and all(torch.equal(old[k], new[k]) for k in old)
     with pytest.raises(SystemExit, match="do not fit"):
-        td3_slope.main(["--num-envs", "2", "--steps", "16", "--actor-hidden", "32", "--critic-hidden", "16",
-                        "--run-dir", str(tmp_path / "bad"), "--no-hill", "--init-from", str(run)])
+        td3_slope.main(
+            [
+                "--num-envs",
+                "2",
+                "--steps",
+                "16",
+                "--actor-hidden",
+                "32",
+                "--critic-hidden",
+                "16",
+                "--run-dir",
+                str(tmp_path / "bad"),
+                "--no-hill",
+                "--init-from",
+                str(run),
+            ]
+        )
 
 
 def test_distill_student_recipe(tmp_path):
@@ -125,23 +266,61 @@ def test_distill_student_recipe(tmp_path):
 
     import distill_student
 
-    run = distill_student.main(["--num-envs", "2", "--iterations", "2", "--steps-per-iteration", "12",
-                                "--estimator-steps", "24", "--estimator-epochs", "1", "--heldout-friction", "0.3",
-                                "--history-length", "6", "--eval-seconds", "1.5", "--run-dir", str(tmp_path)])
+    run = distill_student.main(
+        [
+            "--num-envs",
+            "2",
+            "--iterations",
+            "2",
+            "--steps-per-iteration",
+            "12",
+            "--estimator-steps",
+            "24",
+            "--estimator-epochs",
+            "1",
+            "--heldout-friction",
+            "0.3",
+            "--history-length",
+            "6",
+            "--eval-seconds",
+            "1.5",
+            "--run-dir",
+            str(tmp_path),
+        ]
+    )
     for name in ("policy.pt", "deploy.json", "estimator.pt", "estimator.json", "summary.json", "learning_curves.png"):
         assert (run / name).is_file(), name
     summary = json.loads((run / "summary.json").read_text())
     assert "0.3" in summary["estimator"]["heldout"] and summary["eval"]["falls"] >= 0
     # warm start from that student, then PPO fine-tuning with the teacher's critic; the estimator is frozen
     # in DAgger (checked with --estimator below) and refitted to the changing gait in PPO
-    tuned = distill_student.main(["--num-envs", "2", "--iterations", "1", "--steps-per-iteration", "12",
-                                  "--history-length", "6", "--eval-seconds", "1.5", "--init-student", str(run),
-                                  "--ppo-iterations", "2", "--run-dir", str(tmp_path / "tuned")])
+    tuned = distill_student.main(
+        [
+            "--num-envs",
+            "2",
+            "--iterations",
+            "1",
+            "--steps-per-iteration",
+            "12",
+            "--history-length",
+            "6",
+            "--eval-seconds",
+            "1.5",
+            "--init-student",
+            str(run),
+            "--ppo-iterations",
+            "2",
+            "--run-dir",
+            str(tmp_path / "tuned"),
+        ]
+    )
     tuned_summary = json.loads((tuned / "summary.json").read_text())
     assert tuned_summary["init_student"] == str(run)
     assert tuned_summary["finetune"]["iterations"] == 2 and tuned_summary["finetune"]["env_steps"] == 2 * 2 * 24
     assert tuned_summary["finetune"]["critic_from"].endswith("trot_teacher/checkpoint.pt")
-    assert (tuned / "finetune_curves.png").is_file() and (tuned / "finetune" / "ppo" / "scalars" / "reward.csv").is_file()
+    assert (tuned / "finetune_curves.png").is_file() and (
+        tuned / "finetune" / "ppo" / "scalars" / "reward.csv"
+    ).is_file()
     import torch
 
     ft_ckpt = torch.load(tuned / "finetune" / "checkpoint.pt", weights_only=False)
@@ -150,25 +329,65 @@ def test_distill_student_recipe(tmp_path):
 
     old, new = (torch.load(d / "student.pt", weights_only=True) for d in (run, tuned))
     assert any(not torch.equal(old[k], new[k]) for k in old if k.startswith("estimator."))
-    assert all(torch.equal(ft_ckpt["auxiliary"]["estimator"][k[len("estimator."):]], new[k]) for k in new
-               if k.startswith("estimator."))  # student.pt holds the refitted estimator
+    assert all(
+        torch.equal(ft_ckpt["auxiliary"]["estimator"][k[len("estimator.") :]], new[k])
+        for k in new
+        if k.startswith("estimator.")
+    )  # student.pt holds the refitted estimator
     assert any(not torch.equal(old[k], new[k]) for k in old if k.startswith("mlp."))
     # --estimator replaces the warm-started student's estimator; the friction rule goes into deploy.json
     est = {k: v + 0.01 for k, v in torch.load(run / "estimator.pt", weights_only=True).items()}
     torch.save(est, tmp_path / "other_estimator.pt")
-    swapped = distill_student.main(["--num-envs", "2", "--iterations", "1", "--steps-per-iteration", "12",
-                                    "--history-length", "6", "--eval-seconds", "1.5", "--init-student", str(run),
-                                    "--estimator", str(tmp_path / "other_estimator.pt"), "--adapter-rule", "friction",
-                                    "--adapter-gain", "0.1", "--run-dir", str(tmp_path / "swapped")])
+    swapped = distill_student.main(
+        [
+            "--num-envs",
+            "2",
+            "--iterations",
+            "1",
+            "--steps-per-iteration",
+            "12",
+            "--history-length",
+            "6",
+            "--eval-seconds",
+            "1.5",
+            "--init-student",
+            str(run),
+            "--estimator",
+            str(tmp_path / "other_estimator.pt"),
+            "--adapter-rule",
+            "friction",
+            "--adapter-gain",
+            "0.1",
+            "--run-dir",
+            str(tmp_path / "swapped"),
+        ]
+    )
     got = torch.load(swapped / "student.pt", weights_only=True)
     assert all(torch.equal(got[f"estimator.{k}"], v) for k, v in est.items())
     adapter = json.loads((swapped / "deploy.json").read_text())["estimator"]["adapter"]
     assert adapter["rule"] == "friction" and adapter["gain"] == 0.1 and adapter["mu_ref"] == 0.5
     import eval_friction
 
-    rows = eval_friction.main(["--student", str(swapped), "--adapter-rule", "slide", "--adapter-gain", "0.05",
-                               "--frictions", "0.05", "--speeds", "1.5", "--num-envs", "2", "--seconds", "2.5",
-                               "--out", str(tmp_path / "t4")])
+    rows = eval_friction.main(
+        [
+            "--student",
+            str(swapped),
+            "--adapter-rule",
+            "slide",
+            "--adapter-gain",
+            "0.05",
+            "--frictions",
+            "0.05",
+            "--speeds",
+            "1.5",
+            "--num-envs",
+            "2",
+            "--seconds",
+            "2.5",
+            "--out",
+            str(tmp_path / "t4"),
+        ]
+    )
     assert [r["adaptive"] for r in rows] == ["adaptive", "fixed"]
     assert "--adapter-rule slide --adapter-gain 0.05" in (tmp_path / "t4" / "table4.md").read_text()
     assert "μ_est" in (tmp_path / "t4" / "table4.md").read_text()
@@ -181,15 +400,45 @@ def test_distill_student_recipe(tmp_path):
 def test_eval_friction_recipe_on_a_plain_bundle(tmp_path):
     import eval_friction
 
-    rows = eval_friction.main(["--policy", str(ROOT / "docs/results/models/trot_teacher"), "--frictions", "1.0", "0.05",
-                               "--speeds", "1.5", "--num-envs", "2", "--seconds", "2.5", "--out", str(tmp_path)])
+    rows = eval_friction.main(
+        [
+            "--policy",
+            str(ROOT / "docs/results/models/trot_teacher"),
+            "--frictions",
+            "1.0",
+            "0.05",
+            "--speeds",
+            "1.5",
+            "--num-envs",
+            "2",
+            "--seconds",
+            "2.5",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert [r["mu"] for r in rows] == [1.0, 0.05] and all(r["adaptive"] == "fixed" for r in rows)
     assert rows[1]["slide_mean_cm"] > rows[0]["slide_mean_cm"]
     table = (tmp_path / "table4.md").read_text().splitlines()
     assert sum(line.startswith("| no |") for line in table) == 2 and (tmp_path / "table4.png").is_file()
-    lowered = eval_friction.main(["--policy", str(ROOT / "docs/results/models/trot_teacher"), "--frictions", "1.0",
-                                  "--speeds", "1.5", "--num-envs", "2", "--seconds", "2.5", "--h-com", "-0.05",
-                                  "--out", str(tmp_path / "low")])
+    lowered = eval_friction.main(
+        [
+            "--policy",
+            str(ROOT / "docs/results/models/trot_teacher"),
+            "--frictions",
+            "1.0",
+            "--speeds",
+            "1.5",
+            "--num-envs",
+            "2",
+            "--seconds",
+            "2.5",
+            "--h-com",
+            "-0.05",
+            "--out",
+            str(tmp_path / "low"),
+        ]
+    )
     assert "--h-com -0.05" in (tmp_path / "low" / "table4.md").read_text()
     assert lowered[0]["height_change"] != rows[0]["height_change"]  # the command reached the env
 
@@ -197,7 +446,19 @@ def test_eval_friction_recipe_on_a_plain_bundle(tmp_path):
 def test_eval_gait_recipe_on_the_committed_teacher(tmp_path):
     import eval_gait
 
-    rows = eval_gait.main(["--runs", str(ROOT / "docs/results/models/trot_teacher"), "--vx", "1.5", "--seconds", "2",
-                           "--num-envs", "2", "--out", str(tmp_path)])
+    rows = eval_gait.main(
+        [
+            "--runs",
+            str(ROOT / "docs/results/models/trot_teacher"),
+            "--vx",
+            "1.5",
+            "--seconds",
+            "2",
+            "--num-envs",
+            "2",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert rows[0]["gait"] == "trot" and 0.85 < rows[0]["similarity"] <= 1.0
     assert "gait similarity" in (tmp_path / "gait_similarity.md").read_text()

@@ -16,8 +16,7 @@ from wlocomotion.runtime.sensing.attitude import (
 DT = 0.01  # 100 Hz IMU
 
 
-def _simulate(kf, roll, pitch, yaw_rate, *, bias=(0.0, 0.0, 0.0), accel_noise=0.0, gyro_noise=0.0, seed=0,
-              dt=DT):
+def _simulate(kf, roll, pitch, yaw_rate, *, bias=(0.0, 0.0, 0.0), accel_noise=0.0, gyro_noise=0.0, seed=0, dt=DT):
     """Feed the filter an IMU on the Euler-angle trajectory ``roll(t)``, ``pitch(t)``, ``yaw_rate(t)``.
 
     Returns ``(t, truth (T, 2), estimates (T, 3))``.
@@ -52,12 +51,13 @@ def test_gyro_bias_is_estimated():
     bias = (0.02, -0.015, 0.0)  # rad/s, ~1 °/s
     kf = AttitudeKalmanFilter()
     n = 2000  # 20 s
-    _, truth, est = _simulate(kf, np.full(n, 0.1), np.full(n, 0.05), 0.0, bias=bias, accel_noise=0.05,
-                              gyro_noise=0.005, seed=1)
+    _, truth, est = _simulate(
+        kf, np.full(n, 0.1), np.full(n, 0.05), 0.0, bias=bias, accel_noise=0.05, gyro_noise=0.005, seed=1
+    )
     np.testing.assert_allclose(kf.gyro_bias[:2], bias[:2], atol=0.002)
     assert np.max(np.abs(est[-1, :2] - truth[-1])) < 0.003
     # the estimate explains the gyro: corrected rates ≈ 0 at rest
-    assert np.all(np.abs(kf.covariance[:, 1, 1]) < kf.config.initial_bias_std ** 2 / 10)
+    assert np.all(np.abs(kf.covariance[:, 1, 1]) < kf.config.initial_bias_std**2 / 10)
 
 
 def test_sinusoidal_roll_tracked_with_bounded_error():

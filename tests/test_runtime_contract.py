@@ -56,14 +56,18 @@ CASES = {  # name: (change of deploy.json, text the refusal must contain)
     "action_scale NaN": (lambda m: _set(m, "action_scale", math.nan), "'action_scale' = nan"),
     "action_scale Inf": (lambda m: _set(m, "action_scale", math.inf), "'action_scale' = inf"),
     "action_scale negative": (lambda m: _set(m, "action_scale", -0.25), "'action_scale' = -0.25"),
-    "action_scale 1e6": (lambda m: _set(m, "action_scale", 1e6), "'action_scale' = 1000000.0: must be a finite "
-                                                                  "number in (0, 1]"),
+    "action_scale 1e6": (
+        lambda m: _set(m, "action_scale", 1e6),
+        "'action_scale' = 1000000.0: must be a finite number in (0, 1]",
+    ),
     "action_clip negative": (lambda m: _set(m, "action_clip", -4.0), "'action_clip' = -4.0"),
     "joint_lower -Inf": (lambda m: _set(m, "joint_lower.3", -math.inf), "'joint_lower[3]' = -inf"),
     "joint_upper +Inf": (lambda m: _set(m, "joint_upper.0", math.inf), "'joint_upper[0]' = inf"),
     "limits crossed": (lambda m: _set(m, "joint_lower.2", 0.0), "'joint_lower[2]' = 0.0 is not below 'joint_upper[2]'"),
-    "default pose outside": (lambda m: _set(m, "default_joint_pos.1", 5.0),
-                             "'default_joint_pos[1]' = 5.0 is outside the joint limits [-0.686, 4.501]"),
+    "default pose outside": (
+        lambda m: _set(m, "default_joint_pos.1", 5.0),
+        "'default_joint_pos[1]' = 5.0 is outside the joint limits [-0.686, 4.501]",
+    ),
     "default pose NaN": (lambda m: _set(m, "default_joint_pos.0", math.nan), "'default_joint_pos[0]' = nan"),
     "kp NaN": (lambda m: _set(m, "kp", math.nan), "'kp' = nan"),
     "kp negative": (lambda m: _set(m, "kp", -20.0), "'kp' = -20.0: must be a finite gain in (0, 10000]"),
@@ -80,12 +84,17 @@ CASES = {  # name: (change of deploy.json, text the refusal must contain)
     "action_dim differs": (lambda m: _set(m, "action_dim", 8), "'action_dim' = 8"),
     "duplicate joint": (lambda m: _set(m, "joint_names.1", "LF_HAA"), "'joint_names'"),
     "format 1": (lambda m: _set(m, "format", 1), "'format' = 1"),
-    "field start string": (lambda m: _set(m, "observation.0.fields.2.start", "24"),
-                           "'observation[0].fields[2].start' = '24'"),
+    "field start string": (
+        lambda m: _set(m, "observation.0.fields.2.start", "24"),
+        "'observation[0].fields[2].start' = '24'",
+    ),
     "gait rate differs": (lambda m: _set(m, "gait.update_rate_hz", 50.0), "'observation': gait.update_rate_hz=50.0"),
-    "layout smaller than the policy input": (_shrunk_layout, "the policy fails on a (1, 45) observation, the size "
-                                                             "deploy.json's 'observation' declares (RuntimeError: "
-                                                             "The size of tensor a (45) must match"),
+    "layout smaller than the policy input": (
+        _shrunk_layout,
+        "the policy fails on a (1, 45) observation, the size "
+        "deploy.json's 'observation' declares (RuntimeError: "
+        "The size of tensor a (45) must match",
+    ),
 }
 
 
@@ -134,11 +143,14 @@ def test_corrupt_bundle_is_refused_before_the_first_command(case, tmp_path, pty_
     assert written() == 0  # not a byte reached the port
 
 
-@pytest.mark.parametrize(("raw", "expected"), [
-    ("[1, 2, 3]", "deploy.json: holds a JSON list, expected an object"),
-    ('{"format": 2, ', "deploy.json: not valid JSON (Expecting property name"),
-    ("", "deploy.json: not valid JSON"),
-])
+@pytest.mark.parametrize(
+    ("raw", "expected"),
+    [
+        ("[1, 2, 3]", "deploy.json: holds a JSON list, expected an object"),
+        ('{"format": 2, ', "deploy.json: not valid JSON (Expecting property name"),
+        ("", "deploy.json: not valid JSON"),
+    ],
+)
 def test_deploy_json_that_is_no_object_is_refused_naming_it(raw, expected, tmp_path, pty_port, capsys):
     folder = _bundle(tmp_path, raw=raw)
     port, written = pty_port
@@ -176,11 +188,14 @@ class NanOnRandom(nn.Module):
         return torch.zeros(obs.shape[0], 12) / obs.abs().sum()  # 0/0 = NaN for the zero observation
 
 
-@pytest.mark.parametrize(("policy", "expected"), [
-    (WrongShape(), "returns torch.float32 (1, 6) for a (1, 57) observation, expected torch.float32 (1, 12)"),
-    (Float64(), "returns torch.float64 (1, 12)"),
-    (NanOnRandom(), "returns non-finite actions"),
-])
+@pytest.mark.parametrize(
+    ("policy", "expected"),
+    [
+        (WrongShape(), "returns torch.float32 (1, 6) for a (1, 57) observation, expected torch.float32 (1, 12)"),
+        (Float64(), "returns torch.float64 (1, 12)"),
+        (NanOnRandom(), "returns non-finite actions"),
+    ],
+)
 def test_dry_call_checks_output_shape_dtype_and_finiteness(policy, expected, tmp_path, pty_port, capsys):
     folder = tmp_path / "b"
     folder.mkdir()
@@ -218,8 +233,21 @@ def test_every_committed_robot_bundle_passes(tmp_path):
         if (meta.get("output") or {}).get("kind", "action") != "action":
             continue
         fields = [f["name"] for g in meta["observation"] for f in g.get("fields", [])]
-        if any(name not in ("joint_pos_rel", "joint_vel", "base_ang_vel", "projected_gravity", "command_vel",
-                            "gait_params", "gait_phase", "gait_clock", "last_action") for name in fields):
+        if any(
+            name
+            not in (
+                "joint_pos_rel",
+                "joint_vel",
+                "base_ang_vel",
+                "projected_gravity",
+                "command_vel",
+                "gait_params",
+                "gait_phase",
+                "gait_clock",
+                "last_action",
+            )
+            for name in fields
+        ):
             continue  # privileged (teacher) bundles are refused, by design
         policy, loaded_meta = load_bundle(deploy.parent)
         assert loaded_meta == meta

@@ -18,20 +18,20 @@ from torch import nn
 
 from wlocomotion.runtime import DriveMode
 from wlocomotion.runtime.control.controller import Controller, ControllerConfig, Phase
-from wlocomotion.runtime.io.cyclelog import load_log
 from wlocomotion.runtime.control.deployment import (
     DEFAULT_IMU_SCALE,
     joint_limits,
     load_bundle,
     mid_travel_calibration,
 )
+from wlocomotion.runtime.control.safety import TargetLimiter, smoothstep
+from wlocomotion.runtime.io.cyclelog import load_log
 from wlocomotion.runtime.io.loopback import LoopbackRobot
 from wlocomotion.runtime.sensing.observation import (
     GaitPhaseClock,
     JointVelocityEstimator,
     ObservationBuilder,
 )
-from wlocomotion.runtime.control.safety import TargetLimiter, smoothstep
 
 REPO = Path(__file__).resolve().parent.parent
 TEACHER = REPO / "docs/results/models/trot_teacher"
@@ -75,8 +75,16 @@ def bundle(gait_env, tmp_path_factory):
     torch.manual_seed(0)
     head = GaussianHead(57, 12, (64, 64), 1.0)
     out = tmp_path_factory.mktemp("bundle")
-    export_policy(head, out, robot=gait_env.robot, observation={"policy": 57}, action_scale=0.25, action_clip=4.0,
-                  control_rate_hz=100.0, env_info=gait_env.deploy_info())
+    export_policy(
+        head,
+        out,
+        robot=gait_env.robot,
+        observation={"policy": 57},
+        action_scale=0.25,
+        action_clip=4.0,
+        control_rate_hz=100.0,
+        env_info=gait_env.deploy_info(),
+    )
     return load_bundle(out)
 
 
@@ -107,8 +115,12 @@ def test_observation_builder_matches_gait_trot_env(gait_env, bundle):
     for _ in range(150):  # 3.75 gait cycles at 2.5 Hz: the phase wraps
         builder.update_command(env.commands[0, 0:3].tolist())
         builder.set_gait_params(**dict(zip(("f", "h_com", "h_foot"), env.commands[0, 3:6].tolist(), strict=True)))
-        obs = builder.build(joint_pos=w.joint_pos[0].numpy(), joint_vel=w.joint_vel[0].numpy(),
-                            base_ang_vel=w.base_ang_vel[0].numpy(), projected_gravity=w.projected_gravity[0].numpy())
+        obs = builder.build(
+            joint_pos=w.joint_pos[0].numpy(),
+            joint_vel=w.joint_vel[0].numpy(),
+            base_ang_vel=w.base_ang_vel[0].numpy(),
+            projected_gravity=w.projected_gravity[0].numpy(),
+        )
         worst = max(worst, float(np.abs(obs - td["policy"][0].numpy()).max()))
         action = torch.randn(1, 12, generator=g) * 2.5  # beyond action_clip = 4 at times
         clipped += int((action.abs() > 4).sum())
@@ -155,8 +167,12 @@ def test_joint_velocity_estimate_from_quantised_encoders():
     t = np.arange(400) / 200.0  # 2 s at 200 Hz
     q = 0.4 * np.sin(2 * np.pi * 2.5 * t)[:, None] * np.array([1.0, -0.5, 0.2])
     v = 0.4 * 2 * np.pi * 2.5 * np.cos(2 * np.pi * 2.5 * t)[:, None] * np.array([1.0, -0.5, 0.2])
-    out = np.array([est.update(cal.adc_to_angle(cal.angle_to_adc(qi)), round(ti * 1e6)).copy()
-                    for qi, ti in zip(q, t, strict=True)])
+    out = np.array(
+        [
+            est.update(cal.adc_to_angle(cal.angle_to_adc(qi)), round(ti * 1e6)).copy()
+            for qi, ti in zip(q, t, strict=True)
+        ]
+    )
     lag = 1.0 / (2 * np.pi * 25.0) + 0.5 / 200.0  # low-pass + half a sample of the backward difference [s]
     expected = 0.4 * 2 * np.pi * 2.5 * np.cos(2 * np.pi * 2.5 * (t - lag))[:, None] * np.array([1.0, -0.5, 0.2])
     rms_vs_delayed = np.sqrt(((out[100:] - expected[100:]) ** 2).mean())
@@ -199,8 +215,9 @@ def test_joint_limit_and_rate_clamps(bundle):
     lower, upper = joint_limits(meta)
     default = np.asarray(meta["default_joint_pos"])
     clock = FakeClock()
-    ctl, robot = _controller(meta, torch.jit.script(ConstantPolicy(10.0)), clock, start_offset=(0.0, 0.0, 0.0),
-                             max_target_step=0.05)
+    ctl, robot = _controller(
+        meta, torch.jit.script(ConstantPolicy(10.0)), clock, start_offset=(0.0, 0.0, 0.0), max_target_step=0.05
+    )
     _advance(ctl, clock, 0.2 + 1.2 + 1.0)  # calibration, ramp + settle, 1 s of policy
     sent = np.array([c.targets for t, c in robot.commands if c.mode == DriveMode.RUN])
     assert np.abs(np.diff(sent, axis=0)).max() <= 0.05 + 1e-6  # the rate clamp holds on every cycle
@@ -285,8 +302,16 @@ def test_command_setter_and_estimator_hook(bundle):
 # --- real time -------------------------------------------------------------------------------------
 def test_watchdog_holds_within_50_ms_then_limps(bundle, tmp_path):
     policy, meta = bundle
-    ctl, robot = _controller(meta, policy, time.perf_counter, ramp_s=0.2, settle_s=0.1, stand_only=True,
-                             limp_timeout_s=0.3, log_path=str(tmp_path / "log.npz"))
+    ctl, robot = _controller(
+        meta,
+        policy,
+        time.perf_counter,
+        ramp_s=0.2,
+        settle_s=0.1,
+        stand_only=True,
+        limp_timeout_s=0.3,
+        log_path=str(tmp_path / "log.npz"),
+    )
     paused = []
     timer = threading.Timer(0.8, lambda: paused.append(robot.pause_sensors()))
     timer.start()
@@ -310,8 +335,23 @@ def test_watchdog_holds_within_50_ms_then_limps(bundle, tmp_path):
 def test_cli_dry_run(tmp_path, capsys):
     from wlocomotion.runtime.cli import main
 
-    summary = main(["--deploy", str(REPO / "docs/results/models/trot_blind_cpu"), "--dry-run", "--seconds", "2.5",
-                    "--ramp", "0.5", "--settle", "0.2", "--vx", "0.3", "--log", str(tmp_path / "dry.jsonl")])
+    summary = main(
+        [
+            "--deploy",
+            str(REPO / "docs/results/models/trot_blind_cpu"),
+            "--dry-run",
+            "--seconds",
+            "2.5",
+            "--ramp",
+            "0.5",
+            "--settle",
+            "0.2",
+            "--vx",
+            "0.3",
+            "--log",
+            str(tmp_path / "dry.jsonl"),
+        ]
+    )
     assert summary["phase"] == "STOPPED" and summary["stop_reason"] == "run ended"
     assert summary["timing"]["cycles"] >= 240
     out = capsys.readouterr().out

@@ -64,8 +64,12 @@ def _batched_crc16(body: np.ndarray) -> np.ndarray:
 
 
 def _commands(rng, count: int) -> list[bytes]:
-    return [JointCommand(DriveMode(int(rng.integers(0, 3))), rng.uniform(-2.5, 2.5, N_JOINTS),
-                         seq=int(rng.integers(0, 256))).encode() for _ in range(count)]
+    return [
+        JointCommand(
+            DriveMode(int(rng.integers(0, 3))), rng.uniform(-2.5, 2.5, N_JOINTS), seq=int(rng.integers(0, 256))
+        ).encode()
+        for _ in range(count)
+    ]
 
 
 def _bursts(rng, m: int, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:

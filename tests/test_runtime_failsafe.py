@@ -72,7 +72,9 @@ class PtyDrivers:
             stamp = round((now - self._t0) * 1e6) + 1
             adc = tuple(int(a) for a in self.cal.angle_to_adc(self.pose))
             frames = JointState(stamp, adc, seq=seq).encode()
-            frames += DEFAULT_IMU_SCALE.make_sample(stamp, (0.0, 0.0, 9.80665), (0.0, 0.0, 0.0), seq=(seq + 1) & 0xFF).encode()
+            frames += DEFAULT_IMU_SCALE.make_sample(
+                stamp, (0.0, 0.0, 9.80665), (0.0, 0.0, 0.0), seq=(seq + 1) & 0xFF
+            ).encode()
             seq = (seq + 2) & 0xFF
             try:
                 os.write(self.master, frames)
@@ -188,8 +190,13 @@ def test_read_side_failure_sends_hold_then_limp_over_the_pty():
     policy, meta = load_bundle(BLIND)
     drivers = PtyDrivers(_default_pose()).start()
     link = SerialLink(drivers.port)
-    ctl = Controller(link, policy, meta, config=ControllerConfig(ramp_s=0.2, settle_s=0.1),
-                     calibration=mid_travel_calibration(meta["joint_names"]))
+    ctl = Controller(
+        link,
+        policy,
+        meta,
+        config=ControllerConfig(ramp_s=0.2, settle_s=0.1),
+        calibration=mid_travel_calibration(meta["joint_names"]),
+    )
     real_poll, t_fail = link.poll, []
 
     def poll():
@@ -218,9 +225,26 @@ def test_read_side_failure_sends_hold_then_limp_over_the_pty():
 def test_ctrl_c_sends_the_safe_stop_prints_one_summary_and_exits_0(tmp_path):
     drivers = PtyDrivers(_default_pose()).start()
     try:
-        proc = subprocess.Popen([sys.executable, "-m", "wlocomotion.runtime", "--deploy", str(BLIND), "--port",
-                                 drivers.port, "--vx", "0.5", "--status-every", "0.5", *FAST],
-                                cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "wlocomotion.runtime",
+                "--deploy",
+                str(BLIND),
+                "--port",
+                drivers.port,
+                "--vx",
+                "0.5",
+                "--status-every",
+                "0.5",
+                *FAST,
+            ],
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         deadline = time.perf_counter() + 60
         while not any(c.mode == DriveMode.RUN for _, c in drivers.commands[-1:]) and time.perf_counter() < deadline:
             time.sleep(0.05)
@@ -260,12 +284,19 @@ def test_refusals_exit_2_without_traceback_and_send_nothing(tmp_path, case):
         (bundle / "deploy.json").write_text(json.dumps(meta))
     drivers = PtyDrivers(_default_pose()).start()
     try:
-        result = subprocess.run([sys.executable, "-m", "wlocomotion.runtime", "--deploy", str(bundle), "--port",
-                                 drivers.port], cwd=REPO, capture_output=True, text=True, timeout=60)
+        result = subprocess.run(
+            [sys.executable, "-m", "wlocomotion.runtime", "--deploy", str(bundle), "--port", drivers.port],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     finally:
         drivers.close()
     assert result.returncode == 2 and "Traceback" not in result.stderr + result.stdout
-    expected = {"list": f"{bundle / 'deploy.json'}: holds a JSON list",
-                "truncated": f"{bundle / 'policy.pt'}: cannot be loaded as TorchScript"}[case]
+    expected = {
+        "list": f"{bundle / 'deploy.json'}: holds a JSON list",
+        "truncated": f"{bundle / 'policy.pt'}: cannot be loaded as TorchScript",
+    }[case]
     assert result.stderr.startswith(f"error: {expected}"), result.stderr
     assert drivers.commands == []

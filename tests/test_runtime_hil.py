@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wlocomotion.runtime import DriveMode, SerialLink
-from wlocomotion.runtime.control.controller import Controller, ControllerConfig, Phase
-from wlocomotion.runtime.io.cyclelog import load_log
-from wlocomotion.runtime.control.deployment import load_bundle
 from wlocomotion.hil.virtual_process import VirtualRobotProcess
 from wlocomotion.hil.virtual_robot import VirtualRobot, VirtualRobotConfig
+from wlocomotion.runtime import DriveMode, SerialLink
+from wlocomotion.runtime.control.controller import Controller, ControllerConfig, Phase
+from wlocomotion.runtime.control.deployment import load_bundle
+from wlocomotion.runtime.io.cyclelog import load_log
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a POSIX pty")
 
@@ -77,8 +77,10 @@ def test_stands_up_from_lying_to_nominal_height(robot, blind):
     standing = trace[trace[:, 0] > t_stand]
     assert lying[:, 3].max() < 0.12  # it started on the ground
     height = standing[:, 3]
-    print(f"stand: base height {height.mean():.4f} m ({height.min():.4f}..{height.max():.4f}) after the ramp, "
-          f"|roll|, |pitch| <= {np.abs(standing[:, 4:6]).max():.3f} rad; loop {ctl.timing()}")
+    print(
+        f"stand: base height {height.mean():.4f} m ({height.min():.4f}..{height.max():.4f}) after the ramp, "
+        f"|roll|, |pitch| <= {np.abs(standing[:, 4:6]).max():.3f} rad; loop {ctl.timing()}"
+    )
     assert abs(height.mean() - NOMINAL_HEIGHT) < 0.015 and np.ptp(height) < 0.01
     assert np.abs(standing[:, 4:6]).max() < 0.1
     stats = ctl.link.decoder_stats
@@ -91,8 +93,7 @@ def test_watchdog_holds_within_50_ms_over_the_pty(robot, blind):
     # The 2-core test machine is shared: a run starved by other jobs is repeated (up to 3 runs).
     attempts = []
     for _ in range(3):
-        ctl, _, _ = _run(robot, blind, 3.0, stand_only=True, ramp_s=1.0, settle_s=0.3,
-                         at=[(2.0, robot.pause_sensors)])
+        ctl, _, _ = _run(robot, blind, 3.0, stand_only=True, ramp_s=1.0, settle_s=0.3, at=[(2.0, robot.pause_sensors)])
         t_last = robot.last_sensor_write
         hold = robot.first_command_time(DriveMode.HOLD, after=t_last)
         limp = robot.first_command_time(DriveMode.LIMP, after=t_last)
@@ -101,8 +102,14 @@ def test_watchdog_holds_within_50_ms_over_the_pty(robot, blind):
         attempts.append((hold - t_last, limp - t_last, ctl.timing()["start_error_ms_max"]))
         if hold - t_last < 0.050:
             break
-    print("watchdog (pty): " + "; ".join(f"HOLD {1e3 * h:.1f} ms, LIMP {1e3 * lp:.1f} ms after the last sensor frame "
-                                         f"(worst loop start error {e:.1f} ms)" for h, lp, e in attempts))
+    print(
+        "watchdog (pty): "
+        + "; ".join(
+            f"HOLD {1e3 * h:.1f} ms, LIMP {1e3 * lp:.1f} ms after the last sensor frame "
+            f"(worst loop start error {e:.1f} ms)"
+            for h, lp, e in attempts
+        )
+    )
     hold_latency, limp_latency, _ = attempts[-1]
     assert hold_latency < 0.050
     assert 0.45 < limp_latency < 0.56  # limp_timeout_s = 0.5
@@ -111,8 +118,14 @@ def test_watchdog_holds_within_50_ms_over_the_pty(robot, blind):
 def _walk(robot, bundle, vx=0.5, **config):
     """8.2 s over the pty at ``vx`` [m/s] on a realistic line; returns (controller, trace after POLICY, distance, speed)."""
     # a realistic line: 1 ms latency each way, encoder/IMU noise, rare lost and corrupted bytes
-    faults = {"latency_s": 0.001, "joint_noise_counts": 1.0, "gyro_noise_std": 0.01, "accel_noise_std": 0.1,
-              "drop_byte_prob": 1e-4, "corrupt_byte_prob": 1e-4}
+    faults = {
+        "latency_s": 0.001,
+        "joint_noise_counts": 1.0,
+        "gyro_noise_std": 0.01,
+        "accel_noise_std": 0.1,
+        "drop_byte_prob": 1e-4,
+        "corrupt_byte_prob": 1e-4,
+    }
     robot.stop()
     robot.configure(**faults)
     try:
@@ -127,10 +140,12 @@ def _walk(robot, bundle, vx=0.5, **config):
     distance = walk[-1, 1] - walk[0, 1]
     last2 = walk[walk[:, 0] > walk[-1, 0] - 2.0]
     speed = (last2[-1, 1] - last2[0, 1]) / (last2[-1, 0] - last2[0, 0])
-    print(f"walk: {distance:.2f} m forward in {walk[-1, 0] - walk[0, 0]:.1f} s of policy (command {vx} m/s; last 2 s "
-          f"{speed:.2f} m/s), lateral {walk[-1, 2] - walk[0, 2]:+.2f} m, height {walk[:, 3].min():.3f}.."
-          f"{walk[:, 3].max():.3f} m, max |roll|, |pitch| {np.abs(walk[:, 4:6]).max(0).round(3).tolist()} rad; "
-          f"decoder {ctl.link.decoder_stats.crc_error_count} CRC errors; loop {ctl.timing()}; robot {robot.stats}")
+    print(
+        f"walk: {distance:.2f} m forward in {walk[-1, 0] - walk[0, 0]:.1f} s of policy (command {vx} m/s; last 2 s "
+        f"{speed:.2f} m/s), lateral {walk[-1, 2] - walk[0, 2]:+.2f} m, height {walk[:, 3].min():.3f}.."
+        f"{walk[:, 3].max():.3f} m, max |roll|, |pitch| {np.abs(walk[:, 4:6]).max(0).round(3).tolist()} rad; "
+        f"decoder {ctl.link.decoder_stats.crc_error_count} CRC errors; loop {ctl.timing()}; robot {robot.stats}"
+    )
     assert walk[:, 3].min() > 0.15 and np.abs(walk[:, 4:6]).max() < 0.5  # no fall
     return ctl, walk, distance, speed
 

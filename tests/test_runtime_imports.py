@@ -48,18 +48,42 @@ SCRIPT = textwrap.dedent("""
 
 
 def test_runtime_imports_without_simulator_stack():
-    result = subprocess.run([sys.executable, "-c", SCRIPT], cwd=REPO, capture_output=True, text=True, timeout=60,
-                            env={**os.environ, "PYTHONPATH": str(REPO)}, check=False)
+    result = subprocess.run(
+        [sys.executable, "-c", SCRIPT],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        check=False,
+    )
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith("ok")
     count, *modules = result.stdout.split()[1:]
     assert int(count) == len(modules) >= 20
     for sub in ("io", "sensing", "control"):  # the three sub-packages and what they hold
         assert f"wlocomotion.runtime.{sub}" in modules
-    for name in ("io.protocol", "io.messages", "io.framing", "io.link", "io.cyclelog", "io.loopback",
-                 "sensing.sensors", "sensing.imu", "sensing.attitude", "sensing.observation", "sensing.state",
-                 "control.controller", "control.config", "control.safety", "control.scheduler",
-                 "control.contract", "control.deployment", "cli", "__main__"):
+    for name in (
+        "io.protocol",
+        "io.messages",
+        "io.framing",
+        "io.link",
+        "io.cyclelog",
+        "io.loopback",
+        "sensing.sensors",
+        "sensing.imu",
+        "sensing.attitude",
+        "sensing.observation",
+        "sensing.state",
+        "control.controller",
+        "control.config",
+        "control.safety",
+        "control.scheduler",
+        "control.contract",
+        "control.deployment",
+        "cli",
+        "__main__",
+    ):
         assert f"wlocomotion.runtime.{name}" in modules, name
     assert not any(m.startswith("wlocomotion.runtime.virtual") or m.endswith(".twin") for m in modules)
 
@@ -76,8 +100,19 @@ def test_docstring_examples_run():
 # --- by the import graph --------------------------------------------------------------------------
 
 SIM_STACK = {"newton", "warp", "mujoco", "mujoco_warp", "torchrl", "tensordict"}
-LAYER = {"utils": 0, "gait": 0, "assets": 1, "robots": 2, "sim": 3, "envs": 4, "modules": 4,
-         "training": 5, "export": 5, "eval": 6, "hil": 6}
+LAYER = {
+    "utils": 0,
+    "gait": 0,
+    "assets": 1,
+    "robots": 2,
+    "sim": 3,
+    "envs": 4,
+    "modules": 4,
+    "training": 5,
+    "export": 5,
+    "eval": 6,
+    "hil": 6,
+}
 """A sub-package may import only sub-packages of a lower number (``envs`` and ``modules`` are siblings)."""
 RUNTIME_MAY_IMPORT = {"runtime", "assets"}
 RUNTIME_EXCEPTIONS = {("wlocomotion.runtime.cli", "wlocomotion.hil.virtual_process")}
@@ -95,8 +130,13 @@ def import_graph() -> dict[str, set[tuple[str, bool]]]:
         package = parts[:-1]
         module = ".".join(package if parts[-1] == "__init__" else parts)
         tree = ast.parse(path.read_text(), filename=str(path))
-        local = {id(n) for f in ast.walk(tree) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
-                 for n in ast.walk(f) if n is not f}
+        local = {
+            id(n)
+            for f in ast.walk(tree)
+            if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
+            for n in ast.walk(f)
+            if n is not f
+        }
         names = set()
         for node in ast.walk(tree):
             if isinstance(node, ast.Import):
@@ -117,8 +157,13 @@ def import_graph() -> dict[str, set[tuple[str, bool]]]:
 
 def test_import_graph_layers():
     graph = import_graph()
-    assert {"wlocomotion.runtime.control.controller", "wlocomotion.hil.twin", "wlocomotion.envs.rewards",
-            "wlocomotion.eval.sim2sim", "wlocomotion.eval.evaluate"} <= set(graph)
+    assert {
+        "wlocomotion.runtime.control.controller",
+        "wlocomotion.hil.twin",
+        "wlocomotion.envs.rewards",
+        "wlocomotion.eval.sim2sim",
+        "wlocomotion.eval.evaluate",
+    } <= set(graph)
     assert not any(m.startswith("wlocomotion.runtime.") and ("virtual" in m or "twin" in m) for m in graph)
     violations, runtime_modules = [], 0
     for module, names in graph.items():
@@ -130,8 +175,9 @@ def test_import_graph_layers():
             top = name.partition(".")[0]
             target = name.split(".")[1] if name.startswith("wlocomotion.") else None
             if source == "runtime":
-                if top in SIM_STACK or (target is not None and target not in RUNTIME_MAY_IMPORT
-                                        and (module, name) not in RUNTIME_EXCEPTIONS):
+                if top in SIM_STACK or (
+                    target is not None and target not in RUNTIME_MAY_IMPORT and (module, name) not in RUNTIME_EXCEPTIONS
+                ):
                     violations.append(f"{module} imports {name} (robot side)")
             elif target is not None and target != source and source in LAYER:
                 if target == "runtime":

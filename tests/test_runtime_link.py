@@ -100,7 +100,7 @@ def test_pty_exchange_both_directions(pty_pair):
         replies = [JointState(1000 + i, [2048 + i] * 12, seq=i) for i in range(5)]
         stream = b"\x00\xff" + b"".join(m.encode() for m in replies) + b"\xaa"
         for k in range(0, len(stream), 7):
-            os.write(master, stream[k:k + 7])
+            os.write(master, stream[k : k + 7])
         got, deadline = [], time.monotonic() + 2.0
         while len(got) < 5 and time.monotonic() < deadline:
             got += link.receive(timeout=0.2)

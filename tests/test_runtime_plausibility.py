@@ -15,8 +15,8 @@ import pytest
 from wlocomotion.runtime import DriveMode, ImuSample, JointState
 from wlocomotion.runtime.control.controller import Controller, ControllerConfig, Phase
 from wlocomotion.runtime.control.deployment import DEFAULT_IMU_SCALE, load_bundle, mid_travel_calibration
-from wlocomotion.runtime.sensing.imu import Mpu6050Scale
 from wlocomotion.runtime.io.loopback import LoopbackRobot
+from wlocomotion.runtime.sensing.imu import Mpu6050Scale
 
 BLIND = Path(__file__).resolve().parent.parent / "docs/results/models/trot_blind_cpu"
 
@@ -82,7 +82,9 @@ def _advance(ctl, clock, seconds, dt=0.01):
 
 
 def _stop_times(robot, after):
-    return robot.first_command_time(DriveMode.HOLD, after) - after, robot.first_command_time(DriveMode.LIMP, after) - after
+    return robot.first_command_time(DriveMode.HOLD, after) - after, robot.first_command_time(
+        DriveMode.LIMP, after
+    ) - after
 
 
 def test_all_zero_imu_stream_holds_after_30_ms_then_limps(blind):

@@ -103,26 +103,29 @@ def test_fault_codes_and_joint():
 
 
 # --- validation ---------------------------------------------------------------------------------
-@pytest.mark.parametrize(("make", "match"), [
-    (lambda: JointCommand(DriveMode.RUN, [0.0, math.nan]), r"targets\[1\]=nan"),
-    (lambda: JointCommand(DriveMode.RUN, [math.inf]), r"targets\[0\]=inf"),
-    (lambda: JointCommand(DriveMode.RUN, [1e39]), r"targets\[0\]=1e\+39"),  # overflows float32
-    (lambda: JointCommand(DriveMode.RUN, []), "1 to 32"),
-    (lambda: JointCommand(DriveMode.RUN, [0.0] * (MAX_JOINTS + 1)), "1 to 32"),
-    (lambda: JointCommand(7, [0.0]), "mode=7 is not a DriveMode"),
-    (lambda: JointCommand(DriveMode.RUN, [0.0], seq=256), "seq=256"),
-    (lambda: JointCommand(DriveMode.RUN, [0.0], seq=-1), "seq=-1"),
-    (lambda: JointState(0, [70000]), r"adc\[0\]=70000"),
-    (lambda: JointState(0, [1, 2], [0.0]), "angles has 1 values, expected 2"),
-    (lambda: JointState(2**32, [1]), "timestamp_us=4294967296"),
-    (lambda: ImuSample(0, (0, 0, 40000), (0, 0, 0), 0), r"accel\[2\]=40000"),
-    (lambda: ImuSample(0, (0, 0), (0, 0, 0), 0), "accel has 2 values"),
-    (lambda: Fault(0, 300), "code=300"),
-    (lambda: Fault(0, 1, 255), "reserved"),
-    (lambda: Fault(0, 1, None, 70000), "detail=70000"),
-    (lambda: encode_frame(1, 0, bytes(256)), "payload is 256 bytes"),
-    (lambda: encode_frame(1, 300, b""), "seq=300"),
-])
+@pytest.mark.parametrize(
+    ("make", "match"),
+    [
+        (lambda: JointCommand(DriveMode.RUN, [0.0, math.nan]), r"targets\[1\]=nan"),
+        (lambda: JointCommand(DriveMode.RUN, [math.inf]), r"targets\[0\]=inf"),
+        (lambda: JointCommand(DriveMode.RUN, [1e39]), r"targets\[0\]=1e\+39"),  # overflows float32
+        (lambda: JointCommand(DriveMode.RUN, []), "1 to 32"),
+        (lambda: JointCommand(DriveMode.RUN, [0.0] * (MAX_JOINTS + 1)), "1 to 32"),
+        (lambda: JointCommand(7, [0.0]), "mode=7 is not a DriveMode"),
+        (lambda: JointCommand(DriveMode.RUN, [0.0], seq=256), "seq=256"),
+        (lambda: JointCommand(DriveMode.RUN, [0.0], seq=-1), "seq=-1"),
+        (lambda: JointState(0, [70000]), r"adc\[0\]=70000"),
+        (lambda: JointState(0, [1, 2], [0.0]), "angles has 1 values, expected 2"),
+        (lambda: JointState(2**32, [1]), "timestamp_us=4294967296"),
+        (lambda: ImuSample(0, (0, 0, 40000), (0, 0, 0), 0), r"accel\[2\]=40000"),
+        (lambda: ImuSample(0, (0, 0), (0, 0, 0), 0), "accel has 2 values"),
+        (lambda: Fault(0, 300), "code=300"),
+        (lambda: Fault(0, 1, 255), "reserved"),
+        (lambda: Fault(0, 1, None, 70000), "detail=70000"),
+        (lambda: encode_frame(1, 0, bytes(256)), "payload is 256 bytes"),
+        (lambda: encode_frame(1, 300, b""), "seq=300"),
+    ],
+)
 def test_invalid_values_raise_value_error_naming_them(make, match):
     with pytest.raises(ValueError, match=match):
         make()
@@ -137,18 +140,21 @@ def test_wrong_types_raise_type_error():
         Heartbeat(0, DriveMode.LIMP, fault_active=1)
 
 
-@pytest.mark.parametrize(("frame", "match"), [
-    (Heartbeat(0, DriveMode.LIMP).encode()[:-1], "length field says 6"),
-    (b"\x55\xaa" + Heartbeat(0, DriveMode.LIMP).encode()[2:], "starts with 55aa"),
-    (Heartbeat(0, DriveMode.LIMP).encode()[:-1] + b"\x00", "CRC mismatch"),
-    (encode_frame(0x7E, 0, b""), "unknown message type 0x7e"),
-    (encode_frame(MessageType.IMU_SAMPLE, 0, bytes(17)), "length 17 is invalid for IMU_SAMPLE"),
-    (encode_frame(MessageType.JOINT_COMMAND, 0, struct.pack("<BBf", 2, 1, math.nan)), r"targets\[0\]=nan"),
-    (encode_frame(MessageType.JOINT_COMMAND, 0, struct.pack("<BB2f", 2, 1, 0, 0)), "says N=1"),
-    (encode_frame(MessageType.HEARTBEAT, 0, struct.pack("<IBB", 0, 9, 0)), "mode=9"),
-    (encode_frame(MessageType.HEARTBEAT, 0, struct.pack("<IBB", 0, 0, 2)), "reserved bits"),
-    (b"\xaa\x55", "shortest is 9"),
-])
+@pytest.mark.parametrize(
+    ("frame", "match"),
+    [
+        (Heartbeat(0, DriveMode.LIMP).encode()[:-1], "length field says 6"),
+        (b"\x55\xaa" + Heartbeat(0, DriveMode.LIMP).encode()[2:], "starts with 55aa"),
+        (Heartbeat(0, DriveMode.LIMP).encode()[:-1] + b"\x00", "CRC mismatch"),
+        (encode_frame(0x7E, 0, b""), "unknown message type 0x7e"),
+        (encode_frame(MessageType.IMU_SAMPLE, 0, bytes(17)), "length 17 is invalid for IMU_SAMPLE"),
+        (encode_frame(MessageType.JOINT_COMMAND, 0, struct.pack("<BBf", 2, 1, math.nan)), r"targets\[0\]=nan"),
+        (encode_frame(MessageType.JOINT_COMMAND, 0, struct.pack("<BB2f", 2, 1, 0, 0)), "says N=1"),
+        (encode_frame(MessageType.HEARTBEAT, 0, struct.pack("<IBB", 0, 9, 0)), "mode=9"),
+        (encode_frame(MessageType.HEARTBEAT, 0, struct.pack("<IBB", 0, 0, 2)), "reserved bits"),
+        (b"\xaa\x55", "shortest is 9"),
+    ],
+)
 def test_decode_frame_rejects(frame, match):
     with pytest.raises(ValueError, match=match):
         decode_frame(frame)
@@ -224,8 +230,15 @@ _seq = st.integers(0, 255)
 _n = st.integers(1, MAX_JOINTS)
 messages = st.one_of(
     st.builds(JointCommand, st.sampled_from(DriveMode), st.lists(_f32, min_size=1, max_size=MAX_JOINTS), seq=_seq),
-    _n.flatmap(lambda n: st.builds(JointState, _u32, st.lists(st.integers(0, 65535), min_size=n, max_size=n),
-                                   st.none() | st.lists(_f32, min_size=n, max_size=n), seq=_seq)),
+    _n.flatmap(
+        lambda n: st.builds(
+            JointState,
+            _u32,
+            st.lists(st.integers(0, 65535), min_size=n, max_size=n),
+            st.none() | st.lists(_f32, min_size=n, max_size=n),
+            seq=_seq,
+        )
+    ),
     st.builds(ImuSample, _u32, st.tuples(_i16, _i16, _i16), st.tuples(_i16, _i16, _i16), _i16, seq=_seq),
     st.builds(Heartbeat, _u32, st.sampled_from(DriveMode), st.booleans(), seq=_seq),
     st.builds(Fault, _u32, st.integers(0, 255), st.none() | st.integers(0, 254), st.integers(0, 65535), seq=_seq),
@@ -254,8 +267,11 @@ def test_fuzz_random_bytes_never_raise(data, cuts):
 
 
 @settings(max_examples=120, deadline=None)
-@given(st.lists(st.tuples(_no_start, messages), min_size=1, max_size=12), _no_start,
-       st.lists(st.integers(0, 10**6), max_size=10))
+@given(
+    st.lists(st.tuples(_no_start, messages), min_size=1, max_size=12),
+    _no_start,
+    st.lists(st.integers(0, 10**6), max_size=10),
+)
 def test_fuzz_frames_between_garbage_all_recovered(pairs, tail, cuts):
     stream = b"".join(g + m.encode() for g, m in pairs) + tail
     dec = FrameDecoder()
@@ -275,8 +291,10 @@ def _flip_bit(frame: bytes, bit: int) -> bytes:
 # A junk segment is random bytes (start bytes included) or a frame with one flipped bit. Before every
 # valid frame comes a guard of MAX_FRAME_SIZE bytes without 0xAA: no candidate frame that starts in the
 # junk can reach the valid frame, so the valid frame is recovered whatever the junk does (sound test).
-_junk = st.one_of(st.binary(max_size=80).map(lambda b: (b, None)),
-                  st.tuples(messages, st.integers(0, 10**6)).map(lambda t: (_flip_bit(t[0].encode(), t[1]), t[0])))
+_junk = st.one_of(
+    st.binary(max_size=80).map(lambda b: (b, None)),
+    st.tuples(messages, st.integers(0, 10**6)).map(lambda t: (_flip_bit(t[0].encode(), t[1]), t[0])),
+)
 _guard = bytes(i % 0xA0 for i in range(MAX_FRAME_SIZE))  # no 0xAA inside
 assert b"\xaa" not in _guard
 

@@ -25,8 +25,12 @@ def test_quarter_scale_is_90_degrees():
 
 
 def test_sign_and_offset_applied():
-    cal = EncoderCalibration(("a", "b", "c"), offset=(0.0, math.pi / 4, math.radians(30)), sign=(1, -1, -1),
-                             adc_full_scale=(4095, 4095, 1023))
+    cal = EncoderCalibration(
+        ("a", "b", "c"),
+        offset=(0.0, math.pi / 4, math.radians(30)),
+        sign=(1, -1, -1),
+        adc_full_scale=(4095, 4095, 1023),
+    )
     q = np.degrees(cal.adc_to_angle([4095 / 4, 4095 / 4, 1023 / 4]))
     np.testing.assert_allclose(q, [90.0, -45.0, -60.0])  # q = sign · (360°·R/R_max − offset)
 
@@ -38,8 +42,9 @@ def test_travel_other_than_360():
 
 def test_vectorised_shapes_and_round_trips():
     rng = np.random.default_rng(1)
-    cal = EncoderCalibration(tuple(f"j{i}" for i in range(8)), offset=rng.uniform(0.5, 1.0, 8),
-                             sign=rng.choice([-1, 1], 8))
+    cal = EncoderCalibration(
+        tuple(f"j{i}" for i in range(8)), offset=rng.uniform(0.5, 1.0, 8), sign=rng.choice([-1, 1], 8)
+    )
     adc = rng.integers(1000, 3000, (50, 8))
     angles = cal.adc_to_angle(adc)
     assert angles.shape == (50, 8) and angles.dtype == np.float64
@@ -63,8 +68,9 @@ def test_angle_to_adc_saturates_or_raises():
 
 def test_valid_range_and_zeroing():
     cal = EncoderCalibration(("a", "b"), adc_valid_min=50, adc_valid_max=(4000, 4045))
-    np.testing.assert_array_equal(cal.adc_in_range([[10, 100], [3000, 4040], [4001, 4046]]),
-                                  [[False, True], [True, True], [False, False]])
+    np.testing.assert_array_equal(
+        cal.adc_in_range([[10, 100], [3000, 4040], [4001, 4046]]), [[False, True], [True, True], [False, False]]
+    )
     pose = np.array([0.2, -0.3])
     zeroed = cal.with_zero_at([[1500, 2500], [1502, 2502]], pose)
     np.testing.assert_allclose(zeroed.adc_to_angle([1501, 2501]), pose)
@@ -81,16 +87,19 @@ def test_calibration_json_round_trip(tmp_path):
         EncoderCalibration.from_dict({**cal.to_dict(), "ofset": [0, 0]})
 
 
-@pytest.mark.parametrize(("kwargs", "match"), [
-    ({"joint_names": ()}, "non-empty"),
-    ({"joint_names": ("a", "a")}, "unique"),
-    ({"joint_names": ("a",), "sign": 0}, r"sign\[0\]=0"),
-    ({"joint_names": ("a",), "sign": 0.5}, "must be integers"),
-    ({"joint_names": ("a",), "adc_full_scale": 70000}, "1…65535"),
-    ({"joint_names": ("a", "b"), "offset": (1.0, 2.0, 3.0)}, r"offset has shape \(3,\)"),
-    ({"joint_names": ("a",), "offset": math.nan}, "non-finite"),
-    ({"joint_names": ("a",), "adc_valid_min": 5000}, "adc_valid_min"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"joint_names": ()}, "non-empty"),
+        ({"joint_names": ("a", "a")}, "unique"),
+        ({"joint_names": ("a",), "sign": 0}, r"sign\[0\]=0"),
+        ({"joint_names": ("a",), "sign": 0.5}, "must be integers"),
+        ({"joint_names": ("a",), "adc_full_scale": 70000}, "1…65535"),
+        ({"joint_names": ("a", "b"), "offset": (1.0, 2.0, 3.0)}, r"offset has shape \(3,\)"),
+        ({"joint_names": ("a",), "offset": math.nan}, "non-finite"),
+        ({"joint_names": ("a",), "adc_valid_min": 5000}, "adc_valid_min"),
+    ],
+)
 def test_calibration_validation(kwargs, match):
     with pytest.raises(ValueError, match=match):
         EncoderCalibration(**kwargs)

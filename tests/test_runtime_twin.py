@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from wlocomotion.hil.virtual_process import VirtualRobotProcess
+from wlocomotion.hil.virtual_robot import VirtualRobotConfig
 from wlocomotion.runtime import SerialLink
 from wlocomotion.runtime.control.controller import Controller, ControllerConfig, Phase
 from wlocomotion.runtime.control.deployment import load_bundle
-from wlocomotion.hil.virtual_process import VirtualRobotProcess
-from wlocomotion.hil.virtual_robot import VirtualRobotConfig
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a POSIX pty")
 
@@ -39,8 +39,9 @@ def live(tmp_path_factory):
 
     policy, meta = load_bundle(BLIND)
     log_path = tmp_path_factory.mktemp("twin") / "run.npz"
-    robot = VirtualRobotProcess(VirtualRobotConfig(joint_noise_counts=NOISE_COUNTS, gyro_noise_std=0.01,
-                                                   accel_noise_std=0.1))
+    robot = VirtualRobotProcess(
+        VirtualRobotConfig(joint_noise_counts=NOISE_COUNTS, gyro_noise_std=0.01, accel_noise_std=0.1)
+    )
     try:
         calibration = robot.calibration
         for _attempt in range(2):  # a run the shared 2-core box starves into a safety stop is repeated once
@@ -55,9 +56,13 @@ def live(tmp_path_factory):
                     snaps.append(robot.snapshot())
 
             with SerialLink(robot.port) as link:
-                ctl = Controller(twin.tap(link), policy, meta, calibration=calibration,
-                                 config=ControllerConfig(stand_only=True, ramp_s=1.5, settle_s=0.5,
-                                                         log_path=str(log_path)))
+                ctl = Controller(
+                    twin.tap(link),
+                    policy,
+                    meta,
+                    calibration=calibration,
+                    config=ControllerConfig(stand_only=True, ramp_s=1.5, settle_s=0.5, log_path=str(log_path)),
+                )
                 sampler = threading.Thread(target=sample)
                 with twin:
                     sampler.start()
@@ -71,8 +76,15 @@ def live(tmp_path_factory):
                 break
     finally:
         robot.close()
-    return {"ctl": ctl, "twin": twin, "snaps": snaps, "trace": trace, "log": log_path, "meta": meta,
-            "resolution": calibration.resolution}
+    return {
+        "ctl": ctl,
+        "twin": twin,
+        "snaps": snaps,
+        "trace": trace,
+        "log": log_path,
+        "meta": meta,
+        "resolution": calibration.resolution,
+    }
 
 
 def test_mirror_joint_angles_match_the_robot(live):
@@ -84,8 +96,10 @@ def test_mirror_joint_angles_match_the_robot(live):
     err = np.abs(np.array([m - t for m, t in pairs]))
     # quantisation (half a count) + 4.5 sigma of the encoder noise, float32 model state
     tol = live["resolution"] * (0.5 + 4.5 * NOISE_COUNTS) + 1e-5
-    print(f"mirror joints vs truth: {len(pairs)} samples, max |error| {err.max():.5f} rad "
-          f"(tolerance {tol.max():.5f} rad), RMS {np.sqrt((err ** 2).mean()):.5f} rad")
+    print(
+        f"mirror joints vs truth: {len(pairs)} samples, max |error| {err.max():.5f} rad "
+        f"(tolerance {tol.max():.5f} rad), RMS {np.sqrt((err**2).mean()):.5f} rad"
+    )
     assert (err <= tol).all()
     moved = np.ptp(np.array([t for _, t in pairs]), axis=0).max()
     assert moved > 0.5  # it compared a moving robot (stand-up ramp), not a still one
@@ -98,8 +112,10 @@ def test_mirror_attitude_matches_the_robot(live):
     assert len(rows) > 30
     err = np.degrees(np.abs(np.array([np.subtract(m, tr) for m, tr in rows])))
     true_tilt = np.degrees(np.abs(np.array([tr for _, tr in rows]))).max(0)
-    print(f"mirror roll/pitch vs truth: {len(rows)} samples, max |error| {err.max(0).round(2).tolist()} deg "
-          f"(true |roll|, |pitch| up to {true_tilt.round(2).tolist()} deg)")
+    print(
+        f"mirror roll/pitch vs truth: {len(rows)} samples, max |error| {err.max(0).round(2).tolist()} deg "
+        f"(true |roll|, |pitch| up to {true_tilt.round(2).tolist()} deg)"
+    )
     assert err.max() < 3.0
 
 
@@ -107,10 +123,12 @@ def test_mirroring_latency(live):
     twin = live["twin"]
     s = twin.summary()
     lat, dev = s["latency_ms"], s["latency_from_device_stamp_ms"]
-    print(f"mirroring latency over the pty: p50 {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, max {lat['max']:.2f} ms "
-          f"({lat['count']} samples); from the device stamp (fastest = 0): p50 {dev['p50']:.3f}, p99 {dev['p99']:.3f} ms; "
-          f"tracking {s['tracking']['rms_rad']:.4f} rad RMS, roll/pitch {s['tracking']['roll_rms_deg']:.2f}/"
-          f"{s['tracking']['pitch_rms_deg']:.2f} deg RMS; loop {live['ctl'].timing()}")
+    print(
+        f"mirroring latency over the pty: p50 {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, max {lat['max']:.2f} ms "
+        f"({lat['count']} samples); from the device stamp (fastest = 0): p50 {dev['p50']:.3f}, p99 {dev['p99']:.3f} ms; "
+        f"tracking {s['tracking']['rms_rad']:.4f} rad RMS, roll/pitch {s['tracking']['roll_rms_deg']:.2f}/"
+        f"{s['tracking']['pitch_rms_deg']:.2f} deg RMS; loop {live['ctl'].timing()}"
+    )
     assert lat["count"] > 1000  # ~400 samples/s for ~3 s
     assert lat["p99"] < 1e3 * LATENCY_P99_BOUND_S
     assert s["commands"] > 200 and s["tracking"]["max_rad"] < 0.5  # the shadow follows the same stand-up

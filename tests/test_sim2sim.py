@@ -24,8 +24,9 @@ def recipe_run(tmp_path_factory):
     import sim2sim
 
     out = tmp_path_factory.mktemp("sim2sim")
-    result = sim2sim.main(["--deploy", str(BLIND), "--vx", "0.5", "--seconds", "4", "--num-envs", "1",
-                           "--out", str(out)])
+    result = sim2sim.main(
+        ["--deploy", str(BLIND), "--vx", "0.5", "--seconds", "4", "--num-envs", "1", "--out", str(out)]
+    )
     return out, result
 
 
@@ -60,8 +61,8 @@ def test_observation_builder_matches_newton_at_reset(recipe_run):
 
 
 def test_native_model_uses_newtons_solver_options(recipe_run):
-    from wlocomotion.robots import load_robot
     from wlocomotion.eval.sim2sim import SolverOptions, build_native_model
+    from wlocomotion.robots import load_robot
 
     _, result = recipe_run
     read, documented = dict(result["solver_options"]), dict(SolverOptions().__dict__)
@@ -100,18 +101,24 @@ def _swap_joints(meta):
     names[3], names[4] = names[4], names[3]
 
 
-@pytest.mark.parametrize("edit, message", [
-    (lambda m: m.update(kp=25.0), "deploy.json kp=25 but the MJCF actuator LF_HAA has kp=20 (12 of 12"),
-    (lambda m: m.update(kd=[0.5] * 11 + [0.8]), "deploy.json kd=0.8 but the MJCF actuator RH_KFE has kd=0.5"),
-    (_swap_joints, "joint order differs at index 3: deploy.json has 'RF_HFE', the MJCF has 'RF_HAA'"),
-    (lambda m: m.update(control_rate_hz=50.0), "control_rate_hz=50 but gait.update_rate_hz=100"),
-    (lambda m: m.update(control_rate_hz=120.0), ("control_rate_hz=120 gives a 8.333 ms control period, not a whole "
-                                                 "number of the MJCF's 5 ms timesteps")),
-    (lambda m: m["default_joint_pos"].__setitem__(7, 1.2), "default_joint_pos differs at LH_HFE: deploy.json 1.2"),
-], ids=["kp", "kd", "joint_order", "rate_vs_gait_clock", "rate_vs_timestep", "default_pose"])
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda m: m.update(kp=25.0), "deploy.json kp=25 but the MJCF actuator LF_HAA has kp=20 (12 of 12"),
+        (lambda m: m.update(kd=[0.5] * 11 + [0.8]), "deploy.json kd=0.8 but the MJCF actuator RH_KFE has kd=0.5"),
+        (_swap_joints, "joint order differs at index 3: deploy.json has 'RF_HFE', the MJCF has 'RF_HAA'"),
+        (lambda m: m.update(control_rate_hz=50.0), "control_rate_hz=50 but gait.update_rate_hz=100"),
+        (
+            lambda m: m.update(control_rate_hz=120.0),
+            ("control_rate_hz=120 gives a 8.333 ms control period, not a whole number of the MJCF's 5 ms timesteps"),
+        ),
+        (lambda m: m["default_joint_pos"].__setitem__(7, 1.2), "default_joint_pos differs at LH_HFE: deploy.json 1.2"),
+    ],
+    ids=["kp", "kd", "joint_order", "rate_vs_gait_clock", "rate_vs_timestep", "default_pose"],
+)
 def test_tampered_deploy_json_is_refused(tmp_path, edit, message):
-    from wlocomotion.export import load_deployment
     from wlocomotion.eval.sim2sim import rollout_native
+    from wlocomotion.export import load_deployment
 
     bundle = _tampered(tmp_path, edit)
     load_deployment(bundle)  # the sha256 check does not cover these fields
@@ -123,13 +130,22 @@ def test_tampered_deploy_json_is_refused(tmp_path, edit, message):
 LEGS_SWAPPED = (3, 4, 5, 0, 1, 2, 6, 7, 8, 9, 10, 11)
 
 
-@pytest.mark.parametrize("perturbation, message", [
-    (dict(kp_scale=1.5), "deploy.json says kp=20 but the native model's actuator LF_HAA has kp=30"),
-    (dict(kd_scale=2.0), "deploy.json says kd=0.5 but the native model's actuator LF_HAA has kd=1"),
-    (dict(timestep=0.0025), "the native model's timestep 0.0025 s differs from the MJCF's 0.005 s"),
-    (dict(joint_permutation=LEGS_SWAPPED), ("joint wiring differs at channel 0: deploy.json has 'LF_HAA', "
-                                            "the native model's channel 0 drives 'RF_HAA'")),
-], ids=["kp", "kd", "timestep", "wiring"])
+@pytest.mark.parametrize(
+    "perturbation, message",
+    [
+        (dict(kp_scale=1.5), "deploy.json says kp=20 but the native model's actuator LF_HAA has kp=30"),
+        (dict(kd_scale=2.0), "deploy.json says kd=0.5 but the native model's actuator LF_HAA has kd=1"),
+        (dict(timestep=0.0025), "the native model's timestep 0.0025 s differs from the MJCF's 0.005 s"),
+        (
+            dict(joint_permutation=LEGS_SWAPPED),
+            (
+                "joint wiring differs at channel 0: deploy.json has 'LF_HAA', "
+                "the native model's channel 0 drives 'RF_HAA'"
+            ),
+        ),
+    ],
+    ids=["kp", "kd", "timestep", "wiring"],
+)
 def test_perturbed_model_is_refused(perturbation, message):
     from wlocomotion.eval.sim2sim import Perturbation, rollout_native
 
@@ -147,8 +163,9 @@ def test_unchecked_faults_degrade_the_metrics(recipe_run):
     base = result["native"]["metrics"]
     stiff = rollout_native(BLIND, vx=0.5, seconds=4.0, perturbation=Perturbation(kp_scale=1.5), check=False).metrics
     assert stiff["speed_error"] > base["speed_error"] + 0.05
-    swapped = rollout_native(BLIND, vx=0.5, seconds=4.0, check=False,
-                             perturbation=Perturbation(joint_permutation=LEGS_SWAPPED)).metrics
+    swapped = rollout_native(
+        BLIND, vx=0.5, seconds=4.0, check=False, perturbation=Perturbation(joint_permutation=LEGS_SWAPPED)
+    ).metrics
     assert swapped["falls"] >= 1 or swapped["speed_error"] > base["speed_error"] + 0.1
 
 

@@ -5,8 +5,8 @@ import sys
 import numpy as np
 import pytest
 import torch
-
 from conftest import DEVICE
+
 from wlocomotion.gait.fivebar import forward_kinematics
 from wlocomotion.robots import ROBOTS_DIR, load_robot, standing_equilibrium
 from wlocomotion.sim import BatchedWorld
@@ -36,8 +36,9 @@ def test_nominal_pose_is_the_kinematic_foot_position(spotdog):
 
     c = make_mjcf._constants()
     q1, q2, _, _ = make_mjcf.nominal_angles(c)
-    x, y = forward_kinematics(torch.tensor([q1], dtype=torch.float64), torch.tensor([q2], dtype=torch.float64),
-                              c.L1, c.L2, c.L3, c.L4, c.L5)
+    x, y = forward_kinematics(
+        torch.tensor([q1], dtype=torch.float64), torch.tensor([q2], dtype=torch.float64), c.L1, c.L2, c.L3, c.L4, c.L5
+    )
     m = mujoco.MjModel.from_xml_path(str(spotdog.mjcf_path))
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)

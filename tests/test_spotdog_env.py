@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from conftest import DEVICE
+
 from wlocomotion.envs import SpotDogSlopeEnv
 from wlocomotion.sim import Terrain
 from wlocomotion.sim.kinematics import quat_rotate
@@ -52,8 +52,13 @@ def test_reward_is_equation_26(slope_env):
         e_r, e_p, e_y = obs[:, 6] - obs[:, 9], obs[:, 7] - obs[:, 10], obs[:, 8]
         _, _, alpha = env.terrain_attitude()
         e_h = env.base_height() - env.robot.nominal_base_height / torch.cos(alpha)
-        expected = (torch.exp(-cfg.w_roll * e_r**2) + torch.exp(-cfg.w_pitch * e_p**2) + torch.exp(-cfg.w_yaw * e_y**2)
-                    + torch.exp(-cfg.w_height * e_h**2) + cfg.forward_weight * env._progress)
+        expected = (
+            torch.exp(-cfg.w_roll * e_r**2)
+            + torch.exp(-cfg.w_pitch * e_p**2)
+            + torch.exp(-cfg.w_yaw * e_y**2)
+            + torch.exp(-cfg.w_height * e_h**2)
+            + cfg.forward_weight * env._progress
+        )
         assert torch.allclose(reward, expected, atol=1e-5)
         td = td["next"]
 
@@ -86,11 +91,11 @@ def test_hill_course_profile():
     env = SpotDogSlopeEnv(1, device=DEVICE, terrain=terrain, reset_joint_noise=0.0)
     env.reset()
     xy = torch.tensor([[0.0, 0.0], [2.0, 0.0], [4.5, 0.0], [7.0, 0.0], [9.0, 0.0]], device=DEVICE)
-    h = terrain.height_at(xy, torch.zeros(5, device=DEVICE), torch.zeros(5, device=DEVICE),
-                          heights=env.world._hfield)
+    h = terrain.height_at(xy, torch.zeros(5, device=DEVICE), torch.zeros(5, device=DEVICE), heights=env.world._hfield)
     top = math.tan(math.radians(5.0)) * 2.5
-    expected = torch.tensor([0.0, math.tan(math.radians(5.0)) * 1.0, top, math.tan(math.radians(5.0)) * 1.5, 0.0],
-                            device=DEVICE)
+    expected = torch.tensor(
+        [0.0, math.tan(math.radians(5.0)) * 1.0, top, math.tan(math.radians(5.0)) * 1.5, 0.0], device=DEVICE
+    )
     assert torch.allclose(h, expected, atol=2e-3)
     with pytest.raises(ValueError, match="slope_deg"):
         Terrain.hill(slope_deg=60.0)
@@ -126,8 +131,15 @@ def test_tiny_td3_run_and_resume(tmp_path):
     from wlocomotion.training.td3 import TD3Config, TD3Trainer
 
     env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
-    cfg = TD3Config(total_steps=96, steps_per_env=8, init_random_steps=32, batch_size=16, actor_hidden=(16,),
-                    critic_hidden=(16,), updates_per_step=0.5)
+    cfg = TD3Config(
+        total_steps=96,
+        steps_per_env=8,
+        init_random_steps=32,
+        batch_size=16,
+        actor_hidden=(16,),
+        critic_hidden=(16,),
+        updates_per_step=0.5,
+    )
     a = TD3Trainer(env, cfg, tmp_path)
     a.train()
     assert a.env_steps == 96 and a.updates == int(0.5 * (96 - 32 + 16))  # from the batch that reaches 32 on
@@ -148,8 +160,16 @@ def test_resume_restores_the_saved_replay_buffer(tmp_path):
     from wlocomotion.training.td3 import TD3Config, TD3Trainer
 
     env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
-    cfg = TD3Config(total_steps=64, steps_per_env=8, init_random_steps=32, batch_size=16, actor_hidden=(16,),
-                    critic_hidden=(16,), updates_per_step=0.5, save_replay=True)
+    cfg = TD3Config(
+        total_steps=64,
+        steps_per_env=8,
+        init_random_steps=32,
+        batch_size=16,
+        actor_hidden=(16,),
+        critic_hidden=(16,),
+        updates_per_step=0.5,
+        save_replay=True,
+    )
     a = TD3Trainer(env, cfg, tmp_path)
     a.train()
     assert (tmp_path / "replay").is_dir()
@@ -166,8 +186,16 @@ def test_periodic_eval_keeps_the_best_actor(tmp_path):
     from wlocomotion.training.td3 import TD3Config, TD3Trainer
 
     env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
-    cfg = TD3Config(total_steps=80, steps_per_env=8, init_random_steps=16, batch_size=16, actor_hidden=(16,),
-                    critic_hidden=(16,), updates_per_step=0.5, eval_interval=1)
+    cfg = TD3Config(
+        total_steps=80,
+        steps_per_env=8,
+        init_random_steps=16,
+        batch_size=16,
+        actor_hidden=(16,),
+        critic_hidden=(16,),
+        updates_per_step=0.5,
+        eval_interval=1,
+    )
     scores = iter([(1.0, 0), (3.0, 0), (5.0, 2), (2.0, 0), (2.5, 0)])  # the third has the highest reward but falls
     seen = []
 
@@ -210,11 +238,22 @@ def test_ou_exploration_is_correlated_over_a_stride(tmp_path):
     from wlocomotion.training.td3 import TD3Config, TD3Trainer
 
     env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=9.0)
-    cfg = TD3Config(init_random_steps=0, actor_hidden=(16,), critic_hidden=(16,), exploration="ou",
-                    exploration_noise=0.3, ou_theta=0.04)
+    cfg = TD3Config(
+        init_random_steps=0,
+        actor_hidden=(16,),
+        critic_hidden=(16,),
+        exploration="ou",
+        exploration_noise=0.3,
+        ou_theta=0.04,
+    )
     trainer = TD3Trainer(env, cfg, tmp_path)
-    collector = Collector(TransformedEnv(env, InitTracker()), trainer.explore, frames_per_batch=4 * 300,
-                          total_frames=-1, trust_policy=True)
+    collector = Collector(
+        TransformedEnv(env, InitTracker()),
+        trainer.explore,
+        frames_per_batch=4 * 300,
+        total_frames=-1,
+        trust_policy=True,
+    )
     a = next(iter(collector))["action"]  # (4, 300, 12); the untrained actor outputs ~0
     collector.shutdown()
 
@@ -228,8 +267,13 @@ def test_ou_exploration_is_correlated_over_a_stride(tmp_path):
     # noise on the step lengths only (exploration_dims): the other 8 dimensions stay at the actor's ~0
     cfg.exploration_dims = (0, 1, 2, 3)
     trainer = TD3Trainer(env, cfg, tmp_path)
-    collector = Collector(TransformedEnv(env, InitTracker()), trainer.explore, frames_per_batch=4 * 100,
-                          total_frames=-1, trust_policy=True)
+    collector = Collector(
+        TransformedEnv(env, InitTracker()),
+        trainer.explore,
+        frames_per_batch=4 * 100,
+        total_frames=-1,
+        trust_policy=True,
+    )
     a = next(iter(collector))["action"]
     collector.shutdown()
     assert float(a[..., :4].std()) > 0.1 and float(a[..., 4:].abs().max()) < 0.01
@@ -242,8 +286,18 @@ def test_action_dims_hold_the_other_dimensions_at_zero_for_actor_critic_noise_an
     from wlocomotion.training.td3 import TD3Config, TD3Trainer
 
     env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=0.0)
-    cfg = TD3Config(init_random_steps=0, actor_hidden=(16,), critic_hidden=(16,), exploration="ou", exploration_noise=0.3,
-                    action_dims=(0, 1, 2, 3), actor_output_init=-1.0, total_steps=32, steps_per_env=8, batch_size=8)
+    cfg = TD3Config(
+        init_random_steps=0,
+        actor_hidden=(16,),
+        critic_hidden=(16,),
+        exploration="ou",
+        exploration_noise=0.3,
+        action_dims=(0, 1, 2, 3),
+        actor_output_init=-1.0,
+        total_steps=32,
+        steps_per_env=8,
+        batch_size=8,
+    )
     trainer = TD3Trainer(env, cfg, tmp_path)
     trainer.train()  # updates with TD3's target noise on all 12 dimensions
     td = env.reset()
@@ -274,9 +328,22 @@ def test_preactivation_penalty_keeps_the_actor_out_of_tanh_saturation(tmp_path):
     size = {}
     for lam in (0.0, 1.0):  # a high learning rate drives the unpenalised actor's pre-tanh output up fast
         torch.manual_seed(0)
-        trainer = TD3Trainer(env, TD3Config(init_random_steps=0, actor_hidden=(16,), critic_hidden=(16,), exploration="ou",
-                                            preactivation_penalty=lam, actor_output_init=-1.0, total_steps=256,
-                                            steps_per_env=8, batch_size=16, learning_rate=1e-2), tmp_path / f"{lam}")
+        trainer = TD3Trainer(
+            env,
+            TD3Config(
+                init_random_steps=0,
+                actor_hidden=(16,),
+                critic_hidden=(16,),
+                exploration="ou",
+                preactivation_penalty=lam,
+                actor_output_init=-1.0,
+                total_steps=256,
+                steps_per_env=8,
+                batch_size=16,
+                learning_rate=1e-2,
+            ),
+            tmp_path / f"{lam}",
+        )
         obs = env.reset()["observation"]
         start = float(trainer.policy_module().pre_activation(obs).abs().mean())
         trainer.train()
@@ -289,8 +356,8 @@ def test_preactivation_penalty_keeps_the_actor_out_of_tanh_saturation(tmp_path):
 def test_committed_flat_ground_td3_policy_beats_the_open_loop_gait():
     """docs/results/models/spotdog_td3_0deg (step lengths only, pre-tanh penalty; spotdog.md): measured 4 envs x 4 s,
     reward 4.515 vs 4.342 per step, 0.226 vs 0.139 m/s."""
-    from wlocomotion.export import load_deployment
     from wlocomotion.eval.evaluate import evaluate_slope_walk
+    from wlocomotion.export import load_deployment
 
     policy, meta = load_deployment(ROOT / "docs/results/models/spotdog_td3_0deg")
     env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=0.0, reset_joint_noise=0.0, seed=3)
@@ -307,8 +374,8 @@ def test_committed_flat_ground_td3_policy_beats_the_open_loop_gait():
 def test_committed_flat_ground_td3_policy_with_the_full_action_beats_the_open_loop_gait():
     """docs/results/models/spotdog_td3_0deg_12d (all 12 action dims, pre-tanh penalty 0.1; spotdog.md):
     measured 4 envs x 4 s, reward 4.480 vs 4.342 per step, 0.193 vs 0.139 m/s."""
-    from wlocomotion.export import load_deployment
     from wlocomotion.eval.evaluate import evaluate_slope_walk
+    from wlocomotion.export import load_deployment
 
     policy, meta = load_deployment(ROOT / "docs/results/models/spotdog_td3_0deg_12d")
     env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=0.0, reset_joint_noise=0.0, seed=3)
@@ -325,8 +392,8 @@ def test_committed_flat_ground_td3_policy_with_the_full_action_beats_the_open_lo
 
 @pytest.mark.parametrize("slope", [9.0, 5.0])
 def test_committed_td3_policy_climbs_its_slope_faster_than_the_open_loop_gait(slope):
-    from wlocomotion.export import load_deployment
     from wlocomotion.eval.evaluate import evaluate_slope_walk
+    from wlocomotion.export import load_deployment
 
     bundle = ROOT / f"docs/results/models/spotdog_td3_{slope:g}deg"
     policy, meta = load_deployment(bundle)
@@ -341,5 +408,7 @@ def test_committed_td3_policy_climbs_its_slope_faster_than_the_open_loop_gait(sl
     for run in (learned, nominal):  # the five reward terms add up to the reward (no env fell or timed out)
         terms = sum(run[f"reward_{t}"] for t in ("roll", "pitch", "yaw", "height", "progress"))
         assert terms == pytest.approx(run["reward_per_step"], rel=1e-4)
-    if slope == 9.0:  # the attitude target (|roll|, |pitch - slope| < 5° while climbing); on 5° the policy holds its body nearly level (spotdog.md)
+    if (
+        slope == 9.0
+    ):  # the attitude target (|roll|, |pitch - slope| < 5° while climbing); on 5° the policy holds its body nearly level (spotdog.md)
         assert learned["pitch_error_mean_deg"] < 5.0

@@ -2,8 +2,8 @@
 
 import pytest
 import torch
-
 from conftest import DEVICE
+
 from wlocomotion.envs import GaitTrotEnv
 from wlocomotion.modules.adapter import CentroidAdapter
 from wlocomotion.modules.estimator import TerrainEstimator
@@ -64,8 +64,13 @@ def test_make_student_ppo_rejects_a_student_of_another_batch_and_a_critic_that_d
     with pytest.raises(ValueError, match="serves 3 robots, the env has 2"):
         make_student_ppo(env, _student(3), PPOConfig(), tmp_path)
     with pytest.raises(ValueError, match="critic_state does not fit"):
-        make_student_ppo(env, _student(2), PPOConfig(critic_hidden=(32,)), tmp_path,
-                         critic_state={"module.mlp.0.weight": torch.zeros(7, 7)})
+        make_student_ppo(
+            env,
+            _student(2),
+            PPOConfig(critic_hidden=(32,)),
+            tmp_path,
+            critic_state={"module.mlp.0.weight": torch.zeros(7, 7)},
+        )
 
 
 def _batch(n: int = 3, t: int = 16, L: int = 10):
@@ -78,9 +83,16 @@ def _batch(n: int = 3, t: int = 16, L: int = 10):
     done = torch.zeros(n, t, 1, dtype=torch.bool)
     done[1, 5] = True  # env 1's episode ends after step 5
     slip = torch.rand(n, t, 4, generator=g) * (1.0 - mu)
-    return TensorDict({"history": hist, "history_mask": torch.ones(n, t, L, dtype=torch.bool),
-                       "command": torch.zeros(n, t, 3), "privileged": torch.cat([mu.expand(n, t, 1), torch.zeros(n, t, 21)], -1),
-                       "next": {"foot_slip": slip, "done": done}}, batch_size=[n, t]).to(DEVICE)
+    return TensorDict(
+        {
+            "history": hist,
+            "history_mask": torch.ones(n, t, L, dtype=torch.bool),
+            "command": torch.zeros(n, t, 3),
+            "privileged": torch.cat([mu.expand(n, t, 1), torch.zeros(n, t, 21)], -1),
+            "next": {"foot_slip": slip, "done": done},
+        },
+        batch_size=[n, t],
+    ).to(DEVICE)
 
 
 def test_estimator_refit_uses_the_slide_label_and_learns_the_friction(monkeypatch):
@@ -99,7 +111,9 @@ def test_estimator_refit_uses_the_slide_label_and_learns_the_friction(monkeypatc
     monkeypatch.setattr(sp, "estimator_loss", spy)
     first = refit(batch)
     monkeypatch.undo()
-    d, valid = future_slide(batch["next", "foot_slip"].transpose(0, 1), batch["next", "done"][..., 0].transpose(0, 1), 0.01)
+    d, valid = future_slide(
+        batch["next", "foot_slip"].transpose(0, 1), batch["next", "done"][..., 0].transpose(0, 1), 0.01
+    )
     assert seen[0].shape[0] == int(valid.sum()) == 3 * 7 - 6  # 16 - 10 + 1 steps per env; 6 of env 1 cross its end
     assert torch.allclose(seen[0].sort(0).values.flatten(), d.T[valid.T].sort().values)
     for _ in range(150):

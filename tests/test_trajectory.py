@@ -20,14 +20,17 @@ def spotdog():
 def generator(spotdog):
     q1, q2 = (torch.tensor([v], dtype=torch.float64) for v in spotdog.crank_angles_at_zero)
     x0, y0 = forward_kinematics(q1, q2, *spotdog.fivebar_lengths)
-    return TrajectoryGenerator(FiveBarGeometry.from_robot(spotdog), spotdog.crank_angles_at_zero,
-                               (float(x0), float(y0)))
+    return TrajectoryGenerator(
+        FiveBarGeometry.from_robot(spotdog), spotdog.crank_angles_at_zero, (float(x0), float(y0))
+    )
 
 
 def test_path_is_flat_stance_and_elliptical_swing():
     phase = torch.linspace(0, 0.999, 1000, dtype=torch.float64)
     length, xc, yc, h = 0.08, 0.03, -0.26, 0.04
-    x, y = foot_path(phase, torch.full_like(phase, length), torch.full_like(phase, xc), torch.full_like(phase, yc), 0.5, h)
+    x, y = foot_path(
+        phase, torch.full_like(phase, length), torch.full_like(phase, xc), torch.full_like(phase, yc), 0.5, h
+    )
     stance = phase < 0.5
     assert torch.all(y[stance] == yc)  # flat stance line
     assert torch.all(torch.diff(x[stance]) < 0)  # the foot moves backwards under the body
@@ -82,11 +85,17 @@ def test_ik_puts_the_simulated_foot_on_target(spotdog, generator):
 
     m = mujoco.MjModel.from_xml_path(str(spotdog.mjcf_path))
     d = mujoco.MjData(m)
-    jid = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in spotdog.joint_names + spotdog.passive_joint_names}
+    jid = {
+        n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in spotdog.joint_names + spotdog.passive_joint_names
+    }
     l1, l2, l3, l4, l5 = spotdog.fivebar_lengths
     q1z, q2z = spotdog.crank_angles_at_zero
-    q3z, q4z = (float(v) for v in passive_angles(torch.tensor(q1z, dtype=torch.float64), torch.tensor(q2z, dtype=torch.float64),
-                                                  l1, l2, l3, l4, l5))
+    q3z, q4z = (
+        float(v)
+        for v in passive_angles(
+            torch.tensor(q1z, dtype=torch.float64), torch.tensor(q2z, dtype=torch.float64), l1, l2, l3, l4, l5
+        )
+    )
     base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "base")
     g = torch.Generator().manual_seed(0)
     a, t = torch.rand(20, 12, generator=g) * 2 - 1, torch.rand(20, generator=g)

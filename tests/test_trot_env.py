@@ -2,11 +2,11 @@
 
 import pytest
 import torch
+from conftest import DEVICE
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs.utils import check_env_specs
 
-from conftest import DEVICE
 from wlocomotion.envs import TrotEnv
 
 
@@ -56,7 +56,9 @@ def test_zero_action_stands_for_two_seconds():
     heights = torch.stack(heights)
     assert (heights - nominal).abs().max() < 0.02
     joint_offset = td["policy"][:, 9:21]
-    standing = torch.tensor(env.robot.standing_joint_pos, device=DEVICE) - torch.tensor(env.robot.default_joint_pos, device=DEVICE)
+    standing = torch.tensor(env.robot.standing_joint_pos, device=DEVICE) - torch.tensor(
+        env.robot.default_joint_pos, device=DEVICE
+    )
     assert torch.allclose(joint_offset, standing.expand(2, -1), atol=0.05)
 
 
@@ -133,8 +135,11 @@ def test_graph_warm_up_does_not_advance_the_env(kind):
     caught a gait-clock offset on the GPU). Checked on any device by running the warm-up eagerly."""
     from wlocomotion.envs import GaitTrotEnv
 
-    make = (lambda: TrotEnv(4, device=DEVICE, seed=2, use_cuda_graph=False)) if kind == "trot" else (
-        lambda: GaitTrotEnv(4, device=DEVICE, seed=2, use_cuda_graph=False, obs_noise=1.0, history_length=3))
+    make = (
+        (lambda: TrotEnv(4, device=DEVICE, seed=2, use_cuda_graph=False))
+        if kind == "trot"
+        else (lambda: GaitTrotEnv(4, device=DEVICE, seed=2, use_cuda_graph=False, obs_noise=1.0, history_length=3))
+    )
     a, b = make(), make()
     ta, tb = a.reset(), b.reset()
     g = torch.Generator().manual_seed(5)
@@ -156,8 +161,11 @@ def test_cuda_graph_step_equals_eager_step(kind):
     observation noise included: they are drawn outside the graphs)."""
     from wlocomotion.envs import GaitTrotEnv
 
-    make = (lambda **kw: TrotEnv(64, device=DEVICE, seed=2, **kw)) if kind == "trot" else (
-        lambda **kw: GaitTrotEnv(64, device=DEVICE, seed=2, obs_noise=1.0, **kw))
+    make = (
+        (lambda **kw: TrotEnv(64, device=DEVICE, seed=2, **kw))
+        if kind == "trot"
+        else (lambda **kw: GaitTrotEnv(64, device=DEVICE, seed=2, obs_noise=1.0, **kw))
+    )
     a, b = make(), make(use_cuda_graph=False)
     ta, tb = a.reset(), b.reset()
     g = torch.Generator().manual_seed(4)

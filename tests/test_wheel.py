@@ -49,12 +49,20 @@ def test_wheel_ships_robots_and_steps_a_world(tmp_path):
     source.mkdir()
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(REPO / name, source / name)
-    shutil.copytree(REPO / "wlocomotion", source / "wlocomotion",
-                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info"))
+    shutil.copytree(
+        REPO / "wlocomotion",
+        source / "wlocomotion",
+        ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info"),
+    )
     dist = tmp_path / "dist"
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                    "-w", str(dist), str(source)], check=True, capture_output=True, text=True, timeout=120)
-    wheel, = dist.glob("wlocomotion-*.whl")
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(dist), str(source)],
+        check=True,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    (wheel,) = dist.glob("wlocomotion-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     for robot in ("trot12", "spotdog"):
         for file in ("robot.xml", "constants.py"):
@@ -64,14 +72,20 @@ def test_wheel_ships_robots_and_steps_a_world(tmp_path):
     env_dir = tmp_path / "venv"
     venv.EnvBuilder(system_site_packages=True, with_pip=False).create(env_dir)
     python = env_dir / "bin" / "python"
-    subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q",
-                    str(wheel)], check=True, capture_output=True, text=True, timeout=120)
+    subprocess.run(
+        [sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel)],
+        check=True,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
     work = tmp_path / "elsewhere"
     work.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "WLOCOMOTION_ROBOTS_DIR")}
-    result = subprocess.run([str(python), "-c", PROBE], cwd=work, env=env, capture_output=True, text=True,
-                            timeout=150, check=False)
+    result = subprocess.run(
+        [str(python), "-c", PROBE], cwd=work, env=env, capture_output=True, text=True, timeout=150, check=False
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     out = json.loads(result.stdout.strip().splitlines()[-1])
     site = env_dir.resolve()

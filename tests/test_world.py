@@ -2,8 +2,8 @@
 
 import pytest
 import torch
-
 from conftest import DEVICE
+
 from wlocomotion.sim import BatchedWorld, Terrain
 
 G = 9.81
@@ -89,7 +89,10 @@ def test_masked_reset_touches_only_masked_rows(flat):
     flat.reset()
     for _ in range(20):
         flat.step(hold(flat) + 0.3 * torch.randn(4, 12, generator=g).to(DEVICE))
-    before = {k: getattr(flat, k).clone() for k in ("joint_pos", "joint_vel", "base_pos", "base_quat", "base_lin_vel", "foot_pos")}
+    before = {
+        k: getattr(flat, k).clone()
+        for k in ("joint_pos", "joint_vel", "base_pos", "base_quat", "base_lin_vel", "foot_pos")
+    }
     mask = torch.tensor([True, False, True, False], device=DEVICE)
     flat.reset(mask)
     for k, v in before.items():

@@ -41,13 +41,21 @@ def _sha256(path: Path) -> str:
 _ACTION_TARGET = "default_joint_pos + action_scale * clip(action, ±action_clip) [rad]"
 
 
-def _write_meta(out_dir: Path, robot, *, control_rate_hz: float, source_checkpoint, env_info: dict | None, **fields) -> None:
+def _write_meta(
+    out_dir: Path, robot, *, control_rate_hz: float, source_checkpoint, env_info: dict | None, **fields
+) -> None:
     """Write ``deploy.json``: the fields every bundle has (robot, joints, gains, limits, rate, hashes,
     versions), then the bundle's own ``fields``, then the env's ``deploy_info()`` extras."""
     meta = {
-        "format": DEPLOY_FORMAT, "robot": robot.name, "joint_names": list(robot.joint_names),
-        "default_joint_pos": list(robot.default_joint_pos), "kp": robot.kp, "kd": robot.kd,
-        "joint_lower": list(robot.joint_lower), "joint_upper": list(robot.joint_upper), "action_dim": robot.num_joints,
+        "format": DEPLOY_FORMAT,
+        "robot": robot.name,
+        "joint_names": list(robot.joint_names),
+        "default_joint_pos": list(robot.default_joint_pos),
+        "kp": robot.kp,
+        "kd": robot.kd,
+        "joint_lower": list(robot.joint_lower),
+        "joint_upper": list(robot.joint_upper),
+        "action_dim": robot.num_joints,
         **fields,
         "control_rate_hz": control_rate_hz,
         "policy_sha256": _sha256(out_dir / "policy.pt"),
@@ -58,9 +66,18 @@ def _write_meta(out_dir: Path, robot, *, control_rate_hz: float, source_checkpoi
     (out_dir / "deploy.json").write_text(json.dumps(meta, indent=2))
 
 
-def export_policy(head: nn.Module, out_dir: Path, *, robot, observation: dict[str, int], action_scale: float,
-                  action_clip: float, control_rate_hz: float, source_checkpoint: Path | None = None,
-                  env_info: dict | None = None) -> Path:
+def export_policy(
+    head: nn.Module,
+    out_dir: Path,
+    *,
+    robot,
+    observation: dict[str, int],
+    action_scale: float,
+    action_clip: float,
+    control_rate_hz: float,
+    source_checkpoint: Path | None = None,
+    env_info: dict | None = None,
+) -> Path:
     """Write ``out_dir/policy.pt`` (TorchScript) and ``out_dir/deploy.json``.
 
     Args:
@@ -89,17 +106,27 @@ def export_policy(head: nn.Module, out_dir: Path, *, robot, observation: dict[st
         described = fields.get(entry["key"])
         if described is not None:
             if sum(f["size"] for f in described) != entry["size"]:
-                raise ValueError(f"observation fields of {entry['key']!r} cover {sum(f['size'] for f in described)} "
-                                 f"entries, the group has {entry['size']}")
+                raise ValueError(
+                    f"observation fields of {entry['key']!r} cover {sum(f['size'] for f in described)} "
+                    f"entries, the group has {entry['size']}"
+                )
             entry["fields"] = described
     module = _DeterministicPolicy(head).to("cpu").eval()
     size = sum(int(v) for v in observation.values())
     # A feed-forward network has no data-dependent control flow, so tracing is exact.
     traced = torch.jit.trace(module, torch.zeros(1, size), check_trace=True)
     traced.save(str(out_dir / "policy.pt"))
-    _write_meta(out_dir, robot, control_rate_hz=control_rate_hz, source_checkpoint=source_checkpoint, env_info=env_info,
-                action_scale=action_scale, action_clip=action_clip, output={"kind": "action", "target": _ACTION_TARGET},
-                observation=layout)
+    _write_meta(
+        out_dir,
+        robot,
+        control_rate_hz=control_rate_hz,
+        source_checkpoint=source_checkpoint,
+        env_info=env_info,
+        action_scale=action_scale,
+        action_clip=action_clip,
+        output={"kind": "action", "target": _ACTION_TARGET},
+        observation=layout,
+    )
     return out_dir
 
 
@@ -130,11 +157,20 @@ def export_trajectory_policy(actor: nn.Module, env, out_dir: Path, *, source_che
     torch.jit.script(module).save(str(out_dir / "policy.pt"))
     info = env.deploy_info()
     size = sum(f["size"] for f in info["observation_fields"]["observation"])
-    _write_meta(out_dir, env.robot, control_rate_hz=1.0 / env.world.control_dt, source_checkpoint=source_checkpoint,
-                env_info=info, action_scale=None, action_clip=None,
-                output={"kind": "joint_targets", "unit": "rad", "stateful": "gait phase inside; call reset() at start"},
-                observation=[{"key": "observation", "start": 0, "size": size, "fields": info["observation_fields"]["observation"]}],
-                trajectory=asdict(env.cfg.trajectory))
+    _write_meta(
+        out_dir,
+        env.robot,
+        control_rate_hz=1.0 / env.world.control_dt,
+        source_checkpoint=source_checkpoint,
+        env_info=info,
+        action_scale=None,
+        action_clip=None,
+        output={"kind": "joint_targets", "unit": "rad", "stateful": "gait phase inside; call reset() at start"},
+        observation=[
+            {"key": "observation", "start": 0, "size": size, "fields": info["observation_fields"]["observation"]}
+        ],
+        trajectory=asdict(env.cfg.trajectory),
+    )
     return out_dir
 
 
@@ -155,20 +191,40 @@ def export_student(student: nn.Module, env, out_dir: Path, *, source_checkpoint:
     torch.jit.script(single).save(str(out_dir / "policy.pt"))
     info = env.deploy_info()
     ad = single.adapter
-    _write_meta(out_dir, env.robot, control_rate_hz=1.0 / env.world.control_dt, source_checkpoint=source_checkpoint,
-                env_info=info, action_scale=env.cfg.action_scale, action_clip=env.action_clip,
-                output={"kind": "action", "target": _ACTION_TARGET,
-                        "stateful": "history, estimates, in-flight LSTM state and height command inside; call "
-                                    "reset(mask) at start",
-                        "height_command": "height_command() [m] is the h_com command the robot must run"
-                        if single.adaptive else None},
-                observation=[{"key": "policy", "start": 0, "size": 57, "fields": info["observation_fields"]["policy"]}],
-                estimator={"history_length": int(single.history.shape[1]), "decision_every": single.decision_every,
-                           "adaptive": single.adaptive,
-                           "lstm_steps_per_call": single.chunk if single.pipelined else 0,
-                           "adapter": {"h_base": ad.h_base, "h_min": ad.h_min, "h_max": ad.h_max, "gain": ad.gain,
-                                       "step_max": ad.step_max, "window": ad.window,
-                                       "rule": ad.rule, "mu_ref": ad.mu_ref}})
+    _write_meta(
+        out_dir,
+        env.robot,
+        control_rate_hz=1.0 / env.world.control_dt,
+        source_checkpoint=source_checkpoint,
+        env_info=info,
+        action_scale=env.cfg.action_scale,
+        action_clip=env.action_clip,
+        output={
+            "kind": "action",
+            "target": _ACTION_TARGET,
+            "stateful": "history, estimates, in-flight LSTM state and height command inside; call reset(mask) at start",
+            "height_command": "height_command() [m] is the h_com command the robot must run"
+            if single.adaptive
+            else None,
+        },
+        observation=[{"key": "policy", "start": 0, "size": 57, "fields": info["observation_fields"]["policy"]}],
+        estimator={
+            "history_length": int(single.history.shape[1]),
+            "decision_every": single.decision_every,
+            "adaptive": single.adaptive,
+            "lstm_steps_per_call": single.chunk if single.pipelined else 0,
+            "adapter": {
+                "h_base": ad.h_base,
+                "h_min": ad.h_min,
+                "h_max": ad.h_max,
+                "gain": ad.gain,
+                "step_max": ad.step_max,
+                "window": ad.window,
+                "rule": ad.rule,
+                "mu_ref": ad.mu_ref,
+            },
+        },
+    )
     return out_dir
 
 
@@ -188,7 +244,9 @@ def load_deployment(path: Path):
     if meta.get("format") != DEPLOY_FORMAT:
         raise ValueError(f"deployment {path}: deploy.json format {meta.get('format')!r}, expected {DEPLOY_FORMAT}")
     if _sha256(policy_file) != meta["policy_sha256"]:
-        raise ValueError(f"deployment {path}: policy.pt does not match the sha256 in deploy.json (corrupted or swapped)")
+        raise ValueError(
+            f"deployment {path}: policy.pt does not match the sha256 in deploy.json (corrupted or swapped)"
+        )
     if len(meta["joint_names"]) != meta["action_dim"] or len(meta["default_joint_pos"]) != meta["action_dim"]:
         raise ValueError(f"deployment {path}: joint list and action_dim disagree")
     return torch.jit.load(str(policy_file), map_location="cpu"), meta

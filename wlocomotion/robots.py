@@ -142,8 +142,10 @@ def _validate(spec: RobotSpec) -> None:
         if len(getattr(spec, field)) != n:
             raise ValueError(f"{spec.name}: {field} has {len(getattr(spec, field))} entries, expected {n}")
     if len(spec.standing_passive_pos) != len(spec.passive_joint_names):
-        raise ValueError(f"{spec.name}: {len(spec.standing_passive_pos)} standing passive angles for "
-                         f"{len(spec.passive_joint_names)} passive joints")
+        raise ValueError(
+            f"{spec.name}: {len(spec.standing_passive_pos)} standing passive angles for "
+            f"{len(spec.passive_joint_names)} passive joints"
+        )
     for jname in spec.passive_joint_names:
         if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, jname) < 0:
             raise ValueError(f"{spec.name}: passive joint {jname!r} is not in {spec.mjcf_path.name}")
@@ -155,7 +157,9 @@ def _validate(spec: RobotSpec) -> None:
             raise ValueError(f"{spec.name}: joint {jname!r} is not in {spec.mjcf_path.name}")
         lo, hi = m.jnt_range[jid]
         if not (np.isclose(lo, spec.joint_lower[j]) and np.isclose(hi, spec.joint_upper[j])):
-            raise ValueError(f"{spec.name}: joint {jname!r} range {lo, hi} != constants {spec.joint_lower[j], spec.joint_upper[j]}")
+            raise ValueError(
+                f"{spec.name}: joint {jname!r} range {lo, hi} != constants {spec.joint_lower[j], spec.joint_upper[j]}"
+            )
         if not spec.joint_lower[j] <= spec.default_joint_pos[j] <= spec.joint_upper[j]:
             raise ValueError(f"{spec.name}: default_joint_pos[{jname}]={spec.default_joint_pos[j]} outside its range")
         aid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, jname)
@@ -163,9 +167,13 @@ def _validate(spec: RobotSpec) -> None:
             raise ValueError(f"{spec.name}: no position actuator named {jname!r} on joint {jname!r}")
         kp, kv = m.actuator_gainprm[aid, 0], -m.actuator_biasprm[aid, 2]
         if not (np.isclose(kp, spec.kp) and np.isclose(kv, spec.kd)):
-            raise ValueError(f"{spec.name}: actuator {jname!r} has kp={kp}, kv={kv}; constants say {spec.kp}, {spec.kd}")
+            raise ValueError(
+                f"{spec.name}: actuator {jname!r} has kp={kp}, kv={kv}; constants say {spec.kp}, {spec.kd}"
+            )
         if not np.isclose(m.actuator_forcerange[aid, 1], spec.effort_limit[j]):
-            raise ValueError(f"{spec.name}: actuator {jname!r} force limit {m.actuator_forcerange[aid, 1]} != {spec.effort_limit[j]}")
+            raise ValueError(
+                f"{spec.name}: actuator {jname!r} force limit {m.actuator_forcerange[aid, 1]} != {spec.effort_limit[j]}"
+            )
     for g, b in zip(spec.foot_geoms, spec.foot_bodies):
         gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g)
         if gid < 0:

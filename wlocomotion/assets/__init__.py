@@ -27,8 +27,10 @@ def robots_dir() -> Path:
         return PACKAGED_ROBOTS_DIR
     path = Path(override).expanduser()
     if not path.is_dir():
-        raise ValueError(f"WLOCOMOTION_ROBOTS_DIR={override!r} is not a folder (it must hold one sub-folder "
-                         f"per robot with robot.xml and constants.py)")
+        raise ValueError(
+            f"WLOCOMOTION_ROBOTS_DIR={override!r} is not a folder (it must hold one sub-folder "
+            f"per robot with robot.xml and constants.py)"
+        )
     return path
 
 

@@ -5,4 +5,12 @@ from .locomotion import LocomotionEnv
 from .spotdog import SpotDogSlopeEnv, SpotDogSlopeEnvConfig
 from .trot import TrotEnv, TrotEnvConfig
 
-__all__ = ["GaitTrotEnv", "GaitTrotEnvConfig", "LocomotionEnv", "SpotDogSlopeEnv", "SpotDogSlopeEnvConfig", "TrotEnv", "TrotEnvConfig"]
+__all__ = [
+    "GaitTrotEnv",
+    "GaitTrotEnvConfig",
+    "LocomotionEnv",
+    "SpotDogSlopeEnv",
+    "SpotDogSlopeEnvConfig",
+    "TrotEnv",
+    "TrotEnvConfig",
+]

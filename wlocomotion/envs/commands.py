@@ -45,7 +45,9 @@ class CommandConfig:
     """(min, max) per command name; defaults to Table 2."""
     active: tuple[str, ...] = COMMAND_NAMES
     """Commands that are sampled; the others stay at their ``fixed`` value."""
-    fixed: dict = field(default_factory=lambda: {"vx": 0.0, "vy": 0.0, "wz": 0.0, "f": 2.0, "h_com": 0.0, "h_foot": 0.08})
+    fixed: dict = field(
+        default_factory=lambda: {"vx": 0.0, "vy": 0.0, "wz": 0.0, "f": 2.0, "h_com": 0.0, "h_foot": 0.08}
+    )
     """Value of each inactive command."""
     resample_interval_s: float = 10.0
     """Resampling period [s] (every env independently, counted from its last reset)."""

@@ -48,8 +48,8 @@ import torch
 
 from ..gait import GAIT_OFFSETS, GaitClock, contact_schedule, discrete_contact_schedule
 from ..gait.contact import DEFAULT_SIGMA
-from .rewards import compose, foot_placement_error, squared_norm, touchdown, tracking_ang_vel, tracking_lin_vel
 from .commands import TABLE2_RANGES, CommandConfig, CommandSampler, robot_height_range
+from .rewards import compose, foot_placement_error, squared_norm, touchdown, tracking_ang_vel, tracking_lin_vel
 from .trot import TrotEnv, TrotEnvConfig
 
 __all__ = ["GaitTrotEnv", "GaitTrotEnvConfig", "DEFAULT_REWARD_WEIGHTS", "PAPER_STATE_DIM", "default_commands"]
@@ -59,10 +59,18 @@ PAPER_STATE_DIM = 37
 
 DEFAULT_REWARD_WEIGHTS = {
     # task terms (r_task)
-    "lin_vel": 1.0, "ang_vel": 0.5, "gait": 0.5, "height": 0.5,
+    "lin_vel": 1.0,
+    "ang_vel": 0.5,
+    "gait": 0.5,
+    "height": 0.5,
     # penalties (r_aux = -sum)
-    "lin_vel_z": 0.5, "ang_vel_xy": 0.02, "orientation": 2.0, "action_rate": 0.005,
-    "torque": 1e-4, "swing_height": 10.0, "foot_placement": 0.5,
+    "lin_vel_z": 0.5,
+    "ang_vel_xy": 0.02,
+    "orientation": 2.0,
+    "action_rate": 0.005,
+    "torque": 1e-4,
+    "swing_height": 10.0,
+    "foot_placement": 0.5,
 }
 """Weights of the reward terms (names as logged)."""
 
@@ -120,13 +128,17 @@ class GaitTrotEnv(TrotEnv):
 
     observation_sizes = {"policy": 57, "privileged": 22}
     observation_fields = {
-        "policy": [("joint_pos_rel", 12, "rad, joint angle minus default_joint_pos, joint order"),
-                   ("joint_vel", 12, "rad/s, joint order"), ("base_ang_vel", 3, "rad/s, base frame"),
-                   ("projected_gravity", 3, "unit vector, base frame"),
-                   ("command_vel", 3, "v_x m/s, v_y m/s, w_z rad/s; heading frame"),
-                   ("gait_params", 3, "f Hz, h_com m, h_foot m"), ("gait_phase", 1, "global phase t, cycles in [0, 1)"),
-                   ("gait_clock", 8, "sin(2 pi phi_leg) for LF RF LH RH, then cos(2 pi phi_leg)"),
-                   ("last_action", 12, "previous action (unscaled)")],
+        "policy": [
+            ("joint_pos_rel", 12, "rad, joint angle minus default_joint_pos, joint order"),
+            ("joint_vel", 12, "rad/s, joint order"),
+            ("base_ang_vel", 3, "rad/s, base frame"),
+            ("projected_gravity", 3, "unit vector, base frame"),
+            ("command_vel", 3, "v_x m/s, v_y m/s, w_z rad/s; heading frame"),
+            ("gait_params", 3, "f Hz, h_com m, h_foot m"),
+            ("gait_phase", 1, "global phase t, cycles in [0, 1)"),
+            ("gait_clock", 8, "sin(2 pi phi_leg) for LF RF LH RH, then cos(2 pi phi_leg)"),
+            ("last_action", 12, "previous action (unscaled)"),
+        ],
         "privileged": TrotEnv.observation_fields["privileged"],
     }
     config_class = GaitTrotEnvConfig
@@ -185,8 +197,17 @@ class GaitTrotEnv(TrotEnv):
         """``(N, 37)`` the paper's state s_t (``"policy"[:, 0:37]``, observation noise included)."""
         w = self.world
         c_t = torch.cat([self.commands[:, 3:6], self.clock.t[:, None]], dim=-1)
-        s = torch.cat([w.joint_pos - w.default_joint_pos, w.joint_vel, w.base_ang_vel, w.projected_gravity,
-                       self.commands[:, 0:3], c_t], dim=-1)
+        s = torch.cat(
+            [
+                w.joint_pos - w.default_joint_pos,
+                w.joint_vel,
+                w.base_ang_vel,
+                w.projected_gravity,
+                self.commands[:, 0:3],
+                c_t,
+            ],
+            dim=-1,
+        )
         if self.cfg.obs_noise:
             s = s + (self._noise_uniform[:, 0:PAPER_STATE_DIM] * 2 - 1) * self._noise_scale[0:PAPER_STATE_DIM]
         return s
@@ -221,9 +242,16 @@ class GaitTrotEnv(TrotEnv):
         self._push_history(rows=mask)
 
     def _step_state(self) -> list[torch.Tensor]:
-        return super()._step_state() + [self.clock.t, self.commands, self.command_sampler.steps_since,
-                                        self._prev_contact, self._term_sum, self._term_count, self._history,
-                                        self._history_count]
+        return super()._step_state() + [
+            self.clock.t,
+            self.commands,
+            self.command_sampler.steps_since,
+            self._prev_contact,
+            self._term_sum,
+            self._term_count,
+            self._history,
+            self._history_count,
+        ]
 
     def _rng_seeded(self, seed: int) -> None:
         self._cmd_generator.manual_seed(seed + 1)
@@ -233,8 +261,9 @@ class GaitTrotEnv(TrotEnv):
     def _draw_random(self) -> None:
         torch.rand(self._cmd_uniform.shape, generator=self._cmd_generator, device=self.device, out=self._cmd_uniform)
         if self.cfg.obs_noise:
-            torch.rand(self._noise_uniform.shape, generator=self._noise_generator, device=self.device,
-                       out=self._noise_uniform)
+            torch.rand(
+                self._noise_uniform.shape, generator=self._noise_generator, device=self.device, out=self._noise_uniform
+            )
 
     def _apply_action(self, action: torch.Tensor) -> None:
         super()._apply_action(action)
@@ -244,11 +273,15 @@ class GaitTrotEnv(TrotEnv):
     def deploy_info(self) -> dict:
         """:meth:`TrotEnv.deploy_info` plus the gait clock (offsets, legs, update rate) a runtime must run."""
         info = super().deploy_info()
-        info["gait"] = {"name": self.cfg.gait, "theta_rad": list(GAIT_OFFSETS[self.cfg.gait]),
-                        "legs": ["LF", "RF", "LH", "RH"], "update_rate_hz": 1.0 / self.world.control_dt,
-                        "phase_update": "t <- (t + f / update_rate_hz) mod 1; phi_leg = (t + delta_leg / 2pi) mod 1, "
-                                        "delta = (0, theta_1, theta_2, theta_3)",
-                        "sigma": self.cfg.sigma}
+        info["gait"] = {
+            "name": self.cfg.gait,
+            "theta_rad": list(GAIT_OFFSETS[self.cfg.gait]),
+            "legs": ["LF", "RF", "LH", "RH"],
+            "update_rate_hz": 1.0 / self.world.control_dt,
+            "phase_update": "t <- (t + f / update_rate_hz) mod 1; phi_leg = (t + delta_leg / 2pi) mod 1, "
+            "delta = (0, theta_1, theta_2, theta_3)",
+            "sigma": self.cfg.sigma,
+        }
         info["command_fixed"] = {k: v for k, v in self.cfg.commands.fixed.items() if k not in self.cfg.commands.active}
         return info
 
@@ -268,8 +301,16 @@ class GaitTrotEnv(TrotEnv):
         c_t = torch.cat([self.commands[:, 3:6], self.clock.t[:, None]], dim=-1)
         clock = torch.cat([torch.sin(2 * math.pi * phases), torch.cos(2 * math.pi * phases)], dim=-1)
         policy = torch.cat(
-            [w.joint_pos - w.default_joint_pos, w.joint_vel, w.base_ang_vel, w.projected_gravity,
-             self.commands[:, 0:3], c_t, clock, self.last_action],
+            [
+                w.joint_pos - w.default_joint_pos,
+                w.joint_vel,
+                w.base_ang_vel,
+                w.projected_gravity,
+                self.commands[:, 0:3],
+                c_t,
+                clock,
+                self.last_action,
+            ],
             dim=-1,
         )
         if self.cfg.obs_noise:
@@ -310,8 +351,13 @@ class GaitTrotEnv(TrotEnv):
         # Raibert touchdown target in the heading frame
         yaw_c, yaw_s = self._yaw_cos_sin()
         rel = w.foot_pos[..., 0:2] - w.base_pos[:, None, 0:2]
-        rel_h = torch.stack([yaw_c[:, None] * rel[..., 0] + yaw_s[:, None] * rel[..., 1],
-                             -yaw_s[:, None] * rel[..., 0] + yaw_c[:, None] * rel[..., 1]], dim=-1)
+        rel_h = torch.stack(
+            [
+                yaw_c[:, None] * rel[..., 0] + yaw_s[:, None] * rel[..., 1],
+                -yaw_s[:, None] * rel[..., 0] + yaw_c[:, None] * rel[..., 1],
+            ],
+            dim=-1,
+        )
         stance_time = 0.5 / cmd[:, 3]
         target = self._nominal_foot_xy + (cmd[:, None, 0:2] * (stance_time / 2)[:, None, None])
         touched = touchdown(contact, self._prev_contact)

@@ -163,8 +163,11 @@ class LocomotionEnv(EnvBase):
             except Exception as e:  # torch.compile needs Triton on CUDA: record the eager kernels instead
                 if not self.compile_step:
                     raise
-                warnings.warn(f"torch.compile of the env step failed ({type(e).__name__}: {e}); recording the "
-                              "eager kernels", RuntimeWarning, stacklevel=2)
+                warnings.warn(
+                    f"torch.compile of the env step failed ({type(e).__name__}: {e}); recording the eager kernels",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
                 pre, post = self._pre_physics, self._post_physics
                 self._without_advancing(lambda: self._warm_up(pre, post))
         torch.cuda.current_stream(self.device).wait_stream(side)
@@ -237,8 +240,9 @@ class LocomotionEnv(EnvBase):
         Args:
             generator: Optional torch generator on the env's device (default: the global one).
         """
-        self.episode_step.copy_(torch.randint(0, self.max_episode_steps, (self.num_envs,), device=self.device,
-                                              generator=generator))
+        self.episode_step.copy_(
+            torch.randint(0, self.max_episode_steps, (self.num_envs,), device=self.device, generator=generator)
+        )
 
     def _reset_world(self, mask: torch.Tensor) -> None:
         self.world.reset(mask)

@@ -90,8 +90,12 @@ class SpotDogSlopeEnvConfig:
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming a numeric field out of range (NaN and ±Inf included)."""
-        check_fields(self, positive=("sim_dt", "substeps", "episode_length_s", "fall_tilt_deg"),
-                     non_negative=("friction", "reset_joint_noise", "fall_height"), finite=("slope_deg", "slope_heading"))
+        check_fields(
+            self,
+            positive=("sim_dt", "substeps", "episode_length_s", "fall_tilt_deg"),
+            non_negative=("friction", "reset_joint_noise", "fall_height"),
+            finite=("slope_deg", "slope_heading"),
+        )
 
 
 class SpotDogSlopeEnv(LocomotionEnv):
@@ -109,13 +113,26 @@ class SpotDogSlopeEnv(LocomotionEnv):
     """
 
     observation_sizes = {"observation": 11}
-    observation_fields = {"observation": [
-        ("attitude_t-2", 3, "roll, pitch, yaw [rad] two control steps ago (yaw relative to the course heading)"),
-        ("attitude_t-1", 3, "roll, pitch, yaw [rad] one control step ago"), ("attitude_t", 3, "roll, pitch, yaw [rad] now"),
-        ("terrain_roll", 1, "rad, heading frame"), ("terrain_pitch", 1, "rad, heading frame (uphill ahead < 0)")]}
+    observation_fields = {
+        "observation": [
+            ("attitude_t-2", 3, "roll, pitch, yaw [rad] two control steps ago (yaw relative to the course heading)"),
+            ("attitude_t-1", 3, "roll, pitch, yaw [rad] one control step ago"),
+            ("attitude_t", 3, "roll, pitch, yaw [rad] now"),
+            ("terrain_roll", 1, "rad, heading frame"),
+            ("terrain_pitch", 1, "rad, heading frame (uphill ahead < 0)"),
+        ]
+    }
 
-    def __init__(self, num_envs: int, *, device: str = "cpu", seed: int = 0,
-                 config: SpotDogSlopeEnvConfig | None = None, use_cuda_graph: bool = True, **overrides):
+    def __init__(
+        self,
+        num_envs: int,
+        *,
+        device: str = "cpu",
+        seed: int = 0,
+        config: SpotDogSlopeEnvConfig | None = None,
+        use_cuda_graph: bool = True,
+        **overrides,
+    ):
         cfg = config or SpotDogSlopeEnvConfig()
         for k, v in overrides.items():
             if not hasattr(cfg, k):
@@ -126,16 +143,29 @@ class SpotDogSlopeEnv(LocomotionEnv):
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
         self.cfg = cfg
         robot = load_robot("spotdog")
-        world = BatchedWorld(robot, num_envs, device=device, terrain=_make_terrain(cfg), sim_dt=cfg.sim_dt,
-                             substeps=cfg.substeps, seed=seed)
-        super().__init__(world, max_episode_steps=max(1, round(cfg.episode_length_s / world.control_dt)),
-                         action_dim=12, action_clip=1.0, observation_sizes=self.observation_sizes,
-                         use_cuda_graph=use_cuda_graph)
+        world = BatchedWorld(
+            robot,
+            num_envs,
+            device=device,
+            terrain=_make_terrain(cfg),
+            sim_dt=cfg.sim_dt,
+            substeps=cfg.substeps,
+            seed=seed,
+        )
+        super().__init__(
+            world,
+            max_episode_steps=max(1, round(cfg.episode_length_s / world.control_dt)),
+            action_dim=12,
+            action_clip=1.0,
+            observation_sizes=self.observation_sizes,
+            use_cuda_graph=use_cuda_graph,
+        )
         self.robot = robot
         dev, n = self.device, num_envs
         world.set_friction(torch.full((n,), float(cfg.friction), device=dev))
-        self.trajectory = TrajectoryGenerator(FiveBarGeometry.from_robot(robot), robot.crank_angles_at_zero,
-                                              _nominal_foot(robot), cfg.trajectory).to(dev)
+        self.trajectory = TrajectoryGenerator(
+            FiveBarGeometry.from_robot(robot), robot.crank_angles_at_zero, _nominal_foot(robot), cfg.trajectory
+        ).to(dev)
         self.phase = torch.zeros(n, device=dev)
         """``(N,)`` global trot phase t [cycles]."""
         self._dphase = cfg.trajectory.frequency * world.control_dt
@@ -194,8 +224,10 @@ class SpotDogSlopeEnv(LocomotionEnv):
         cfg = self.cfg
         e_r, e_p, e_y, e_h = self.errors()
         return {
-            "roll": torch.exp(-cfg.w_roll * e_r**2), "pitch": torch.exp(-cfg.w_pitch * e_p**2),
-            "yaw": torch.exp(-cfg.w_yaw * e_y**2), "height": torch.exp(-cfg.w_height * e_h**2),
+            "roll": torch.exp(-cfg.w_roll * e_r**2),
+            "pitch": torch.exp(-cfg.w_pitch * e_p**2),
+            "yaw": torch.exp(-cfg.w_yaw * e_y**2),
+            "height": torch.exp(-cfg.w_height * e_h**2),
             "progress": cfg.forward_weight * self._progress,
         }
 
@@ -204,7 +236,9 @@ class SpotDogSlopeEnv(LocomotionEnv):
 
     def _fallen(self) -> torch.Tensor:
         e_r, e_p, _, _ = self.errors()
-        return (self.base_height() < self.cfg.fall_height) | (e_r.abs() > self._fall_tilt) | (e_p.abs() > self._fall_tilt)
+        return (
+            (self.base_height() < self.cfg.fall_height) | (e_r.abs() > self._fall_tilt) | (e_p.abs() > self._fall_tilt)
+        )
 
     def deploy_info(self) -> dict:
         """Named observation fields (slices, units), the course heading and the terrain of this env."""
@@ -212,8 +246,11 @@ class SpotDogSlopeEnv(LocomotionEnv):
         for name, size, unit in self.observation_fields["observation"]:
             fields.append({"name": name, "start": start, "size": size, "unit": unit})
             start += size
-        return {"observation_fields": {"observation": fields}, "env": type(self).__name__,
-                "course_heading_rad": self.course_heading}
+        return {
+            "observation_fields": {"observation": fields},
+            "env": type(self).__name__,
+            "course_heading_rad": self.course_heading,
+        }
 
     # ------------------------------------------------------------------ state helpers
     def _euler(self) -> torch.Tensor:
@@ -236,11 +273,22 @@ class SpotDogSlopeEnv(LocomotionEnv):
         fwd = torch.stack([torch.cos(yaw), torch.sin(yaw)], -1)
         left = torch.stack([-torch.sin(yaw), torch.cos(yaw)], -1)
         xy = self.world.base_pos[:, None, 0:2]
-        pts = torch.cat([xy + probe * fwd[:, None], xy - probe * fwd[:, None], xy + probe * left[:, None],
-                         xy - probe * left[:, None]], dim=1)  # (N, 4, 2)
+        pts = torch.cat(
+            [
+                xy + probe * fwd[:, None],
+                xy - probe * fwd[:, None],
+                xy + probe * left[:, None],
+                xy - probe * left[:, None],
+            ],
+            dim=1,
+        )  # (N, 4, 2)
         w = self.world
-        h = w.terrain.height_at(pts.reshape(-1, 2), w.slope_angle.repeat_interleave(4), w.slope_heading.repeat_interleave(4),
-                                heights=w._hfield).view(n, 4)
+        h = w.terrain.height_at(
+            pts.reshape(-1, 2),
+            w.slope_angle.repeat_interleave(4),
+            w.slope_heading.repeat_interleave(4),
+            heights=w._hfield,
+        ).view(n, 4)
         s_fwd, s_left = (h[:, 0] - h[:, 1]) / (2 * probe), (h[:, 2] - h[:, 3]) / (2 * probe)
         alpha = torch.atan(torch.sqrt(s_fwd**2 + s_left**2))
         return torch.atan(s_left), -torch.atan(s_fwd), alpha

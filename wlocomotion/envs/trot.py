@@ -84,10 +84,12 @@ class TrotEnvConfig:
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming a numeric field out of range (NaN and ±Inf included)."""
-        check_fields(self, positive=("sim_dt", "substeps", "action_scale", "action_clip", "episode_length_s",
-                                     "fall_tilt_deg"),
-                     non_negative=("friction", "reset_joint_noise", "reset_yaw_range", "fall_height"),
-                     finite=("slope_deg",))
+        check_fields(
+            self,
+            positive=("sim_dt", "substeps", "action_scale", "action_clip", "episode_length_s", "fall_tilt_deg"),
+            non_negative=("friction", "reset_joint_noise", "reset_yaw_range", "fall_height"),
+            finite=("slope_deg",),
+        )
 
 
 class TrotEnv(LocomotionEnv):
@@ -96,15 +98,22 @@ class TrotEnv(LocomotionEnv):
     config_class = TrotEnvConfig
     """Config dataclass used when no ``config`` is given."""
     observation_fields = {
-        "policy": [("base_ang_vel", 3, "rad/s, base frame"), ("projected_gravity", 3, "unit vector, base frame"),
-                   ("command_vel", 3, "v_x m/s, v_y m/s, w_z rad/s; heading frame"),
-                   ("joint_pos_rel", 12, "rad, joint angle minus default_joint_pos, joint order"),
-                   ("joint_vel", 12, "rad/s, joint order"), ("last_action", 12, "previous action (unscaled)")],
-        "privileged": [("friction", 1, "ground friction coefficient"),
-                       ("foot_contact_force", 12, "N, world frame, 4 feet x xyz"),
-                       ("base_lin_vel", 3, "m/s, base frame"), ("base_height", 1, "m above the ground"),
-                       ("foot_slip", 4, "m/s, horizontal foot speed while in contact"),
-                       ("episode_progress", 1, "fraction of the time-out elapsed")],
+        "policy": [
+            ("base_ang_vel", 3, "rad/s, base frame"),
+            ("projected_gravity", 3, "unit vector, base frame"),
+            ("command_vel", 3, "v_x m/s, v_y m/s, w_z rad/s; heading frame"),
+            ("joint_pos_rel", 12, "rad, joint angle minus default_joint_pos, joint order"),
+            ("joint_vel", 12, "rad/s, joint order"),
+            ("last_action", 12, "previous action (unscaled)"),
+        ],
+        "privileged": [
+            ("friction", 1, "ground friction coefficient"),
+            ("foot_contact_force", 12, "N, world frame, 4 feet x xyz"),
+            ("base_lin_vel", 3, "m/s, base frame"),
+            ("base_height", 1, "m above the ground"),
+            ("foot_slip", 4, "m/s, horizontal foot speed while in contact"),
+            ("episode_progress", 1, "fraction of the time-out elapsed"),
+        ],
     }
     """Named fields of each observation group in order: ``(name, size, unit)`` (exported to deploy.json)."""
     command_slice = slice(6, 9)
@@ -147,7 +156,13 @@ class TrotEnv(LocomotionEnv):
         self.cfg = cfg
         robot = load_robot(cfg.robot)
         world = BatchedWorld(
-            robot, num_envs, device=device, terrain=_make_terrain(cfg), sim_dt=cfg.sim_dt, substeps=cfg.substeps, seed=seed
+            robot,
+            num_envs,
+            device=device,
+            terrain=_make_terrain(cfg),
+            sim_dt=cfg.sim_dt,
+            substeps=cfg.substeps,
+            seed=seed,
         )
         super().__init__(
             world,
@@ -202,7 +217,14 @@ class TrotEnv(LocomotionEnv):
     def _observations(self) -> dict[str, torch.Tensor]:
         w = self.world
         policy = torch.cat(
-            [w.base_ang_vel, w.projected_gravity, self.commands, w.joint_pos - w.default_joint_pos, w.joint_vel, self.last_action],
+            [
+                w.base_ang_vel,
+                w.projected_gravity,
+                self.commands,
+                w.joint_pos - w.default_joint_pos,
+                w.joint_vel,
+                self.last_action,
+            ],
             dim=-1,
         )
         return {"policy": policy, "privileged": self._privileged()}
@@ -216,7 +238,9 @@ class TrotEnv(LocomotionEnv):
                 out.append({"name": name, "start": start, "size": size, "unit": unit})
                 start += size
             if start != self.observation_sizes[key]:
-                raise AssertionError(f"observation_fields[{key!r}] covers {start} of {self.observation_sizes[key]} entries")
+                raise AssertionError(
+                    f"observation_fields[{key!r}] covers {start} of {self.observation_sizes[key]} entries"
+                )
             fields[key] = out
         return {"observation_fields": fields, "env": type(self).__name__}
 

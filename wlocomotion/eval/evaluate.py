@@ -13,15 +13,24 @@ compared with the command at every control step:
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 
 __all__ = ["make_tracking_env", "evaluate_tracking", "evaluate_slope_walk", "evaluate_friction", "gait_similarity"]
 
 
-def make_tracking_env(num_envs: int, vx: float, *, device: str = "cpu", friction: float = 1.0,
-                      robot: str = "trot12", gait: str = "trot", seed: int = 0, obs_noise: float = 0.0):
+def make_tracking_env(
+    num_envs: int,
+    vx: float,
+    *,
+    device: str = "cpu",
+    friction: float = 1.0,
+    robot: str = "trot12",
+    gait: str = "trot",
+    seed: int = 0,
+    obs_noise: float = 0.0,
+):
     """A :class:`~wlocomotion.envs.GaitTrotEnv` with a fixed forward command and no reset noise.
 
     With ``obs_noise = 0`` the simulation is deterministic and every env runs the same episode: the
@@ -43,14 +52,28 @@ def make_tracking_env(num_envs: int, vx: float, *, device: str = "cpu", friction
     commands = default_commands()
     commands.ranges.update(vx=(vx, vx), vy=(0.0, 0.0), wz=(0.0, 0.0))
     commands.resample_interval_s = 1e9
-    cfg = GaitTrotEnvConfig(robot=robot, commands=commands, friction=friction, reset_yaw_range=0.0,
-                            reset_joint_noise=0.0, gait=gait, obs_noise=obs_noise)
+    cfg = GaitTrotEnvConfig(
+        robot=robot,
+        commands=commands,
+        friction=friction,
+        reset_yaw_range=0.0,
+        reset_joint_noise=0.0,
+        gait=gait,
+        obs_noise=obs_noise,
+    )
     return GaitTrotEnv(num_envs, device=device, seed=seed, config=cfg)
 
 
 @torch.no_grad()
-def evaluate_tracking(env, policy: Callable[[torch.Tensor], torch.Tensor], keys: list[str], *, vx: float,
-                      seconds: float = 10.0, settle_s: float = 1.0) -> dict[str, float]:
+def evaluate_tracking(
+    env,
+    policy: Callable[[torch.Tensor], torch.Tensor],
+    keys: list[str],
+    *,
+    vx: float,
+    seconds: float = 10.0,
+    settle_s: float = 1.0,
+) -> dict[str, float]:
     """Roll ``policy`` out in ``env`` for ``seconds`` and return the tracking metrics (module docstring).
 
     Args:
@@ -80,13 +103,19 @@ def evaluate_tracking(env, policy: Callable[[torch.Tensor], torch.Tensor], keys:
             yaw_sum = yaw_sum + stepped["next", "policy"][:, env.gyro_slice][:, 2].abs().mean()
             count += 1
     mean_speed = float(speed_sum / count)
-    return {"speed_error": float(err_sum / count), "mean_speed": mean_speed,
-            "mean_speed_error": abs(mean_speed - vx), "falls": int(falls), "yaw_rate": float(yaw_sum / count)}
+    return {
+        "speed_error": float(err_sum / count),
+        "mean_speed": mean_speed,
+        "mean_speed_error": abs(mean_speed - vx),
+        "falls": int(falls),
+        "yaw_rate": float(yaw_sum / count),
+    }
 
 
 @torch.no_grad()
-def evaluate_slope_walk(env, actor: Callable[[torch.Tensor], torch.Tensor], *, seconds: float = 10.0,
-                        settle_s: float = 1.0) -> dict[str, float]:
+def evaluate_slope_walk(
+    env, actor: Callable[[torch.Tensor], torch.Tensor], *, seconds: float = 10.0, settle_s: float = 1.0
+) -> dict[str, float]:
     """Roll a deterministic actor out in a :class:`~wlocomotion.envs.SpotDogSlopeEnv` and measure its attitude.
 
     After ``settle_s`` of start-up, at every control step: roll error |roll − γ| and pitch error
@@ -123,17 +152,24 @@ def evaluate_slope_walk(env, actor: Callable[[torch.Tensor], torch.Tensor], *, s
             reward.append(stepped["next", "reward"].reshape(-1))
     r, p = torch.stack(roll), torch.stack(pitch)
     return {
-        "roll_error_mean_deg": float(r.mean()), "roll_error_p95_deg": float(r.quantile(0.95)), "roll_error_max_deg": float(r.max()),
-        "pitch_error_mean_deg": float(p.mean()), "pitch_error_p95_deg": float(p.quantile(0.95)),
-        "pitch_error_max_deg": float(p.max()), "forward_speed": float(torch.stack(progress).sum(0).mean() / ((steps - settle) * dt)),
-        "yaw_drift_deg": float(torch.stack(yaw)[-1].abs().mean()), "falls": int(falls),
+        "roll_error_mean_deg": float(r.mean()),
+        "roll_error_p95_deg": float(r.quantile(0.95)),
+        "roll_error_max_deg": float(r.max()),
+        "pitch_error_mean_deg": float(p.mean()),
+        "pitch_error_p95_deg": float(p.quantile(0.95)),
+        "pitch_error_max_deg": float(p.max()),
+        "forward_speed": float(torch.stack(progress).sum(0).mean() / ((steps - settle) * dt)),
+        "yaw_drift_deg": float(torch.stack(yaw)[-1].abs().mean()),
+        "falls": int(falls),
         "reward_per_step": float(torch.stack(reward).mean()),
         **{f"reward_{name}": float(total / term_n.clamp(min=1)) for name, total in term_sum.items()},
     }
 
 
 @torch.no_grad()
-def evaluate_friction(env, controller: Callable, *, vx: float, seconds: float = 10.0, settle_s: float = 2.0) -> dict[str, float]:
+def evaluate_friction(
+    env, controller: Callable, *, vx: float, seconds: float = 10.0, settle_s: float = 2.0
+) -> dict[str, float]:
     """The paper's Table 4 metrics of one (friction, speed, controller) cell.
 
     Args:
@@ -180,14 +216,20 @@ def evaluate_friction(env, controller: Callable, *, vx: float, seconds: float = 
             heights.append(priv[:, 16] - env.robot.nominal_base_height)
             speeds.append(priv[:, 13])
     s = torch.cat(slides) * 100 if slides else torch.zeros(0)
-    return {"height_change": float(torch.stack(heights).mean()), "slide_mean_cm": float(s.mean()) if s.numel() else float("nan"),
-            "slide_std_cm": float(s.std()) if s.numel() > 1 else float("nan"), "stances": int(s.numel()),
-            "mean_speed": float(torch.stack(speeds).mean()), "falls": falls}
+    return {
+        "height_change": float(torch.stack(heights).mean()),
+        "slide_mean_cm": float(s.mean()) if s.numel() else float("nan"),
+        "slide_std_cm": float(s.std()) if s.numel() > 1 else float("nan"),
+        "stances": int(s.numel()),
+        "mean_speed": float(torch.stack(speeds).mean()),
+        "falls": falls,
+    }
 
 
 @torch.no_grad()
-def gait_similarity(env, policy: Callable[[torch.Tensor], torch.Tensor], keys: list[str], *, seconds: float = 5.0,
-                    settle_s: float = 1.0) -> float:
+def gait_similarity(
+    env, policy: Callable[[torch.Tensor], torch.Tensor], keys: list[str], *, seconds: float = 5.0, settle_s: float = 1.0
+) -> float:
     """Fraction of (control step, foot) samples whose realised contact equals the commanded one.
 
     The commanded contact is the discrete schedule of the env's gait clock (stance where the leg phase

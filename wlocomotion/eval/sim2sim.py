@@ -30,8 +30,18 @@ import mujoco
 import numpy as np
 import torch
 
-__all__ = ["FALL_HEIGHT", "FALL_TILT_DEG", "SolverOptions", "Perturbation", "NativeRollout",
-           "build_native_model", "check_bundle", "rollout_native", "attitude_metrics", "quat_wxyz_to_euler"]
+__all__ = [
+    "FALL_HEIGHT",
+    "FALL_TILT_DEG",
+    "SolverOptions",
+    "Perturbation",
+    "NativeRollout",
+    "build_native_model",
+    "check_bundle",
+    "rollout_native",
+    "attitude_metrics",
+    "quat_wxyz_to_euler",
+]
 
 FALL_HEIGHT = 0.12
 """Base height above the ground below which the robot has fallen [m] (``TrotEnvConfig.fall_height``)."""
@@ -65,12 +75,19 @@ class SolverOptions:
     def from_newton(cls, world) -> SolverOptions:
         """The options a live :class:`~wlocomotion.sim.BatchedWorld` actually runs MuJoCo-Warp with."""
         opt = world.solver.mjw_model.opt
-        names = {"solver": {0: "pgs", 1: "cg", 2: "newton"}, "cone": {0: "pyramidal", 1: "elliptic"},
-                 "integrator": {0: "euler", 1: "rk4", 2: "implicit", 3: "implicitfast"}}
+        names = {
+            "solver": {0: "pgs", 1: "cg", 2: "newton"},
+            "cone": {0: "pyramidal", 1: "elliptic"},
+            "integrator": {0: "euler", 1: "rk4", 2: "implicit", 3: "implicitfast"},
+        }
         return cls(
-            solver=names["solver"][int(opt.solver)], integrator=names["integrator"][int(opt.integrator)],
-            cone=names["cone"][int(opt.cone)], iterations=int(opt.iterations), ls_iterations=int(opt.ls_iterations),
-            tolerance=float(opt.tolerance.numpy().reshape(-1)[0]), ls_tolerance=float(opt.ls_tolerance.numpy().reshape(-1)[0]),
+            solver=names["solver"][int(opt.solver)],
+            integrator=names["integrator"][int(opt.integrator)],
+            cone=names["cone"][int(opt.cone)],
+            iterations=int(opt.iterations),
+            ls_iterations=int(opt.ls_iterations),
+            tolerance=float(opt.tolerance.numpy().reshape(-1)[0]),
+            ls_tolerance=float(opt.ls_tolerance.numpy().reshape(-1)[0]),
             multiccd=not (int(opt.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_MULTICCD)),
         )
 
@@ -141,8 +158,13 @@ def _actuator_for_joint(model, jid: int) -> int:
     return -1
 
 
-def build_native_model(robot, *, friction: float = 1.0, options: SolverOptions = SolverOptions(),
-                       perturbation: Perturbation = Perturbation()):
+def build_native_model(
+    robot,
+    *,
+    friction: float = 1.0,
+    options: SolverOptions = SolverOptions(),
+    perturbation: Perturbation = Perturbation(),
+):
     """The robot's MJCF plus a flat floor as a native ``mujoco.MjModel``, configured like the Newton env.
 
     Args:
@@ -157,8 +179,10 @@ def build_native_model(robot, *, friction: float = 1.0, options: SolverOptions =
     """
     if not (math.isfinite(friction) and friction >= 0):
         raise ValueError(f"friction={friction!r} must be finite and >= 0")
-    floor = (f'<geom name="sim2sim_floor" type="plane" size="0 0 1" contype="0" conaffinity="1" '
-             f'friction="{friction} 0.005 0.0001"/>')
+    floor = (
+        f'<geom name="sim2sim_floor" type="plane" size="0 0 1" contype="0" conaffinity="1" '
+        f'friction="{friction} 0.005 0.0001"/>'
+    )
     model = mujoco.MjModel.from_xml_string(robot.mjcf_xml.replace("<worldbody>", "<worldbody>" + floor, 1))
     for g in robot.foot_geoms:
         model.geom_friction[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g), 0] = friction
@@ -181,8 +205,10 @@ def build_native_model(robot, *, friction: float = 1.0, options: SolverOptions =
     model.actuator_biasprm[:, 1] *= p.kp_scale
     model.actuator_biasprm[:, 2] *= p.kd_scale
     if p.joint_permutation is not None and len(p.joint_permutation) != len(_actuated_joints(model)):
-        raise ValueError(f"joint_permutation has {len(p.joint_permutation)} entries, the robot has "
-                         f"{len(_actuated_joints(model))} joints")
+        raise ValueError(
+            f"joint_permutation has {len(p.joint_permutation)} entries, the robot has "
+            f"{len(_actuated_joints(model))} joints"
+        )
     return model
 
 
@@ -258,8 +284,10 @@ def check_bundle(meta: dict, robot, model=None, *, perturbation: Perturbation = 
         diff = [i for i, (a, b) in enumerate(zip(names, mjcf_names)) if a != b]
         if diff:
             i = diff[0]
-            problems.append(f"joint order differs at index {i}: deploy.json has {names[i]!r}, the MJCF has "
-                            f"{mjcf_names[i]!r} ({len(diff)} positions differ)")
+            problems.append(
+                f"joint order differs at index {i}: deploy.json has {names[i]!r}, the MJCF has "
+                f"{mjcf_names[i]!r} ({len(diff)} positions differ)"
+            )
     if int(meta.get("action_dim", -1)) != mjcf.nu:
         problems.append(f"deploy.json action_dim={meta.get('action_dim')} but the MJCF has {mjcf.nu} actuators")
     n = len(mjcf_names)
@@ -269,8 +297,10 @@ def check_bundle(meta: dict, robot, model=None, *, perturbation: Perturbation = 
     default = _per_joint(meta["default_joint_pos"], n, "default_joint_pos")
     for i, (a, b) in enumerate(zip(default, robot.default_joint_pos)):
         if not np.isclose(a, b, atol=1e-6):
-            problems.append(f"default_joint_pos differs at {mjcf_names[i]}: deploy.json {a:g} rad, the robot constants "
-                            f"(the env's zero-action target) {b:g} rad")
+            problems.append(
+                f"default_joint_pos differs at {mjcf_names[i]}: deploy.json {a:g} rad, the robot constants "
+                f"(the env's zero-action target) {b:g} rad"
+            )
             break
     for key in ("action_scale", "action_clip"):
         v = meta.get(key)
@@ -283,32 +313,45 @@ def check_bundle(meta: dict, robot, model=None, *, perturbation: Perturbation = 
     else:
         ratio = 1.0 / (rate * mjcf.opt.timestep)
         if abs(ratio - round(ratio)) > 1e-6 * ratio or round(ratio) < 1:
-            problems.append(f"deploy.json control_rate_hz={rate:g} gives a {1e3 / rate:.4g} ms control period, not a "
-                            f"whole number of the MJCF's {mjcf.opt.timestep * 1e3:g} ms timesteps")
+            problems.append(
+                f"deploy.json control_rate_hz={rate:g} gives a {1e3 / rate:.4g} ms control period, not a "
+                f"whole number of the MJCF's {mjcf.opt.timestep * 1e3:g} ms timesteps"
+            )
         else:
             substeps = round(ratio)
         gait = meta.get("gait") or {}
         if "update_rate_hz" in gait and not np.isclose(float(gait["update_rate_hz"]), rate, rtol=1e-9):
-            problems.append(f"deploy.json control_rate_hz={rate:g} but gait.update_rate_hz={gait['update_rate_hz']:g} "
-                            f"(the gait clock advances once per control step)")
+            problems.append(
+                f"deploy.json control_rate_hz={rate:g} but gait.update_rate_hz={gait['update_rate_hz']:g} "
+                f"(the gait clock advances once per control step)"
+            )
     if model is not None:  # what the native model changes with respect to the MJCF (a perturbation)
         if not np.isclose(model.opt.timestep, mjcf.opt.timestep, rtol=1e-9):
-            problems.append(f"the native model's timestep {model.opt.timestep:g} s differs from the MJCF's "
-                            f"{mjcf.opt.timestep:g} s (the Newton env's sim_dt)")
+            problems.append(
+                f"the native model's timestep {model.opt.timestep:g} s differs from the MJCF's "
+                f"{mjcf.opt.timestep:g} s (the Newton env's sim_dt)"
+            )
         wired = _wiring(model, perturbation)
         wired_names = [_name(model, J, j) for j in wired]
         if len(wired_names) == len(names) and wired_names != mjcf_names:
             diff = [i for i, (a, b) in enumerate(zip(names, wired_names)) if a != b]
             if diff:
                 i = diff[0]
-                problems.append(f"joint wiring differs at channel {i}: deploy.json has {names[i]!r}, the native model's "
-                                f"channel {i} drives {wired_names[i]!r} ({len(diff)} channels differ)")
-        same_gains = (model.nu == mjcf.nu and np.array_equal(model.actuator_gainprm, mjcf.actuator_gainprm)
-                      and np.array_equal(model.actuator_biasprm, mjcf.actuator_biasprm))
+                problems.append(
+                    f"joint wiring differs at channel {i}: deploy.json has {names[i]!r}, the native model's "
+                    f"channel {i} drives {wired_names[i]!r} ({len(diff)} channels differ)"
+                )
+        same_gains = (
+            model.nu == mjcf.nu
+            and np.array_equal(model.actuator_gainprm, mjcf.actuator_gainprm)
+            and np.array_equal(model.actuator_biasprm, mjcf.actuator_biasprm)
+        )
         for col, want in (("kp", kp), ("kd", kd)) if not same_gains else ():
             problems += _gain_problems(model, wired, want, col, "deploy.json says", "the native model's")
     if problems:
-        raise ValueError(f"bundle for {meta.get('robot')!r} does not match the robot / simulator: " + "; ".join(problems))
+        raise ValueError(
+            f"bundle for {meta.get('robot')!r} does not match the robot / simulator: " + "; ".join(problems)
+        )
     return substeps
 
 
@@ -332,18 +375,31 @@ def attitude_metrics(roll_deg, pitch_deg, base_height) -> dict:
     out = {}
     for name, x in (("roll", roll_deg), ("pitch", pitch_deg)):
         x = np.asarray(x, dtype=np.float64)
-        out.update({f"{name}_mean_deg": float(x.mean()), f"{name}_std_deg": float(x.std()),
-                    f"{name}_abs_max_deg": float(np.abs(x).max())})
+        out.update(
+            {
+                f"{name}_mean_deg": float(x.mean()),
+                f"{name}_std_deg": float(x.std()),
+                f"{name}_abs_max_deg": float(np.abs(x).max()),
+            }
+        )
     h = np.asarray(base_height, dtype=np.float64)
     out.update(base_height_mean=float(h.mean()), base_height_std=float(h.std()))
     return out
 
 
 @torch.no_grad()
-def rollout_native(deploy_dir: Path, *, vx: float, seconds: float = 10.0, settle_s: float = 1.0,
-                   friction: float = 1.0, options: SolverOptions = SolverOptions(),
-                   perturbation: Perturbation = Perturbation(), check: bool = True,
-                   joint_velocity: str = "true") -> NativeRollout:
+def rollout_native(
+    deploy_dir: Path,
+    *,
+    vx: float,
+    seconds: float = 10.0,
+    settle_s: float = 1.0,
+    friction: float = 1.0,
+    options: SolverOptions = SolverOptions(),
+    perturbation: Perturbation = Perturbation(),
+    check: bool = True,
+    joint_velocity: str = "true",
+) -> NativeRollout:
     """Roll a bundle out in native MuJoCo with a fixed forward command and measure its tracking.
 
     The robot starts in the standing equilibrium of its constants (as :class:`~wlocomotion.sim.BatchedWorld`
@@ -381,8 +437,10 @@ def rollout_native(deploy_dir: Path, *, vx: float, seconds: float = 10.0, settle
         raise ValueError(f"joint_velocity={joint_velocity!r} must be 'true' or 'estimated'")
     policy, meta = load_deployment(deploy_dir)
     if (meta.get("output") or {}).get("kind", "action") != "action":
-        raise ValueError(f"bundle {deploy_dir} outputs {meta['output'].get('kind')!r}; this rollout needs an 'action' "
-                         f"bundle (joint target = default + action_scale * action)")
+        raise ValueError(
+            f"bundle {deploy_dir} outputs {meta['output'].get('kind')!r}; this rollout needs an 'action' "
+            f"bundle (joint target = default + action_scale * action)"
+        )
     robot = load_robot(meta["robot"])
     model = build_native_model(robot, friction=friction, options=options, perturbation=perturbation)
     if check:
@@ -409,7 +467,7 @@ def rollout_native(deploy_dir: Path, *, vx: float, seconds: float = 10.0, settle
     def reset() -> None:
         mujoco.mj_resetData(model, data)
         x, y, z, w = robot.standing_base_quat
-        data.qpos[fq:fq + 7] = [0.0, 0.0, robot.nominal_base_height, w, x, y, z]
+        data.qpos[fq : fq + 7] = [0.0, 0.0, robot.nominal_base_height, w, x, y, z]
         data.qpos[mjcf_qadr] = robot.standing_joint_pos  # the physical standing pose, whatever the wiring
         data.ctrl[act] = default
         mujoco.mj_forward(model, data)
@@ -420,8 +478,8 @@ def rollout_native(deploy_dir: Path, *, vx: float, seconds: float = 10.0, settle
 
     def sample() -> tuple[float, np.ndarray, float]:
         rot = data.xmat[base].reshape(3, 3)
-        v_base = rot.T @ data.qvel[fd:fd + 3]  # free joint: world-frame velocity of the base origin
-        return float(v_base[0]), np.degrees(quat_wxyz_to_euler(data.qpos[fq + 3:fq + 7])), float(data.qpos[fq + 2])
+        v_base = rot.T @ data.qvel[fd : fd + 3]  # free joint: world-frame velocity of the base origin
+        return float(v_base[0]), np.degrees(quat_wxyz_to_euler(data.qpos[fq + 3 : fq + 7])), float(data.qpos[fq + 2])
 
     dt = substeps * model.opt.timestep
     steps, settle = round(seconds / dt), round(settle_s / dt)
@@ -432,8 +490,12 @@ def rollout_native(deploy_dir: Path, *, vx: float, seconds: float = 10.0, settle
     for i in range(steps):
         rot = data.xmat[base].reshape(3, 3)
         joint_vel = estimator.velocity if estimator is not None else data.qvel[dadr]
-        builder.build(joint_pos=data.qpos[qadr], joint_vel=joint_vel, base_ang_vel=data.qvel[fd + 3:fd + 6],
-                      projected_gravity=rot.T @ gravity_dir)
+        builder.build(
+            joint_pos=data.qpos[qadr],
+            joint_vel=joint_vel,
+            base_ang_vel=data.qvel[fd + 3 : fd + 6],
+            projected_gravity=rot.T @ gravity_dir,
+        )
         if i == 0:
             first_observation = builder.tensor[0].clone().numpy()
         action = policy(builder.tensor).reshape(-1).numpy()
@@ -454,12 +516,30 @@ def rollout_native(deploy_dir: Path, *, vx: float, seconds: float = 10.0, settle
             falls += 1
             reset()
     rpy = np.array([smp[1] for smp in samples])
-    out_trace = {"t": np.arange(steps + 1) * dt, "forward_speed": np.array([smp[0] for smp in samples]),
-                 "roll": rpy[:, 0], "pitch": rpy[:, 1], "yaw": rpy[:, 2], "base_height": np.array([smp[2] for smp in samples])}
+    out_trace = {
+        "t": np.arange(steps + 1) * dt,
+        "forward_speed": np.array([smp[0] for smp in samples]),
+        "roll": rpy[:, 0],
+        "pitch": rpy[:, 1],
+        "yaw": rpy[:, 2],
+        "base_height": np.array([smp[2] for smp in samples]),
+    }
     mean_speed = speed_sum / count
-    metrics = {"speed_error": err_sum / count, "mean_speed": mean_speed, "mean_speed_error": abs(mean_speed - vx),
-               "falls": falls, "yaw_rate": yaw_sum / count}
+    metrics = {
+        "speed_error": err_sum / count,
+        "mean_speed": mean_speed,
+        "mean_speed_error": abs(mean_speed - vx),
+        "falls": falls,
+        "yaw_rate": yaw_sum / count,
+    }
     after = slice(settle + 1, None)
-    metrics.update(attitude_metrics(out_trace["roll"][after], out_trace["pitch"][after], out_trace["base_height"][after]))
-    return NativeRollout(metrics=metrics, trace=out_trace, timestep=float(model.opt.timestep), substeps=substeps,
-                         first_observation=first_observation)
+    metrics.update(
+        attitude_metrics(out_trace["roll"][after], out_trace["pitch"][after], out_trace["base_height"][after])
+    )
+    return NativeRollout(
+        metrics=metrics,
+        trace=out_trace,
+        timestep=float(model.opt.timestep),
+        substeps=substeps,
+        first_observation=first_observation,
+    )

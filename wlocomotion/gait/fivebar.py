@@ -30,7 +30,6 @@ import torch
 __all__ = ["FiveBarGeometry", "forward_kinematics", "inverse_kinematics", "clamp_to_workspace", "passive_angles"]
 
 
-
 @dataclass(frozen=True)
 class FiveBarGeometry:
     """Link lengths [m]: cranks l1 (motor 1), l2 (motor 2); lower links l3 (on crank 1), l4 (on crank 2);
@@ -50,7 +49,7 @@ class FiveBarGeometry:
             raise ValueError(f"five-bar motor spacing l5 must be >= 0, got {self.l5}")
 
     @staticmethod
-    def from_robot(robot) -> "FiveBarGeometry":
+    def from_robot(robot) -> FiveBarGeometry:
         """The geometry of a five-bar robot's legs (its ``fivebar_lengths``), e.g. ``load_robot("spotdog")``.
 
         Raises:
@@ -87,8 +86,9 @@ def forward_kinematics(q1: torch.Tensor, q2: torch.Tensor, l1: float, l2: float,
     return x, y
 
 
-def clamp_to_workspace(x: torch.Tensor, y: torch.Tensor, l1: float, l2: float, l3: float, l4: float, l5: float,
-                       margin: float = 1e-4):
+def clamp_to_workspace(
+    x: torch.Tensor, y: torch.Tensor, l1: float, l2: float, l3: float, l4: float, l5: float, margin: float = 1e-4
+):
     """Move ``(x, y)`` radially (about motor 1, then motor 2, twice) into the workspace.
 
     Returns:

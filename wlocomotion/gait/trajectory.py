@@ -68,8 +68,9 @@ class TrajectoryConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
 
-def foot_path(phase: torch.Tensor, length: torch.Tensor, x_c: torch.Tensor, y_c: torch.Tensor, duty: float,
-              height: float) -> tuple[torch.Tensor, torch.Tensor]:
+def foot_path(
+    phase: torch.Tensor, length: torch.Tensor, x_c: torch.Tensor, y_c: torch.Tensor, duty: float, height: float
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Foot position on the semi-elliptical path (module docstring); all tensors the same shape.
 
     Args:
@@ -101,8 +102,13 @@ class TrajectoryGenerator(nn.Module):
         config: Trajectory parameters.
     """
 
-    def __init__(self, geometry: FiveBarGeometry, crank_angles_at_zero: tuple[float, float],
-                 nominal_foot: tuple[float, float], config: TrajectoryConfig | None = None):
+    def __init__(
+        self,
+        geometry: FiveBarGeometry,
+        crank_angles_at_zero: tuple[float, float],
+        nominal_foot: tuple[float, float],
+        config: TrajectoryConfig | None = None,
+    ):
         super().__init__()
         cfg = config or TrajectoryConfig()
         self.l1, self.l2, self.l3, self.l4, self.l5 = geometry.as_tuple()

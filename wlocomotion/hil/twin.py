@@ -42,12 +42,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runtime.sensing.attitude import AttitudeFilterConfig
 from ..runtime.control.deployment import DEFAULT_IMU_SCALE, mid_travel_calibration
-from ..runtime.sensing.imu import Mpu6050Scale
 from ..runtime.io.messages import DriveMode, ImuSample, JointCommand, JointState
-from ..runtime.sensing.state import SensorState
+from ..runtime.sensing.attitude import AttitudeFilterConfig
+from ..runtime.sensing.imu import Mpu6050Scale
 from ..runtime.sensing.sensors import EncoderCalibration
+from ..runtime.sensing.state import SensorState
 
 __all__ = ["DigitalTwin", "TwinConfig", "TwinTap", "main", "quat_from_rpy", "rpy_from_quat"]
 
@@ -68,7 +68,9 @@ class TwinConfig:
     """Simulated time the shadow settles on the ground, holding the mirrored pose, before its first command [s]."""
     gyro_calibration_s: float = 0.2
     """Still time calibrating the twin's attitude filter [s] (as the controller's)."""
-    attitude: AttitudeFilterConfig = field(default_factory=lambda: AttitudeFilterConfig(r_measure=math.radians(2.0) ** 2))
+    attitude: AttitudeFilterConfig = field(
+        default_factory=lambda: AttitudeFilterConfig(r_measure=math.radians(2.0) ** 2)
+    )
     """Attitude filter noise model (the controller's default)."""
     imu_scale: Mpu6050Scale = DEFAULT_IMU_SCALE
     """IMU full-scale ranges."""
@@ -77,24 +79,38 @@ class TwinConfig:
 def rpy_from_quat(q) -> tuple[float, float, float]:
     """Z-Y-X (roll, pitch, yaw) [rad] of the xyzw quaternion ``q``."""
     x, y, z, w = (float(v) for v in q)
-    return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)), math.asin(min(max(2 * (w * y - z * x), -1.0), 1.0)),
-            math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    return (
+        math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+        math.asin(min(max(2 * (w * y - z * x), -1.0), 1.0)),
+        math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)),
+    )
 
 
 def quat_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """``(4,)`` xyzw quaternion of the Z-Y-X angles [rad]."""
     cr, sr, cp, sp = math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
-                     cr * cp * cy + sr * sp * sy])
+    return np.array(
+        [
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy,
+        ]
+    )
 
 
 def _stats_ms(values) -> dict[str, float]:
     v = np.asarray(values, dtype=np.float64) * 1e3
     if not v.size:
         return {"count": 0, "p50": math.nan, "p99": math.nan, "max": math.nan, "mean": math.nan}
-    return {"count": int(v.size), "p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
-            "max": float(v.max()), "mean": float(v.mean())}
+    return {
+        "count": int(v.size),
+        "p50": float(np.percentile(v, 50)),
+        "p99": float(np.percentile(v, 99)),
+        "max": float(v.max()),
+        "mean": float(v.mean()),
+    }
 
 
 class TwinTap:
@@ -140,8 +156,14 @@ class DigitalTwin:
             or joints that differ between the bundle, the calibration and the robot model.
     """
 
-    def __init__(self, meta: dict, *, calibration: EncoderCalibration | None = None, config: TwinConfig | None = None,
-                 clock=time.perf_counter):
+    def __init__(
+        self,
+        meta: dict,
+        *,
+        calibration: EncoderCalibration | None = None,
+        config: TwinConfig | None = None,
+        clock=time.perf_counter,
+    ):
         self.config = cfg = config or TwinConfig()
         self.clock = clock
         self.joint_names = list(meta["joint_names"])
@@ -153,10 +175,16 @@ class DigitalTwin:
             raise ValueError(f"physics_dt={cfg.physics_dt} must divide the control period {self.control_dt} s")
         self.calibration = calibration or mid_travel_calibration(self.joint_names)
         if list(self.calibration.joint_names) != self.joint_names:
-            raise ValueError(f"calibration joints {list(self.calibration.joint_names)} differ from the bundle's "
-                             f"{self.joint_names}")
-        self.sensors = SensorState(self.calibration, cfg.imu_scale, cfg.attitude, velocity_cutoff_hz=None,
-                                   gyro_calibration_s=cfg.gyro_calibration_s)
+            raise ValueError(
+                f"calibration joints {list(self.calibration.joint_names)} differ from the bundle's {self.joint_names}"
+            )
+        self.sensors = SensorState(
+            self.calibration,
+            cfg.imu_scale,
+            cfg.attitude,
+            velocity_cutoff_hz=None,
+            gyro_calibration_s=cfg.gyro_calibration_s,
+        )
         """The twin's own joint/attitude state from the stream (its filter, not the controller's)."""
         import torch
 
@@ -166,11 +194,14 @@ class DigitalTwin:
         self._torch = torch
         self.spec = spec = load_robot(cfg.robot or meta.get("robot") or "trot12")
         if list(spec.joint_names) != self.joint_names:
-            raise ValueError(f"robot {spec.name} joints {list(spec.joint_names)} differ from the bundle's {self.joint_names}")
+            raise ValueError(
+                f"robot {spec.name} joints {list(spec.joint_names)} differ from the bundle's {self.joint_names}"
+            )
         self.mirror = BatchedWorld(spec, 1, device="cpu", sim_dt=cfg.physics_dt, substeps=1)
         """The kinematic mirror (1 world, only ``reset`` with explicit state)."""
-        self.shadow = (BatchedWorld(spec, 1, device="cpu", sim_dt=cfg.physics_dt, substeps=round(substeps))
-                       if cfg.shadow else None)
+        self.shadow = (
+            BatchedWorld(spec, 1, device="cpu", sim_dt=cfg.physics_dt, substeps=round(substeps)) if cfg.shadow else None
+        )
         """The shadow simulation (1 world stepped once per command), or ``None``."""
         self._q = torch.zeros(1, spec.num_joints)
         self._pos = torch.tensor([[0.0, 0.0, spec.nominal_base_height]])
@@ -324,10 +355,15 @@ class DigitalTwin:
         sq = sh.joint_pos[0].double().numpy().copy()
         s_rpy = rpy_from_quat(sh.base_quat[0])
         mode = DriveMode(mode)
-        self.tracking.append((t, int(mode), self.mirror.joint_pos[0].double().numpy().copy(), sq,
-                              self._rpy[:2], s_rpy[:2]))
-        if mode == DriveMode.RUN and targets is not None and len(targets) == self.spec.num_joints \
-                and np.isfinite(targets).all():
+        self.tracking.append(
+            (t, int(mode), self.mirror.joint_pos[0].double().numpy().copy(), sq, self._rpy[:2], s_rpy[:2])
+        )
+        if (
+            mode == DriveMode.RUN
+            and targets is not None
+            and len(targets) == self.spec.num_joints
+            and np.isfinite(targets).all()
+        ):
             self._shadow_targets = np.asarray(targets, dtype=np.float64)
         elif mode == DriveMode.HOLD and self._shadow_mode != DriveMode.HOLD:
             self._hold = sq
@@ -354,8 +390,9 @@ class DigitalTwin:
         if missing:
             raise ValueError(f"log lacks fields {missing} (a Controller cycle log has them)")
         if log["joint_pos"].shape[1:] != (len(self.joint_names),):
-            raise ValueError(f"log joint_pos has shape {log['joint_pos'].shape[1:]}, the bundle has "
-                             f"{len(self.joint_names)} joints")
+            raise ValueError(
+                f"log joint_pos has shape {log['joint_pos'].shape[1:]}, the bundle has {len(self.joint_names)} joints"
+            )
         mode, target = None, None
         for i in range(len(log["t"])):
             arrival = self.clock()
@@ -376,8 +413,12 @@ class DigitalTwin:
     # --- results -----------------------------------------------------------------------------------------
     def summary(self) -> dict:
         """Latency and tracking statistics (see the module docstring); JSON-serialisable."""
-        out = {"joint_names": self.joint_names, "sensor_samples": len(self.latency),
-               "commands": len(self.tracking), "latency_ms": _stats_ms(self.latency)}
+        out = {
+            "joint_names": self.joint_names,
+            "sensor_samples": len(self.latency),
+            "commands": len(self.tracking),
+            "latency_ms": _stats_ms(self.latency),
+        }
         if self._stamp_lag:
             lag = np.array(self._stamp_lag)
             out["latency_from_device_stamp_ms"] = _stats_ms(lag[:, 0] - lag[:, 1].min())
@@ -385,12 +426,15 @@ class DigitalTwin:
             dq = np.array([r[2] - r[3] for r in self.tracking])
             drp = np.degrees(np.array([np.subtract(r[4], r[5]) for r in self.tracking]))
             out["tracking"] = {
-                "joint_rms_rad": np.sqrt((dq ** 2).mean(0)).round(5).tolist(),
+                "joint_rms_rad": np.sqrt((dq**2).mean(0)).round(5).tolist(),
                 "joint_max_rad": np.abs(dq).max(0).round(5).tolist(),
-                "rms_rad": float(np.sqrt((dq ** 2).mean())), "max_rad": float(np.abs(dq).max()),
-                "roll_rms_deg": float(np.sqrt((drp[:, 0] ** 2).mean())), "roll_max_deg": float(np.abs(drp[:, 0]).max()),
+                "rms_rad": float(np.sqrt((dq**2).mean())),
+                "max_rad": float(np.abs(dq).max()),
+                "roll_rms_deg": float(np.sqrt((drp[:, 0] ** 2).mean())),
+                "roll_max_deg": float(np.abs(drp[:, 0]).max()),
                 "pitch_rms_deg": float(np.sqrt((drp[:, 1] ** 2).mean())),
-                "pitch_max_deg": float(np.abs(drp[:, 1]).max())}
+                "pitch_max_deg": float(np.abs(drp[:, 1]).max()),
+            }
         return out
 
     def write_report(self, out_dir, *, joints=(1, 2, 7), prefix: str = "twin") -> dict[str, Path]:
@@ -424,12 +468,18 @@ class DigitalTwin:
                 axes[1].plot(t, np.degrees([r[5][k] for r in self.tracking]), color=color, ls="--", label="shadow")
             for ax in axes[:2]:
                 ax.legend(fontsize=7, ncol=3)
-        axes[0].set(xlabel="t [s]", ylabel="joint angle [rad]", title="joints: mirror (robot) vs shadow (simulated commands)")
+        axes[0].set(
+            xlabel="t [s]", ylabel="joint angle [rad]", title="joints: mirror (robot) vs shadow (simulated commands)"
+        )
         axes[1].set(xlabel="t [s]", ylabel="[deg]", title="base attitude")
         lat = summary["latency_ms"]
         axes[2].hist(np.asarray(self.latency) * 1e3, bins=60, color="C2")
-        axes[2].set(xlabel="arrival → mirror updated [ms]", ylabel="samples", yscale="log",
-                    title=f"mirroring latency: p50 {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, max {lat['max']:.2f} ms")
+        axes[2].set(
+            xlabel="arrival → mirror updated [ms]",
+            ylabel="samples",
+            yscale="log",
+            title=f"mirroring latency: p50 {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, max {lat['max']:.2f} ms",
+        )
         fig.tight_layout()
         paths = {"plot": out / f"{prefix}.png", "summary": out / f"{prefix}_summary.json"}
         fig.savefig(paths["plot"], dpi=90)

@@ -10,8 +10,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..runtime.control.deployment import DEFAULT_IMU_SCALE
-from ..runtime.sensing.imu import Mpu6050Scale
 from ..runtime.io.messages import DriveMode
+from ..runtime.sensing.imu import Mpu6050Scale
 from ..runtime.sensing.sensors import EncoderCalibration
 
 __all__ = ["RobotSnapshot", "VirtualRobotConfig", "VirtualRobotStats"]

@@ -200,8 +200,16 @@ class VirtualRobot:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    _RUNTIME_OPTIONS = ("latency_s", "joint_noise_counts", "gyro_noise_std", "accel_noise_std", "gyro_bias",
-                        "drop_byte_prob", "corrupt_byte_prob", "command_timeout_s")
+    _RUNTIME_OPTIONS = (
+        "latency_s",
+        "joint_noise_counts",
+        "gyro_noise_std",
+        "accel_noise_std",
+        "gyro_bias",
+        "drop_byte_prob",
+        "corrupt_byte_prob",
+        "command_timeout_s",
+    )
 
     def configure(self, **changes) -> None:
         """Change sensor noise, line faults, latency or the command timeout (while stopped).
@@ -234,8 +242,17 @@ class VirtualRobot:
         """The current simulated state (thread-safe)."""
         with self._lock:
             s = {k: v.copy() for k, v in self._state.items()}
-            return RobotSnapshot(self._sim_time, s["base_pos"], s["base_quat"], s["base_lin_vel"], s["joint_pos"],
-                                 s["joint_vel"], self._mode, self._min_height, self._max_tilt)
+            return RobotSnapshot(
+                self._sim_time,
+                s["base_pos"],
+                s["base_quat"],
+                s["base_lin_vel"],
+                s["joint_pos"],
+                s["joint_vel"],
+                self._mode,
+                self._min_height,
+                self._max_tilt,
+            )
 
     def trace(self) -> np.ndarray:
         """``(samples, 6)`` base trace at 20 Hz since the last reset: sim time [s], x, y, z [m], roll, pitch [rad]."""
@@ -254,8 +271,11 @@ class VirtualRobot:
             while not self._stop.is_set():
                 now = time.perf_counter()
                 due = t0 + (k + 1) * dt
-                wake = min(due, self._incoming[0][0] if self._incoming else math.inf,
-                           self._outgoing[0][0] if self._outgoing else math.inf)
+                wake = min(
+                    due,
+                    self._incoming[0][0] if self._incoming else math.inf,
+                    self._outgoing[0][0] if self._outgoing else math.inf,
+                )
                 if wake > now:
                     select.select([self._master], [], [], min(wake - now, 0.05))
                 now = time.perf_counter()
@@ -304,8 +324,12 @@ class VirtualRobot:
     def _tick(self, now: float) -> None:
         cfg, torch = self.config, self._torch
         timeout = cfg.command_timeout_s
-        if (timeout is not None and self._last_command is not None and now - self._last_command > timeout
-                and self._mode != DriveMode.LIMP):
+        if (
+            timeout is not None
+            and self._last_command is not None
+            and now - self._last_command > timeout
+            and self._mode != DriveMode.LIMP
+        ):
             self._mode = DriveMode.LIMP
             self._queue(Fault(self._stamp(), FaultCode.COMMAND_TIMEOUT), now)
         q = self._state["joint_pos"]
@@ -347,8 +371,10 @@ class VirtualRobot:
 
     def _read_state(self) -> None:
         w = self.world
-        self._state = {name: getattr(w, name)[0].double().numpy().copy() for name in
-                       ("joint_pos", "joint_vel", "base_pos", "base_quat", "base_lin_vel", "base_ang_vel")}
+        self._state = {
+            name: getattr(w, name)[0].double().numpy().copy()
+            for name in ("joint_pos", "joint_vel", "base_pos", "base_quat", "base_lin_vel", "base_ang_vel")
+        }
         self._min_height = min(getattr(self, "_min_height", math.inf), float(self._state["base_pos"][2]))
         gz = -_rotate_inv(self._state["base_quat"], np.array([0.0, 0.0, -1.0]))[2]
         self._max_tilt = max(getattr(self, "_max_tilt", 0.0), math.acos(min(max(gz, -1.0), 1.0)))
@@ -395,8 +421,10 @@ def main(argv=None) -> None:
     args = p.parse_args(argv)
     cfg = VirtualRobotConfig(latency_s=args.latency, drop_byte_prob=args.drop, corrupt_byte_prob=args.corrupt)
     with VirtualRobot(cfg) as robot:
-        print(f"virtual robot on {robot.port}  (python -m wlocomotion.runtime --deploy DIR --port {robot.port})",
-              flush=True)
+        print(
+            f"virtual robot on {robot.port}  (python -m wlocomotion.runtime --deploy DIR --port {robot.port})",
+            flush=True,
+        )
         t0 = time.monotonic()
         try:
             while args.seconds is None or time.monotonic() - t0 < args.seconds:

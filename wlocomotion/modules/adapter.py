@@ -44,9 +44,21 @@ class CentroidAdapter(nn.Module):
         mu_ref: μ_ref of the friction rule: no lowering at μ_est >= mu_ref.
     """
 
-    def __init__(self, batch: int, *, h_base: float = 0.0, h_min: float = -0.08, h_max: float = 0.0, gain: float = 0.02,
-                 rate_max: float = 0.1, dt: float = 0.1, window: int = 50, min_slide: float = 1e-4,
-                 rule: str = "slide", mu_ref: float = 0.5):
+    def __init__(
+        self,
+        batch: int,
+        *,
+        h_base: float = 0.0,
+        h_min: float = -0.08,
+        h_max: float = 0.0,
+        gain: float = 0.02,
+        rate_max: float = 0.1,
+        dt: float = 0.1,
+        window: int = 50,
+        min_slide: float = 1e-4,
+        rule: str = "slide",
+        mu_ref: float = 0.5,
+    ):
         super().__init__()
         if rule not in ("slide", "friction"):
             raise ValueError(f"rule must be 'slide' or 'friction', got {rule!r}")
@@ -55,7 +67,9 @@ class CentroidAdapter(nn.Module):
         if not h_min <= h_base <= h_max:
             raise ValueError(f"need h_min <= h_base <= h_max, got {h_min}, {h_base}, {h_max}")
         if rate_max <= 0 or dt <= 0 or window < 1 or min_slide <= 0:
-            raise ValueError(f"rate_max, dt, min_slide must be > 0 and window >= 1; got {rate_max}, {dt}, {min_slide}, {window}")
+            raise ValueError(
+                f"rate_max, dt, min_slide must be > 0 and window >= 1; got {rate_max}, {dt}, {min_slide}, {window}"
+            )
         self.h_base, self.h_min, self.h_max = float(h_base), float(h_min), float(h_max)
         self.gain, self.step_max = float(gain), float(rate_max * dt)
         self.window, self.min_slide = int(window), float(min_slide)
@@ -71,8 +85,9 @@ class CentroidAdapter(nn.Module):
         self.count.masked_fill_(mask, 0)
         self.h_cmd.masked_fill_(mask, self.h_base)
 
-    def forward(self, slide: torch.Tensor, update: torch.Tensor | None = None,
-                mu: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, slide: torch.Tensor, update: torch.Tensor | None = None, mu: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """One decision step from ``d_slid`` ``(B,)`` [m]; returns ``h_cmd`` ``(B,)`` [m] (also kept in the buffer).
 
         ``update`` ``(B,)`` bool limits the step to some robots (the others keep their state). ``mu``

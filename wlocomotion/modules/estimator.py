@@ -39,16 +39,21 @@ class TerrainEstimator(nn.Module):
     least one entry per row must be valid (the newest always is).
     """
 
-    def __init__(self, state_dim: int = 37, command_dim: int = 3, hidden: int = 128, heads: int = 4,
-                 slide_scale: float = 0.01):
+    def __init__(
+        self, state_dim: int = 37, command_dim: int = 3, hidden: int = 128, heads: int = 4, slide_scale: float = 0.01
+    ):
         super().__init__()
         self.lstm = nn.LSTM(state_dim, hidden, batch_first=True)
         self.attention = nn.MultiheadAttention(hidden, heads, batch_first=True)
         self.norm = nn.LayerNorm(hidden)
-        self.mlp = nn.Sequential(nn.Linear(hidden + command_dim, 128), nn.ELU(), nn.Linear(128, 64), nn.ELU(), nn.Linear(64, 2))
+        self.mlp = nn.Sequential(
+            nn.Linear(hidden + command_dim, 128), nn.ELU(), nn.Linear(128, 64), nn.ELU(), nn.Linear(64, 2)
+        )
         self.slide_scale = float(slide_scale)
 
-    def forward(self, history: torch.Tensor, mask: torch.Tensor, command: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(
+        self, history: torch.Tensor, mask: torch.Tensor, command: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         # Invalid (pre-episode) entries are zeroed before the LSTM and excluded as attention keys and
         # from the pooling, so they cannot change the estimate.
         valid = mask.unsqueeze(-1).to(history.dtype)
@@ -67,15 +72,28 @@ class TerrainEstimator(nn.Module):
         return F.softplus(y[:, 0:1]), F.softplus(y[:, 1:2]) * self.slide_scale
 
 
-def make_estimator_module(estimator: TerrainEstimator | None = None, *, history_key: str = "history",
-                          mask_key: str = "history_mask", command_key: str = "command") -> TensorDictModule:
+def make_estimator_module(
+    estimator: TerrainEstimator | None = None,
+    *,
+    history_key: str = "history",
+    mask_key: str = "history_mask",
+    command_key: str = "command",
+) -> TensorDictModule:
     """The estimator as a TensorDict module: in ``history``, ``history_mask``, ``command``; out ``mu_est``, ``slide_est``."""
-    return TensorDictModule(estimator or TerrainEstimator(), in_keys=[history_key, mask_key, command_key],
-                            out_keys=["mu_est", "slide_est"])
+    return TensorDictModule(
+        estimator or TerrainEstimator(), in_keys=[history_key, mask_key, command_key], out_keys=["mu_est", "slide_est"]
+    )
 
 
-def estimator_loss(mu_est: torch.Tensor, mu_true: torch.Tensor, slide_est: torch.Tensor, slide_true: torch.Tensor,
-                   alpha: float = ALPHA, beta: float = BETA, slide_unit: float = 0.01) -> tuple[torch.Tensor, dict]:
+def estimator_loss(
+    mu_est: torch.Tensor,
+    mu_true: torch.Tensor,
+    slide_est: torch.Tensor,
+    slide_true: torch.Tensor,
+    alpha: float = ALPHA,
+    beta: float = BETA,
+    slide_unit: float = 0.01,
+) -> tuple[torch.Tensor, dict]:
     """``α ‖μ_est − μ_true‖² + β ‖d_slid − d_true‖²`` (means over the batch).
 
     The slide error is measured in units of ``slide_unit`` [m] (1 cm by default) so that both terms

@@ -121,10 +121,16 @@ def make_actor_critic(
     """
     a_in = sum(observation_sizes[k] for k in actor_keys)
     c_in = sum(observation_sizes[k] for k in critic_keys)
-    head = TensorDictModule(GaussianHead(a_in, action_dim, actor_hidden, init_std), in_keys=list(actor_keys), out_keys=["loc", "scale"])
+    head = TensorDictModule(
+        GaussianHead(a_in, action_dim, actor_hidden, init_std), in_keys=list(actor_keys), out_keys=["loc", "scale"]
+    )
     actor = ProbabilisticActor(
-        head, in_keys=["loc", "scale"], out_keys=["action"], distribution_class=IndependentNormal,
-        return_log_prob=True, spec=action_spec,
+        head,
+        in_keys=["loc", "scale"],
+        out_keys=["action"],
+        distribution_class=IndependentNormal,
+        return_log_prob=True,
+        spec=action_spec,
     )
     critic = ValueOperator(ValueHead(c_in, critic_hidden), in_keys=list(critic_keys))
     return actor, critic

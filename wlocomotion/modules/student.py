@@ -57,9 +57,19 @@ class StudentPolicy(nn.Module):
         slide_unit: Scale of ``d_slid`` in the MLP input [m].
     """
 
-    def __init__(self, estimator: TerrainEstimator, adapter: CentroidAdapter, *, obs_dim: int = 57, action_dim: int = 12,
-                 hidden: tuple[int, ...] = (512, 256, 128), history_length: int = 50, decision_every: int = 10,
-                 adaptive: bool = True, slide_unit: float = 0.01):
+    def __init__(
+        self,
+        estimator: TerrainEstimator,
+        adapter: CentroidAdapter,
+        *,
+        obs_dim: int = 57,
+        action_dim: int = 12,
+        hidden: tuple[int, ...] = (512, 256, 128),
+        history_length: int = 50,
+        decision_every: int = 10,
+        adaptive: bool = True,
+        slide_unit: float = 0.01,
+    ):
         super().__init__()
         self.estimator, self.adapter = estimator, adapter
         for p in self.estimator.parameters():
@@ -101,8 +111,9 @@ class StudentPolicy(nn.Module):
         Raises:
             ValueError: If a weight is missing or ``state`` has keys this student does not have.
         """
-        missing, unexpected = self.load_state_dict({k: v for k, v in state.items() if not self.is_runtime_state(k)},
-                                                   strict=False)
+        missing, unexpected = self.load_state_dict(
+            {k: v for k, v in state.items() if not self.is_runtime_state(k)}, strict=False
+        )
         missing = [k for k in missing if not self.is_runtime_state(k)]
         if missing or unexpected:
             raise ValueError(f"weights do not fit this student: missing {missing}, unexpected {unexpected}")
@@ -112,7 +123,7 @@ class StudentPolicy(nn.Module):
         """True for a state-dict key of a per-robot buffer or of the adapter's state."""
         return key in StudentPolicy.RUNTIME_STATE or key.startswith("adapter.")
 
-    def for_batch(self, batch: int) -> "StudentPolicy":
+    def for_batch(self, batch: int) -> StudentPolicy:
         """A copy serving ``batch`` robots (weights and normaliser shared by value, state cleared)."""
         import copy
 
@@ -185,7 +196,9 @@ class StudentPolicy(nn.Module):
             z_out, (z_h, z_c) = self.estimator.lstm(zeros)
             self.lstm_h.copy_(torch.where(fresh[None, :, None], z_h, self.lstm_h))
             self.lstm_c.copy_(torch.where(fresh[None, :, None], z_c, self.lstm_c))
-            self.lstm_out[:, : (d - 1) * c].copy_(torch.where(fresh[:, None, None], z_out, self.lstm_out[:, : (d - 1) * c]))
+            self.lstm_out[:, : (d - 1) * c].copy_(
+                torch.where(fresh[:, None, None], z_out, self.lstm_out[:, : (d - 1) * c])
+            )
         start = (j == 0)[None, :, None]
         h0 = torch.where(start, torch.zeros_like(self.lstm_h), self.lstm_h)
         c0 = torch.where(start, torch.zeros_like(self.lstm_c), self.lstm_c)
@@ -220,11 +233,26 @@ def load_student(run_dir, batch: int, device: str = "cpu") -> StudentPolicy:
     estimator = TerrainEstimator(hidden=hidden_lstm)
     linear = sorted(int(k.split(".")[1]) for k in state if k.startswith("mlp.") and k.endswith(".weight"))
     hidden = tuple(state[f"mlp.{i}.weight"].shape[0] for i in linear[:-1])
-    adapter = CentroidAdapter(batch, h_base=ad["h_base"], h_min=ad["h_min"], h_max=ad["h_max"], gain=ad["gain"],
-                              rate_max=ad["step_max"] / 0.1, dt=0.1, window=ad["window"],
-                              rule=ad.get("rule", "slide"), mu_ref=ad.get("mu_ref", 0.5))
-    student = StudentPolicy(estimator, adapter, hidden=hidden, history_length=est["history_length"],
-                            decision_every=est["decision_every"], adaptive=est["adaptive"])
+    adapter = CentroidAdapter(
+        batch,
+        h_base=ad["h_base"],
+        h_min=ad["h_min"],
+        h_max=ad["h_max"],
+        gain=ad["gain"],
+        rate_max=ad["step_max"] / 0.1,
+        dt=0.1,
+        window=ad["window"],
+        rule=ad.get("rule", "slide"),
+        mu_ref=ad.get("mu_ref", 0.5),
+    )
+    student = StudentPolicy(
+        estimator,
+        adapter,
+        hidden=hidden,
+        history_length=est["history_length"],
+        decision_every=est["decision_every"],
+        adaptive=est["adaptive"],
+    )
     try:
         student.load_weights(state)  # the per-robot buffers stay sized for `batch`
     except ValueError as e:

@@ -36,8 +36,15 @@ class TanhActor(nn.Module):
             the trajectory generator's nominal value (a fixed mask, part of the exported actor).
     """
 
-    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...], output_init: float | None = None,
-                 obs_scale: float = 1.0, action_dims: tuple[int, ...] = ()):
+    def __init__(
+        self,
+        obs_dim: int,
+        action_dim: int,
+        hidden: tuple[int, ...],
+        output_init: float | None = None,
+        obs_scale: float = 1.0,
+        action_dims: tuple[int, ...] = (),
+    ):
         super().__init__()
         self.obs_scale = float(obs_scale)
         self.register_buffer("action_mask", action_mask(action_dim, action_dims), persistent=False)
@@ -78,28 +85,47 @@ class Critic(nn.Module):
     actor does not control.
     """
 
-    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...], obs_scale: float = 1.0,
-                 action_dims: tuple[int, ...] = ()):
+    def __init__(
+        self,
+        obs_dim: int,
+        action_dim: int,
+        hidden: tuple[int, ...],
+        obs_scale: float = 1.0,
+        action_dims: tuple[int, ...] = (),
+    ):
         super().__init__()
         self.obs_scale = float(obs_scale)
         self.register_buffer("action_mask", action_mask(action_dim, action_dims), persistent=False)
-        self.mlp = MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=list(hidden), activation_class=nn.ReLU)
+        self.mlp = MLP(
+            in_features=obs_dim + action_dim, out_features=1, num_cells=list(hidden), activation_class=nn.ReLU
+        )
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.mlp(torch.cat([obs * self.obs_scale, action * self.action_mask], dim=-1))
 
 
-def make_td3_actor(obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (600, 400),
-                   obs_key: str = "observation", output_init: float | None = None,
-                   obs_scale: float = 1.0, action_dims: tuple[int, ...] = ()) -> TensorDictSequential:
+def make_td3_actor(
+    obs_dim: int,
+    action_dim: int,
+    hidden: tuple[int, ...] = (600, 400),
+    obs_key: str = "observation",
+    output_init: float | None = None,
+    obs_scale: float = 1.0,
+    action_dims: tuple[int, ...] = (),
+) -> TensorDictSequential:
     """The TD3 actor as a TensorDict module reading ``obs_key`` and writing ``"action"`` (see :class:`TanhActor`)."""
     actor = TanhActor(obs_dim, action_dim, hidden, output_init, obs_scale, action_dims)
     return TensorDictSequential(TensorDictModule(actor, in_keys=[obs_key], out_keys=["action"]))
 
 
-def make_td3_critic(obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (600, 400),
-                    obs_key: str = "observation", obs_scale: float = 1.0,
-                    action_dims: tuple[int, ...] = ()) -> ValueOperator:
+def make_td3_critic(
+    obs_dim: int,
+    action_dim: int,
+    hidden: tuple[int, ...] = (600, 400),
+    obs_key: str = "observation",
+    obs_scale: float = 1.0,
+    action_dims: tuple[int, ...] = (),
+) -> ValueOperator:
     """A Q-network ``Q(s, a)`` writing ``"state_action_value"`` (TD3Loss makes the twin copies)."""
     return ValueOperator(Critic(obs_dim, action_dim, hidden, obs_scale, action_dims), in_keys=[obs_key, "action"])
 

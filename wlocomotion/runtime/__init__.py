@@ -21,18 +21,18 @@ The development-side doubles that drive the simulator (virtual robot behind a pt
 in :mod:`wlocomotion.hil`. Every name below is importable from ``wlocomotion.runtime`` directly.
 """
 
-from .sensing.attitude import Attitude, AttitudeFilterConfig, AttitudeKalmanFilter
 from .control.contract import BundleError, validate_deployment
 from .control.controller import Controller, ControllerConfig, EstimatorInput, Phase
-from .io.cyclelog import CycleLog, load_log
 from .control.deployment import (
     DEFAULT_IMU_SCALE,
     joint_limits,
     load_bundle,
     mid_travel_calibration,
 )
+from .control.safety import SensorWatchdog, StartupRamp, TargetLimiter, TiltGuard
+from .control.scheduler import FixedRateLoop
+from .io.cyclelog import CycleLog, load_log
 from .io.framing import DecoderStats, FrameDecoder
-from .sensing.imu import STANDARD_GRAVITY, ImuReading, Mpu6050Scale
 from .io.link import LinkStats, SerialLink
 from .io.loopback import LoopbackRobot
 from .io.messages import (
@@ -46,7 +46,6 @@ from .io.messages import (
     Message,
     decode_frame,
 )
-from .sensing.observation import GaitPhaseClock, JointVelocityEstimator, ObservationBuilder
 from .io.protocol import (
     MAX_FRAME_SIZE,
     MAX_JOINTS,
@@ -55,10 +54,11 @@ from .io.protocol import (
     elapsed_us,
     encode_frame,
 )
-from .control.safety import SensorWatchdog, StartupRamp, TargetLimiter, TiltGuard
-from .control.scheduler import FixedRateLoop
-from .sensing.state import SensorState
+from .sensing.attitude import Attitude, AttitudeFilterConfig, AttitudeKalmanFilter
+from .sensing.imu import STANDARD_GRAVITY, ImuReading, Mpu6050Scale
+from .sensing.observation import GaitPhaseClock, JointVelocityEstimator, ObservationBuilder
 from .sensing.sensors import EncoderCalibration
+from .sensing.state import SensorState
 
 __all__ = [
     "DEFAULT_IMU_SCALE",

@@ -40,8 +40,8 @@ import numpy as np
 from .control.contract import BundleError
 from .control.controller import Controller, ControllerConfig
 from .control.deployment import DEFAULT_IMU_SCALE, load_bundle, mid_travel_calibration
-from .sensing.imu import Mpu6050Scale
 from .io.messages import JointCommand
+from .sensing.imu import Mpu6050Scale
 from .sensing.sensors import EncoderCalibration
 
 __all__ = ["exit_status", "main", "parse_args", "run_cli"]
@@ -49,6 +49,7 @@ __all__ = ["exit_status", "main", "parse_args", "run_cli"]
 
 def _number(kind, *, lo: float = 0.0, allow_zero: bool = False):
     """argparse type: a finite number > lo (or >= lo)."""
+
     def parse(text: str):
         try:
             value = kind(text)
@@ -57,6 +58,7 @@ def _number(kind, *, lo: float = 0.0, allow_zero: bool = False):
         if not math.isfinite(value) or value < lo or (value == lo and not allow_zero):
             raise argparse.ArgumentTypeError(f"{text} must be {'>=' if allow_zero else '>'} {lo:g}")
         return value
+
     return parse
 
 
@@ -72,8 +74,10 @@ def _finite(text: str) -> float:
 
 def parse_args(argv=None) -> argparse.Namespace:
     """The command line (see the module docstring)."""
-    p = argparse.ArgumentParser(prog="python -m wlocomotion.runtime",
-                                description="Run an exported locomotion policy on the robot (or a dry run).")
+    p = argparse.ArgumentParser(
+        prog="python -m wlocomotion.runtime",
+        description="Run an exported locomotion policy on the robot (or a dry run).",
+    )
     p.add_argument("--deploy", required=True, type=Path, help="export folder with policy.pt and deploy.json")
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--port", help="serial device of the drivers, e.g. /dev/ttyTHS1 (or any pyserial URL)")
@@ -86,8 +90,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--wz", type=_finite, default=0.0, help="yaw-rate command [rad/s]")
     p.add_argument("--stand", action="store_true", help="ramp to the default pose and stand; no policy")
     p.add_argument("--ramp", type=_number(float, allow_zero=True), default=2.0, help="start-up ramp time [s]")
-    p.add_argument("--settle", type=_number(float, allow_zero=True), default=1.0,
-                   help="hold the default pose this long before the policy [s]")
+    p.add_argument(
+        "--settle",
+        type=_number(float, allow_zero=True),
+        default=1.0,
+        help="hold the default pose this long before the policy [s]",
+    )
     p.add_argument("--tilt-limit", type=_number(float), default=0.7, help="roll/pitch stop limit [rad]")
     p.add_argument("--max-step", type=_number(float), default=0.2, help="largest joint-target change per cycle [rad]")
     p.add_argument("--calibration", type=Path, help="encoder calibration JSON (EncoderCalibration.save)")
@@ -95,12 +103,26 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--imu-accel-range", type=int, default=DEFAULT_IMU_SCALE.accel_range_g, help="MPU6050 ±g")
     p.add_argument("--imu-gyro-range", type=int, default=DEFAULT_IMU_SCALE.gyro_range_dps, help="MPU6050 ±°/s")
     p.add_argument("--log", type=Path, help="per-cycle log file (.npz or .jsonl)")
-    p.add_argument("--echo", type=_number(int, allow_zero=True), default=None, metavar="N",
-                   help="print every N-th command sent and every mode change (dry runs: 50; 0: none)")
-    p.add_argument("--status-every", type=_number(float, allow_zero=True), default=1.0, metavar="S",
-                   help="print a status line every S seconds (0: none)")
-    p.add_argument("--rt-priority", type=_number(int, allow_zero=True), default=0,
-                   help="SCHED_FIFO priority for the loop (0: none)")
+    p.add_argument(
+        "--echo",
+        type=_number(int, allow_zero=True),
+        default=None,
+        metavar="N",
+        help="print every N-th command sent and every mode change (dry runs: 50; 0: none)",
+    )
+    p.add_argument(
+        "--status-every",
+        type=_number(float, allow_zero=True),
+        default=1.0,
+        metavar="S",
+        help="print a status line every S seconds (0: none)",
+    )
+    p.add_argument(
+        "--rt-priority",
+        type=_number(int, allow_zero=True),
+        default=0,
+        help="SCHED_FIFO priority for the loop (0: none)",
+    )
     return p.parse_args(argv)
 
 
@@ -144,11 +166,15 @@ def _set_realtime(priority: int) -> None:
 def _read_limits(path: Path, names) -> dict:
     try:
         data = json.loads(path.read_text())
-        limits = {"joint_lower": tuple(float(v) for v in data["joint_lower"]),
-                  "joint_upper": tuple(float(v) for v in data["joint_upper"])}
+        limits = {
+            "joint_lower": tuple(float(v) for v in data["joint_lower"]),
+            "joint_upper": tuple(float(v) for v in data["joint_upper"]),
+        }
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
-        raise BundleError(f"{path}: not a joint-limits file {{\"joint_lower\": [...], \"joint_upper\": [...]}} "
-                          f"[rad] ({type(err).__name__}: {err})") from None
+        raise BundleError(
+            f'{path}: not a joint-limits file {{"joint_lower": [...], "joint_upper": [...]}} '
+            f"[rad] ({type(err).__name__}: {err})"
+        ) from None
     for key, values in limits.items():
         if len(values) != len(names) or not all(math.isfinite(v) for v in values):
             raise BundleError(f"{path}: '{key}' = {list(values)}: must be {len(names)} finite angles [rad]")
@@ -175,10 +201,16 @@ def main(argv=None, *, out=None) -> dict:
     policy, meta = load_bundle(args.deploy)
     names = meta["joint_names"]
     limits = _read_limits(args.joint_limits, names) if args.joint_limits else {}
-    config = ControllerConfig(ramp_s=args.ramp, settle_s=args.settle, stand_only=args.stand,
-                              max_target_step=args.max_step, tilt_limit_rad=args.tilt_limit,
-                              imu_scale=Mpu6050Scale(args.imu_accel_range, args.imu_gyro_range),
-                              log_path=str(args.log) if args.log else None, **limits)
+    config = ControllerConfig(
+        ramp_s=args.ramp,
+        settle_s=args.settle,
+        stand_only=args.stand,
+        max_target_step=args.max_step,
+        tilt_limit_rad=args.tilt_limit,
+        imu_scale=Mpu6050Scale(args.imu_accel_range, args.imu_gyro_range),
+        log_path=str(args.log) if args.log else None,
+        **limits,
+    )
     seconds = args.seconds
     robot = link = controller = None
     try:
@@ -205,8 +237,10 @@ def main(argv=None, *, out=None) -> dict:
                 port = args.port
                 calibration = _read_calibration(args.calibration) if args.calibration else None
                 if calibration is None:
-                    print("warning: no --calibration; assuming joint zero at mid travel of 12-bit 360° potentiometers",
-                          file=out)
+                    print(
+                        "warning: no --calibration; assuming joint zero at mid travel of 12-bit 360° potentiometers",
+                        file=out,
+                    )
                     calibration = mid_travel_calibration(names)
             try:
                 link = SerialLink(port, baudrate=args.baud)
@@ -218,9 +252,12 @@ def main(argv=None, *, out=None) -> dict:
         controller = Controller(link, policy, meta, config=config, calibration=calibration)
         controller.command = (args.vx, args.vy, args.wz)
         _set_realtime(args.rt_priority)
-        print(f"{'dry run' if args.dry_run else 'running'}: {args.deploy} at {controller.rate_hz:g} Hz, "
-              f"command {controller.command}, {'until Ctrl-C' if seconds is None else f'{seconds:g} s'}",
-              file=out, flush=True)
+        print(
+            f"{'dry run' if args.dry_run else 'running'}: {args.deploy} at {controller.rate_hz:g} Hz, "
+            f"command {controller.command}, {'until Ctrl-C' if seconds is None else f'{seconds:g} s'}",
+            file=out,
+            flush=True,
+        )
         status = (lambda line: print(line, file=out, flush=True)) if args.status_every > 0 else None
         summary = controller.run(seconds, on_status=status, status_every_s=args.status_every or 1.0)
         controller.safe_stop("run ended")  # HOLD for stop_hold_s, then LIMP: the process is going away
@@ -238,14 +275,21 @@ def main(argv=None, *, out=None) -> dict:
                 snap = None
             robot.close()
     if snap is not None:
-        summary["virtual_robot"] = {"sim_time_s": snap.sim_time, "base_pos_m": np.round(snap.base_pos, 3).tolist(),
-                                    "mode": snap.mode.name}
+        summary["virtual_robot"] = {
+            "sim_time_s": snap.sim_time,
+            "base_pos_m": np.round(snap.base_pos, 3).tolist(),
+            "mode": snap.mode.name,
+        }
     if args.log:
         summary["log"] = str(args.log)
     timing = summary["timing"]
-    print(f"stopped: {summary['error'] or summary['stop_reason']} -- {summary['phase']} {summary['stop_mode']}, "
-          f"{summary['cycles']} cycles, compute p99 {timing.get('compute_ms_p99', math.nan):.2f} ms, "
-          f"{summary['send_errors']} failed writes; exit {exit_status(summary)}", file=out, flush=True)
+    print(
+        f"stopped: {summary['error'] or summary['stop_reason']} -- {summary['phase']} {summary['stop_mode']}, "
+        f"{summary['cycles']} cycles, compute p99 {timing.get('compute_ms_p99', math.nan):.2f} ms, "
+        f"{summary['send_errors']} failed writes; exit {exit_status(summary)}",
+        file=out,
+        flush=True,
+    )
     print(json.dumps(summary, default=str), file=out, flush=True)
     return summary
 

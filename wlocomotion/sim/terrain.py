@@ -19,6 +19,7 @@ import torch
 
 __all__ = ["Terrain"]
 
+
 @dataclass(frozen=True)
 class Terrain:
     """A terrain description; build one with :meth:`flat`, :meth:`slope`, :meth:`rough` or :meth:`hill`.
@@ -76,7 +77,9 @@ class Terrain:
             ValueError: On a non-positive size/resolution, a negative amplitude, or fewer than 4 cells.
         """
         if size <= 0 or resolution <= 0 or amplitude < 0:
-            raise ValueError(f"rough terrain needs size > 0, resolution > 0, amplitude >= 0; got {size}, {resolution}, {amplitude}")
+            raise ValueError(
+                f"rough terrain needs size > 0, resolution > 0, amplitude >= 0; got {size}, {resolution}, {amplitude}"
+            )
         n = int(round(size / resolution)) + 1
         if n < 4:
             raise ValueError(f"rough terrain with size={size} and resolution={resolution} has only {n} cells per side")
@@ -92,8 +95,9 @@ class Terrain:
         return Terrain(kind="rough", heights=h.astype(np.float32), size=float(size))
 
     @staticmethod
-    def hill(*, slope_deg: float = 5.0, start: float = 1.0, ramp: float = 2.5, plateau: float = 2.5,
-             resolution: float = 0.05) -> Terrain:
+    def hill(
+        *, slope_deg: float = 5.0, start: float = 1.0, ramp: float = 2.5, plateau: float = 2.5, resolution: float = 0.05
+    ) -> Terrain:
         """A hill course along +x (the thesis' Figure 24 experiment): flat, ascent, flat top, descent, flat.
 
         The ascent begins ``start`` m ahead of the origin (where the robot starts, facing +x), climbs at
@@ -106,7 +110,9 @@ class Terrain:
         if not 0.0 < slope_deg < 45.0:
             raise ValueError(f"hill slope_deg must be in (0, 45), got {slope_deg}")
         if min(ramp, plateau, resolution) <= 0 or start < 0:
-            raise ValueError(f"hill needs start >= 0 and ramp, plateau, resolution > 0; got {start}, {ramp}, {plateau}, {resolution}")
+            raise ValueError(
+                f"hill needs start >= 0 and ramp, plateau, resolution > 0; got {start}, {ramp}, {plateau}, {resolution}"
+            )
         end = start + 2 * ramp + plateau
         size = 2.0 * (end + 1.5)
         n = int(round(size / resolution)) + 1
@@ -142,7 +148,9 @@ class Terrain:
         half = -alpha / 2  # a positive rotation about that axis would tilt the uphill side down
         return torch.cat([axis * torch.sin(half)[:, None], torch.cos(half)[:, None]], dim=-1)
 
-    def height_at(self, xy: torch.Tensor, alpha: torch.Tensor, psi: torch.Tensor, heights: torch.Tensor | None = None) -> torch.Tensor:
+    def height_at(
+        self, xy: torch.Tensor, alpha: torch.Tensor, psi: torch.Tensor, heights: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Ground height [m] under points ``xy`` ``(N, 2)`` given per-world slope ``alpha``, ``psi`` ``(N,)``.
 
         ``heights`` is :attr:`heights` as a tensor on ``xy``'s device (pass it to avoid a copy per call).
@@ -173,4 +181,3 @@ def _as_tuple_or_float(value, name):
         return float(value)
     except (TypeError, ValueError):
         raise ValueError(f"terrain {name} must be a number or a sequence of numbers, got {value!r}") from None
-

@@ -13,10 +13,9 @@ from __future__ import annotations
 
 import math
 
+import newton
 import torch
 import warp as wp
-
-import newton
 from newton.sensors import SensorContact
 
 from ..robots import RobotSpec
@@ -26,6 +25,7 @@ from .terrain import Terrain
 
 __all__ = ["BatchedWorld", "CONTACT_FORCE_THRESHOLD"]
 
+
 @wp.kernel
 def _guard_kernel(
     joint_q: wp.array2d[float],
@@ -34,7 +34,7 @@ def _guard_kernel(
 ):
     """Flag worlds whose joint state holds NaN/Inf (OR-ed into ``bad``, which may already hold flags)."""
     w = wp.tid()
-    nonfinite = int(0)
+    nonfinite = int(0)  # noqa: UP018 -- Warp: a dynamic int variable, mutated in the loop below
     for i in range(joint_q.shape[1]):
         if not wp.isfinite(joint_q[w, i]):
             nonfinite = 1
@@ -99,7 +99,9 @@ class BatchedWorld(StateViews):
         ls_iterations: int = 20,
     ):
         if not isinstance(robot, RobotSpec):
-            raise ValueError(f"robot must be a RobotSpec (use wlocomotion.robots.load_robot), got {type(robot).__name__}")
+            raise ValueError(
+                f"robot must be a RobotSpec (use wlocomotion.robots.load_robot), got {type(robot).__name__}"
+            )
         if not isinstance(num_worlds, int) or isinstance(num_worlds, bool) or num_worlds <= 0:
             raise ValueError(f"num_worlds must be a positive int, got {num_worlds!r}")
         if not isinstance(substeps, int) or substeps <= 0:
@@ -116,7 +118,9 @@ class BatchedWorld(StateViews):
         wp.init()
         self._wp_device = wp.device_from_torch(self.device)
         # Warp must run on torch's stream, or torch ops on the zero-copy views would race the solver.
-        self._wp_stream = wp.stream_from_torch(torch.cuda.current_stream(self.device)) if self.device.type == "cuda" else None
+        self._wp_stream = (
+            wp.stream_from_torch(torch.cuda.current_stream(self.device)) if self.device.type == "cuda" else None
+        )
         self._generator = torch.Generator(device=self.device).manual_seed(seed)
         self._build(solver_iterations, ls_iterations)
         self._capture()
@@ -130,8 +134,13 @@ class BatchedWorld(StateViews):
         if self.terrain.is_heightfield:
             h = self.terrain.heights
             hf = newton.Heightfield(
-                data=h, nrow=h.shape[0], ncol=h.shape[1], hx=self.terrain.size / 2, hy=self.terrain.size / 2,
-                min_z=0.0, max_z=max(float(h.max()), 1e-3),
+                data=h,
+                nrow=h.shape[0],
+                ncol=h.shape[1],
+                hx=self.terrain.size / 2,
+                hy=self.terrain.size / 2,
+                min_z=0.0,
+                max_z=max(float(h.max()), 1e-3),
             )
             template.add_shape_heightfield(heightfield=hf, label="ground")
         else:
@@ -151,7 +160,9 @@ class BatchedWorld(StateViews):
         if missing:
             raise ValueError(f"robot {r.name}: joints {missing} not found in the Newton model")
         self._q_idx = torch.tensor([int(qstart[labels0.index(j)]) for j in r.joint_names], device=dev)
-        self._passive_idx = torch.tensor([int(qstart[labels0.index(j)]) for j in r.passive_joint_names], dtype=torch.long, device=dev)
+        self._passive_idx = torch.tensor(
+            [int(qstart[labels0.index(j)]) for j in r.passive_joint_names], dtype=torch.long, device=dev
+        )
         self._passive_pos = torch.tensor(r.standing_passive_pos, device=dev)
         self._qd_idx = torch.tensor([int(dstart[labels0.index(j)]) for j in r.joint_names], device=dev)
         body0 = [lbl.split("/")[-1] for lbl in model.body_label[: self._bodies]]
@@ -197,14 +208,20 @@ class BatchedWorld(StateViews):
 
         with self._scope():
             self.solver = newton.solvers.SolverMuJoCo(
-                model, solver="newton", integrator="implicitfast", cone="pyramidal",
-                iterations=solver_iterations, ls_iterations=ls_iterations,
+                model,
+                solver="newton",
+                integrator="implicitfast",
+                cone="pyramidal",
+                iterations=solver_iterations,
+                ls_iterations=ls_iterations,
             )
             # A fixed iteration budget is the point (as in mjlab): do not print every time it is used up.
             import mujoco_warp as mjw
 
             opt = self.solver.mjw_model.opt
-            opt.warn_overflow = int(opt.warn_overflow) & ~int(mjw.OverflowType.ITERATIONS | mjw.OverflowType.LS_ITERATIONS)
+            opt.warn_overflow = int(opt.warn_overflow) & ~int(
+                mjw.OverflowType.ITERATIONS | mjw.OverflowType.LS_ITERATIONS
+            )
             self.state_0, self.state_1 = model.state(), model.state()
             self.control = model.control()
             newton.eval_fk(model, model.joint_q, model.joint_qd, self.state_0)
@@ -243,8 +260,9 @@ class BatchedWorld(StateViews):
         n = self.num_worlds
         for _ in range(self.substeps):
             self.state_0.clear_forces()
-            self.solver.step(self.state_0, self.state_1, self.control, self.contacts, self.sim_dt,
-                             observables=self.observables)
+            self.solver.step(
+                self.state_0, self.state_1, self.control, self.contacts, self.sim_dt, observables=self.observables
+            )
             self.state_0, self.state_1 = self.state_1, self.state_0
         if self.substeps % 2:
             self.state_1.assign(self.state_0)  # hand the result back to the original buffers
@@ -253,7 +271,9 @@ class BatchedWorld(StateViews):
         jq = self.state_0.joint_q.reshape((n, self._coords))
         jqd = self.state_0.joint_qd.reshape((n, self._dofs))
         wp.launch(_guard_kernel, dim=n, inputs=[jq, jqd, self._bad])
-        self.solver.reset(self.state_0, world_mask=self._bad, flags=newton.StateFlags.JOINT_Q | newton.StateFlags.JOINT_QD)
+        self.solver.reset(
+            self.state_0, world_mask=self._bad, flags=newton.StateFlags.JOINT_Q | newton.StateFlags.JOINT_QD
+        )
         newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._bad[:n])
         forces = self.contact_sensor.total_force.reshape((n, self.robot.num_feet))
         wp.launch(_zero_flagged_forces, dim=(n, self.robot.num_feet), inputs=[forces, self._bad])
@@ -317,7 +337,9 @@ class BatchedWorld(StateViews):
         """Raise ``ValueError`` unless ``joint_targets`` is a ``(N, num_joints)`` tensor on this device."""
         shape = (self.num_worlds, self.robot.num_joints)
         if not isinstance(joint_targets, torch.Tensor) or tuple(joint_targets.shape) != shape:
-            got = tuple(joint_targets.shape) if isinstance(joint_targets, torch.Tensor) else type(joint_targets).__name__
+            got = (
+                tuple(joint_targets.shape) if isinstance(joint_targets, torch.Tensor) else type(joint_targets).__name__
+            )
             raise ValueError(f"joint_targets must be a tensor of shape {shape}, got {got}")
         if joint_targets.device != self.device:
             raise ValueError(f"joint_targets is on {joint_targets.device}, the world is on {self.device}")
@@ -426,6 +448,7 @@ class BatchedWorld(StateViews):
     def terrain_height(self, xy: torch.Tensor) -> torch.Tensor:
         """Ground height [m] of each world under the points ``xy`` ``(N, 2)`` (world frame)."""
         return self.terrain.height_at(xy, self.slope_angle, self.slope_heading, heights=self._hfield)
+
 
 def _quat_conj(q: torch.Tensor) -> torch.Tensor:
     return torch.cat([-q[..., 0:3], q[..., 3:4]], dim=-1)

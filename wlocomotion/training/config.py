@@ -23,8 +23,15 @@ from pathlib import Path
 
 from .logging import metric_csvs
 
-__all__ = ["add_dataclass_args", "dataclass_from_args", "config_fields", "check_args", "check_device",
-           "check_output_dir", "prepare_run_dir"]
+__all__ = [
+    "add_dataclass_args",
+    "dataclass_from_args",
+    "config_fields",
+    "check_args",
+    "check_device",
+    "check_output_dir",
+    "prepare_run_dir",
+]
 
 _MISSING = dataclasses.MISSING
 
@@ -125,12 +132,21 @@ def _flag(name: str) -> str:
 
 
 def _show(value) -> str:
-    return " ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value) if isinstance(value, (list, tuple)) \
+    return (
+        " ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)
+        if isinstance(value, (list, tuple))
         else (f"{value:g}" if isinstance(value, float) else str(value))
+    )
 
 
-def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace, *, positive=(), non_negative=(),
-               output: str | None = None) -> None:
+def check_args(
+    parser: argparse.ArgumentParser,
+    args: argparse.Namespace,
+    *,
+    positive=(),
+    non_negative=(),
+    output: str | None = None,
+) -> None:
     """Refuse out-of-range flags with ``parser.error`` (exit code 2) before any work starts.
 
     Always checked where present: every float (and list of floats) is finite, ``--num-envs`` >= 1,
@@ -148,8 +164,10 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace, *, pos
         items = value if isinstance(value, (list, tuple)) else [value]
         if any(isinstance(v, float) and not math.isfinite(v) for v in items):
             parser.error(f"{_flag(name)} {_show(value)}: must be finite")
-    for names, ok, what in ((("num_envs", *positive), lambda v: v > 0, "> 0"),
-                            (non_negative, lambda v: v >= 0, ">= 0")):
+    for names, ok, what in (
+        (("num_envs", *positive), lambda v: v > 0, "> 0"),
+        (non_negative, lambda v: v >= 0, ">= 0"),
+    ):
         for name in names:
             value = values.get(name)
             items = value if isinstance(value, (list, tuple)) else [value]
@@ -171,8 +189,11 @@ def _nvidia_present() -> bool:
     """Whether a Linux machine shows any NVIDIA GPU node or driver (cheap: no CUDA initialisation)."""
     if not sys.platform.startswith("linux"):
         return True  # no cheap test elsewhere: ask torch
-    return (Path("/proc/driver/nvidia").exists() or Path("/dev/dxg").exists()  # WSL's GPU node
-            or any(Path("/dev").glob("nvidia[0-9]*")))
+    return (
+        Path("/proc/driver/nvidia").exists()
+        or Path("/dev/dxg").exists()  # WSL's GPU node
+        or any(Path("/dev").glob("nvidia[0-9]*"))
+    )
 
 
 def check_device(parser: argparse.ArgumentParser, device: str, flag: str = "--device") -> None:
@@ -185,17 +206,21 @@ def check_device(parser: argparse.ArgumentParser, device: str, flag: str = "--de
     if match[1] == "cpu":
         return
     if not _nvidia_present():
-        parser.error(f"{flag} {device}: CUDA is not available on this machine (no NVIDIA GPU or driver found); "
-                     "use --device cpu")
+        parser.error(
+            f"{flag} {device}: CUDA is not available on this machine (no NVIDIA GPU or driver found); use --device cpu"
+        )
     import torch
 
     if not torch.cuda.is_available():
-        parser.error(f"{flag} {device}: CUDA is not available to torch {torch.__version__} on this machine; "
-                     "use --device cpu")
+        parser.error(
+            f"{flag} {device}: CUDA is not available to torch {torch.__version__} on this machine; use --device cpu"
+        )
     count, index = torch.cuda.device_count(), int(match[2] or 0)
     if index >= count:
-        parser.error(f"{flag} {device}: no such device; this machine has {count} CUDA device(s): "
-                     + ", ".join(f"cuda:{i}" for i in range(count)))
+        parser.error(
+            f"{flag} {device}: no such device; this machine has {count} CUDA device(s): "
+            + ", ".join(f"cuda:{i}" for i in range(count))
+        )
 
 
 def check_output_dir(parser: argparse.ArgumentParser, path: Path, flag: str) -> None:
@@ -221,8 +246,15 @@ _RUN_FILES = ("checkpoint.pt", "student.pt", "*/checkpoint.pt")
 ``*/checkpoint.pt``: a nested run such as its ``finetune/``)."""
 
 
-def prepare_run_dir(parser: argparse.ArgumentParser, run_dir: Path, *, resume: bool = False, overwrite: bool = False,
-                    sources=(), flag: str = "--run-dir") -> None:
+def prepare_run_dir(
+    parser: argparse.ArgumentParser,
+    run_dir: Path,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    sources=(),
+    flag: str = "--run-dir",
+) -> None:
     """Check a training run's folder before the run starts, and with ``overwrite`` clear the old run.
 
     A folder holding a run (a checkpoint or metric CSVs) is refused unless the run continues it
@@ -253,12 +285,16 @@ def prepare_run_dir(parser: argparse.ArgumentParser, run_dir: Path, *, resume: b
         return
     if not overwrite:
         shown = ", ".join(str(p.relative_to(run_dir)) for p in old[:3]) + (", ..." if len(old) > 3 else "")
-        parser.error(f"{flag} {run_dir} already holds a run ({shown}); pass --resume to continue it, "
-                     f"--overwrite to replace it, or choose another {flag}")
+        parser.error(
+            f"{flag} {run_dir} already holds a run ({shown}); pass --resume to continue it, "
+            f"--overwrite to replace it, or choose another {flag}"
+        )
     replay = run_dir / "replay"
     for source in sources:
-        if source is not None and (Path(source).resolve() in {p.resolve() for p in old}
-                                   or Path(source).resolve().is_relative_to(replay.resolve())):
+        if source is not None and (
+            Path(source).resolve() in {p.resolve() for p in old}
+            or Path(source).resolve().is_relative_to(replay.resolve())
+        ):
             parser.error(f"{source} is part of the run in {run_dir} that --overwrite would delete")
     for p in old:  # missing_ok: the ranks of a data-parallel run all clear
         p.unlink(missing_ok=True)

@@ -13,9 +13,9 @@ the estimator stays frozen (train it first with :mod:`wlocomotion.training.estim
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
 
 import torch
 from torchrl.record.loggers import CSVLogger
@@ -62,8 +62,15 @@ class StudentDistiller:
         run_dir: Where ``config.json`` and the CSV metrics go.
     """
 
-    def __init__(self, env, teacher: Callable[[torch.Tensor], torch.Tensor], teacher_keys: list[str], student: StudentPolicy,
-                 config: DistillConfig, run_dir: Path):
+    def __init__(
+        self,
+        env,
+        teacher: Callable[[torch.Tensor], torch.Tensor],
+        teacher_keys: list[str],
+        student: StudentPolicy,
+        config: DistillConfig,
+        run_dir: Path,
+    ):
         if student.history.shape[0] != env.num_envs:
             raise ValueError(f"student serves {student.history.shape[0]} robots, the env has {env.num_envs}")
         self.env, self.teacher, self.keys, self.student, self.cfg = env, teacher, list(teacher_keys), student, config
@@ -128,7 +135,7 @@ class StudentDistiller:
             perm = torch.randperm(m, generator=self.generator, device=x.device)
             total, batches = 0.0, 0
             for start in range(0, m, self.cfg.batch_size):
-                idx = perm[start:start + self.cfg.batch_size]
+                idx = perm[start : start + self.cfg.batch_size]
                 loss = ((self.student.act(x[idx]) - y[idx]) ** 2).mean()
                 self.optim.zero_grad(set_to_none=True)
                 loss.backward()
@@ -143,7 +150,7 @@ class StudentDistiller:
         target = iterations or self.cfg.iterations
         bar = tqdm(total=target, initial=self.iteration, desc="DAgger", unit="round")
         while self.iteration < target:
-            beta = self.cfg.beta0 * self.cfg.beta_decay ** self.iteration
+            beta = self.cfg.beta0 * self.cfg.beta_decay**self.iteration
             metrics = self.collect(beta)
             metrics["action_mse_fit"] = self.fit()
             self.iteration += 1
@@ -152,7 +159,10 @@ class StudentDistiller:
             for k, v in metrics.items():
                 self.logger.log_scalar(k, v, step=self.iteration)
             bar.update(1)
-            bar.set_postfix(mse=f"{metrics['action_mse_online']:.3f}", err=f"{metrics['lin_vel_error']:.2f}",
-                            falls=f"{metrics['falls']:.0f}")
+            bar.set_postfix(
+                mse=f"{metrics['action_mse_online']:.3f}",
+                err=f"{metrics['lin_vel_error']:.2f}",
+                falls=f"{metrics['falls']:.0f}",
+            )
         bar.close()
         return self.history

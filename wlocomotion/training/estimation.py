@@ -20,8 +20,8 @@ Adam on the α/β loss, adding Gaussian noise to the histories (the paper's gene
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import torch
 from tqdm import tqdm
@@ -31,8 +31,9 @@ from ..modules.estimator import TerrainEstimator, estimator_loss
 __all__ = ["future_slide", "collect_estimator_data", "train_estimator", "evaluate_estimator", "EstimatorTrainConfig"]
 
 
-
-def future_slide(slip: torch.Tensor, done: torch.Tensor, dt: float, window: int = 10) -> tuple[torch.Tensor, torch.Tensor]:
+def future_slide(
+    slip: torch.Tensor, done: torch.Tensor, dt: float, window: int = 10
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``d_true`` of every step of a rollout (module docstring).
 
     Args:
@@ -60,10 +61,19 @@ def future_slide(slip: torch.Tensor, done: torch.Tensor, dt: float, window: int 
 
 
 @torch.no_grad()
-def collect_estimator_data(env, policy: Callable[[torch.Tensor], torch.Tensor], keys: list[str], steps: int, *,
-                           friction_range: tuple[float, float] = (1.0, 1.0), friction_interval: int = 200,
-                           window: int = 10, seed: int = 0, record_every: int = 1,
-                           progress: bool = True) -> dict[str, torch.Tensor]:
+def collect_estimator_data(
+    env,
+    policy: Callable[[torch.Tensor], torch.Tensor],
+    keys: list[str],
+    steps: int,
+    *,
+    friction_range: tuple[float, float] = (1.0, 1.0),
+    friction_interval: int = 200,
+    window: int = 10,
+    seed: int = 0,
+    record_every: int = 1,
+    progress: bool = True,
+) -> dict[str, torch.Tensor]:
     """Roll ``policy`` out for ``steps`` control steps and return the labelled estimator samples.
 
     Args:
@@ -127,8 +137,14 @@ class EstimatorTrainConfig:
     """Seed of shuffling and noise."""
 
 
-def train_estimator(estimator: TerrainEstimator, data: dict[str, torch.Tensor], config: EstimatorTrainConfig | None = None,
-                    *, device: str = "cpu", progress: bool = True) -> list[dict]:
+def train_estimator(
+    estimator: TerrainEstimator,
+    data: dict[str, torch.Tensor],
+    config: EstimatorTrainConfig | None = None,
+    *,
+    device: str = "cpu",
+    progress: bool = True,
+) -> list[dict]:
     """Fit ``estimator`` on samples from :func:`collect_estimator_data`; returns per-epoch mean losses."""
     cfg = config or EstimatorTrainConfig()
     g = torch.Generator(device="cpu").manual_seed(cfg.seed)
@@ -141,7 +157,7 @@ def train_estimator(estimator: TerrainEstimator, data: dict[str, torch.Tensor], 
         sums = {"loss": 0.0, "mu_mse": 0.0, "slide_mse": 0.0}
         batches = 0
         for start in range(0, m, cfg.batch_size):
-            idx = perm[start:start + cfg.batch_size]
+            idx = perm[start : start + cfg.batch_size]
             hist = data["history"][idx]
             hist = (hist + cfg.input_noise * torch.randn(hist.shape, generator=g)).to(device)
             mu, slide = estimator(hist, data["history_mask"][idx].to(device), data["command"][idx].to(device))
@@ -159,7 +175,9 @@ def train_estimator(estimator: TerrainEstimator, data: dict[str, torch.Tensor], 
 
 
 @torch.no_grad()
-def evaluate_estimator(estimator: TerrainEstimator, data: dict[str, torch.Tensor], *, device: str = "cpu") -> dict[str, float]:
+def evaluate_estimator(
+    estimator: TerrainEstimator, data: dict[str, torch.Tensor], *, device: str = "cpu"
+) -> dict[str, float]:
     """Friction RMSE, slide RMSE [m] and slide correlation of ``estimator`` on held-out samples."""
     estimator.to(device).eval()
     mu, slide = estimator(data["history"].to(device), data["history_mask"].to(device), data["command"].to(device))

@@ -54,7 +54,9 @@ def truncate_metrics(log_dir: Path, last_step: int) -> int:
     return dropped
 
 
-def plot_history(history: list[dict], path: Path, keys=("reward", "lin_vel_error", "done_fraction", "learning_rate")) -> Path:
+def plot_history(
+    history: list[dict], path: Path, keys=("reward", "lin_vel_error", "done_fraction", "learning_rate")
+) -> Path:
     """Save one panel per metric (against env steps) as a PNG and return its path.
 
     A metric logged only at some iterations (e.g. a periodic evaluation) is drawn with markers at
@@ -69,7 +71,9 @@ def plot_history(history: list[dict], path: Path, keys=("reward", "lin_vel_error
     fig, axes = plt.subplots(len(keys), 1, figsize=(7, 2.2 * len(keys)), sharex=True, squeeze=False)
     for ax, k in zip(axes[:, 0], keys):
         rows = [h for h in history if k in h]
-        ax.plot([h["env_steps"] for h in rows], [h[k] for h in rows], marker="o" if len(rows) < len(history) else None, ms=3)
+        ax.plot(
+            [h["env_steps"] for h in rows], [h[k] for h in rows], marker="o" if len(rows) < len(history) else None, ms=3
+        )
         ax.set_ylabel(k)
         ax.grid(alpha=0.3)
         if k == "learning_rate":

@@ -23,12 +23,11 @@ from pathlib import Path
 
 import torch
 from tensordict.nn import TensorDictSequential
-from tqdm import tqdm
-
 from torchrl.collectors import Collector
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from torchrl.record.loggers import CSVLogger
+from tqdm import tqdm
 
 from ..envs.config_checks import check_fields
 from ..modules import make_actor_critic, update_normalizers
@@ -36,7 +35,7 @@ from . import distributed as ddp
 from .checkpoint import Checkpointing
 from .interrupts import sigterm_as_interrupt
 from .optim import make_adam
-from .ppo_update import GraphSafeClipPPOLoss, PPOUpdate
+from .ppo_update import GraphSafeClipPPOLoss, PPOUpdate, analytic_kl
 
 __all__ = ["PPOConfig", "PPOTrainer"]
 
@@ -121,12 +120,34 @@ class PPOTrainer(Checkpointing):
             goes into the checkpoint and is resumed.
     """
 
-    def __init__(self, env, config: PPOConfig, run_dir: Path, *, preprocess=None, extra_sizes: dict[str, int] | None = None,
-                 auxiliary=None):
-        check_fields(config, positive=("iterations", "steps_per_env", "num_minibatches", "epochs", "clip_epsilon", "gamma",
-                                       "desired_kl", "max_grad_norm", "init_std", "save_interval",
-                                       "actor_hidden", "critic_hidden"),
-                     non_negative=("learning_rate", "entropy_coeff", "lmbda", "critic_coeff", "critic_warmup", "time_limit_min"))
+    def __init__(
+        self,
+        env,
+        config: PPOConfig,
+        run_dir: Path,
+        *,
+        preprocess=None,
+        extra_sizes: dict[str, int] | None = None,
+        auxiliary=None,
+    ):
+        check_fields(
+            config,
+            positive=(
+                "iterations",
+                "steps_per_env",
+                "num_minibatches",
+                "epochs",
+                "clip_epsilon",
+                "gamma",
+                "desired_kl",
+                "max_grad_norm",
+                "init_std",
+                "save_interval",
+                "actor_hidden",
+                "critic_hidden",
+            ),
+            non_negative=("learning_rate", "entropy_coeff", "lmbda", "critic_coeff", "critic_warmup", "time_limit_min"),
+        )
         self.env, self.cfg, self.run_dir = env, config, Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.manual_seed(config.seed)
@@ -134,16 +155,26 @@ class PPOTrainer(Checkpointing):
         sizes = {k: env.observation_spec[k].shape[-1] for k in env.observation_spec.keys()}
         sizes.update(extra_sizes or {})
         self.actor, self.critic = make_actor_critic(
-            sizes, env.action_spec.shape[-1], actor_keys=config.actor_keys, critic_keys=config.critic_keys,
-            actor_hidden=config.actor_hidden, critic_hidden=config.critic_hidden, init_std=config.init_std,
+            sizes,
+            env.action_spec.shape[-1],
+            actor_keys=config.actor_keys,
+            critic_keys=config.critic_keys,
+            actor_hidden=config.actor_hidden,
+            critic_hidden=config.critic_hidden,
+            init_std=config.init_std,
             action_spec=env.action_spec,
         )
         self.actor.to(env.device)
         self.critic.to(env.device)
         self.fast = bool(config.fast_update)
         self.loss = (GraphSafeClipPPOLoss if self.fast else ClipPPOLoss)(
-            self.actor, self.critic, clip_epsilon=config.clip_epsilon, entropy_coeff=config.entropy_coeff,
-            critic_coeff=config.critic_coeff, loss_critic_type="l2", normalize_advantage=True,
+            self.actor,
+            self.critic,
+            clip_epsilon=config.clip_epsilon,
+            entropy_coeff=config.entropy_coeff,
+            critic_coeff=config.critic_coeff,
+            loss_critic_type="l2",
+            normalize_advantage=True,
         )
         self._actor_in_keys = list(self.actor.module[0].in_keys)
         self.gae = GAE(gamma=config.gamma, lmbda=config.lmbda, value_network=self.critic, average_gae=False)
@@ -188,8 +219,13 @@ class PPOTrainer(Checkpointing):
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
         return {
-            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(), "optim": self.optim.state_dict(),
-            "lr": self.lr, "iteration": self.iteration, "env_steps": self.env_steps, "history": self.history,
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "optim": self.optim.state_dict(),
+            "lr": self.lr,
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "history": self.history,
             "config": asdict(self.cfg),
             **({"auxiliary": self.auxiliary.state_dict()} if hasattr(self.auxiliary, "state_dict") else {}),
         }
@@ -228,7 +264,11 @@ class PPOTrainer(Checkpointing):
 
     def _loss_keys(self) -> list:
         """The batch entries that the loss and the KL rule read."""
-        keys = set(self._actor_in_keys) | set(self.critic.in_keys) | {"loc", "scale", "action", "advantage", "value_target"}
+        keys = (
+            set(self._actor_in_keys)
+            | set(self.critic.in_keys)
+            | {"loc", "scale", "action", "advantage", "value_target"}
+        )
         keys.add(self.loss.tensor_keys.sample_log_prob)
         return sorted(keys, key=str)
 
@@ -238,10 +278,19 @@ class PPOTrainer(Checkpointing):
         if critic_only not in self._updates:
             distributed = ddp.is_distributed()
             self._updates[critic_only] = PPOUpdate(
-                self.loss, self.actor, self.optim, self._lr, epochs=cfg.epochs, num_minibatches=cfg.num_minibatches,
-                desired_kl=cfg.desired_kl, max_grad_norm=cfg.max_grad_norm, critic_only=critic_only,
+                self.loss,
+                self.actor,
+                self.optim,
+                self._lr,
+                epochs=cfg.epochs,
+                num_minibatches=cfg.num_minibatches,
+                desired_kl=cfg.desired_kl,
+                max_grad_norm=cfg.max_grad_norm,
+                critic_only=critic_only,
                 all_reduce_grads=ddp.all_reduce_grads if distributed else None,
-                all_reduce_mean=ddp.mean_tensor if distributed else None, capture=self.captured)
+                all_reduce_mean=ddp.mean_tensor if distributed else None,
+                capture=self.captured,
+            )
         update = self._updates[critic_only]
         with torch.no_grad():
             self.gae(batch)
@@ -268,14 +317,13 @@ class PPOTrainer(Checkpointing):
                 # rsl_rl's rule on the analytic KL between the collecting policy (loc/scale stored
                 # in the batch) and the current one; the loss's sample-based kl_approx is too noisy.
                 with torch.no_grad():
-                    dist = self.actor.get_dist(sample.select(*self._actor_in_keys).clone())
-                    old = torch.distributions.Normal(sample["loc"], sample["scale"])
-                    new = torch.distributions.Normal(dist.base_dist.loc, dist.base_dist.scale)
-                    kl = float(torch.distributions.kl_divergence(old, new).sum(-1).mean())
+                    kl = float(analytic_kl(self.actor, sample, self._actor_in_keys))
                 kl = ddp.mean_scalars({"kl": kl}, flat.device)["kl"]  # one learning rate on every rank
                 out.set("kl", torch.tensor(kl))
                 warmup = self.iteration < cfg.critic_warmup
-                total = out["loss_critic"] if warmup else out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                total = (
+                    out["loss_critic"] if warmup else out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                )
                 self.optim.zero_grad(set_to_none=True)
                 total.backward()
                 ddp.all_reduce_grads(self.loss.parameters())
@@ -288,7 +336,15 @@ class PPOTrainer(Checkpointing):
                         lr = min(1e-2, lr * 1.5)
                 for g in self.optim.param_groups:
                     g["lr"] = lr
-                for k in ("loss_objective", "loss_critic", "loss_entropy", "kl", "kl_approx", "clip_fraction", "entropy"):
+                for k in (
+                    "loss_objective",
+                    "loss_critic",
+                    "loss_entropy",
+                    "kl",
+                    "kl_approx",
+                    "clip_fraction",
+                    "entropy",
+                ):
                     if k in out.keys():
                         sums[k] = sums.get(k, 0.0) + float(out[k].detach())
                 count += 1
@@ -303,8 +359,14 @@ class PPOTrainer(Checkpointing):
         (preprocess +) actor; without a preprocess the policy is replayed as a CUDA graph when :attr:`captured`."""
         policy = self.actor if self.preprocess is None else TensorDictSequential(self.preprocess, self.actor)
         # a preprocess keeps its own state between calls, which a replayed graph would not see rebound
-        return Collector(self.env, policy, frames_per_batch=self.env.num_envs * self.cfg.steps_per_env, total_frames=-1,
-                         trust_policy=True, cudagraph_policy=self.captured and self.preprocess is None)
+        return Collector(
+            self.env,
+            policy,
+            frames_per_batch=self.env.num_envs * self.cfg.steps_per_env,
+            total_frames=-1,
+            trust_policy=True,
+            cudagraph_policy=self.captured and self.preprocess is None,
+        )
 
     def train(self, iterations: int | None = None, on_iteration=None) -> list[dict]:
         """Run PPO up to ``iterations`` (default ``config.iterations``) total; returns the metric history.
@@ -358,12 +420,16 @@ class PPOTrainer(Checkpointing):
                     for k, v in metrics.items():
                         self.logger.log_scalar(k, v, step=self.iteration)
                 bar.update(1)
-                bar.set_postfix(reward=f"{metrics['reward']:.3f}", err=f"{metrics.get('lin_vel_error', math.nan):.2f}",
-                                sps=f"{metrics['steps_per_s']:,.0f}")
+                bar.set_postfix(
+                    reward=f"{metrics['reward']:.3f}",
+                    err=f"{metrics.get('lin_vel_error', math.nan):.2f}",
+                    sps=f"{metrics['steps_per_s']:,.0f}",
+                )
                 if self.iteration % cfg.save_interval == 0:
                     self.save()
-                if ddp.any_flag(bool(cfg.time_limit_min) and time.perf_counter() - t_start > 60.0 * cfg.time_limit_min,
-                                env.device):
+                if ddp.any_flag(
+                    bool(cfg.time_limit_min) and time.perf_counter() - t_start > 60.0 * cfg.time_limit_min, env.device
+                ):
                     print(f"time limit of {cfg.time_limit_min} min reached at iteration {self.iteration}")
                     break
                 if self.iteration >= target:
@@ -377,4 +443,3 @@ class PPOTrainer(Checkpointing):
                 signal.signal(signal.SIGTERM, previous_sigterm)
         self.save()
         return self.history
-

@@ -79,9 +79,22 @@ class PPOUpdate:
         capture: Record the function as a CUDA graph (CUDA only).
     """
 
-    def __init__(self, loss, actor, optim, lr: torch.Tensor, *, epochs: int, num_minibatches: int,
-                 desired_kl: float, max_grad_norm: float, critic_only: bool = False,
-                 all_reduce_grads=None, all_reduce_mean=None, capture: bool = True):
+    def __init__(
+        self,
+        loss,
+        actor,
+        optim,
+        lr: torch.Tensor,
+        *,
+        epochs: int,
+        num_minibatches: int,
+        desired_kl: float,
+        max_grad_norm: float,
+        critic_only: bool = False,
+        all_reduce_grads=None,
+        all_reduce_mean=None,
+        capture: bool = True,
+    ):
         self.loss, self.actor, self.optim, self.lr = loss, actor, optim, lr
         self.epochs, self.num_minibatches = int(epochs), int(num_minibatches)
         self.desired_kl, self.max_grad_norm, self.critic_only = float(desired_kl), float(max_grad_norm), critic_only
@@ -127,8 +140,9 @@ class PPOUpdate:
                     adapt_learning_rate(self.lr, kl, self.desired_kl)
                 for group in self.optim.param_groups:
                     group["lr"].copy_(self.lr)
-                values = torch.stack([kl.float() if k == "kl" else out[k].detach().float().reshape(())
-                                      for k in METRICS])
+                values = torch.stack(
+                    [kl.float() if k == "kl" else out[k].detach().float().reshape(()) for k in METRICS]
+                )
                 sums = values if sums is None else sums + values
         mean = sums / (self.epochs * self.num_minibatches)
         return TensorDict({k: mean[j] for j, k in enumerate(METRICS)}, batch_size=[])

@@ -24,8 +24,8 @@ velocity on ice), the copy falls short. Fine-tuning optimises the student on the
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import torch
 from tensordict.nn import TensorDictModule
@@ -88,12 +88,24 @@ class EstimatorRefit:
         seed: Seed of the shuffling and the noise.
     """
 
-    def __init__(self, estimator: TerrainEstimator, *, dt: float, learning_rate: float = 3e-4, epochs: int = 1,
-                 batch_size: int = 512, max_samples: int = 256, input_noise: float = 0.05, window: int = 10,
-                 seed: int = 0):
+    def __init__(
+        self,
+        estimator: TerrainEstimator,
+        *,
+        dt: float,
+        learning_rate: float = 3e-4,
+        epochs: int = 1,
+        batch_size: int = 512,
+        max_samples: int = 256,
+        input_noise: float = 0.05,
+        window: int = 10,
+        seed: int = 0,
+    ):
         if learning_rate <= 0 or epochs < 1 or batch_size < 1 or max_samples < 1:
-            raise ValueError(f"need learning_rate > 0, epochs >= 1, batch_size >= 1, max_samples >= 1; got "
-                             f"{learning_rate}, {epochs}, {batch_size}, {max_samples}")
+            raise ValueError(
+                f"need learning_rate > 0, epochs >= 1, batch_size >= 1, max_samples >= 1; got "
+                f"{learning_rate}, {epochs}, {batch_size}, {max_samples}"
+            )
         self.estimator, self.dt, self.window = estimator, float(dt), int(window)
         self.epochs, self.batch_size, self.noise = int(epochs), int(batch_size), float(input_noise)
         self.max_samples = int(max_samples)
@@ -129,7 +141,7 @@ class EstimatorRefit:
         for _ in range(self.epochs):
             perm = torch.randperm(m, generator=self.generator, device=hist.device)
             for start in range(0, m, self.batch_size):
-                idx = perm[start:start + self.batch_size]
+                idx = perm[start : start + self.batch_size]
                 h = hist[idx]
                 h = h + self.noise * torch.randn(h.shape, generator=self.generator, device=h.device)
                 mu, sl = est(h, mask[idx], cmd[idx])
@@ -143,13 +155,23 @@ class EstimatorRefit:
                 steps += 1
         est.requires_grad_(False)
         est.eval()
-        return {"estimator_loss": sums["loss"] / steps, "estimator_mu_rmse": (sums["mu_mse"] / steps) ** 0.5,
-                "estimator_slide_rmse_cm": (sums["slide_mse"] / steps) ** 0.5}
+        return {
+            "estimator_loss": sums["loss"] / steps,
+            "estimator_mu_rmse": (sums["mu_mse"] / steps) ** 0.5,
+            "estimator_slide_rmse_cm": (sums["slide_mse"] / steps) ** 0.5,
+        }
 
 
-def make_student_ppo(env, student: StudentPolicy, config: PPOConfig, run_dir: Path, *,
-                     critic_state: dict | None = None, estimator_lr: float = 0.0,
-                     estimator_samples: int = 256) -> PPOTrainer:
+def make_student_ppo(
+    env,
+    student: StudentPolicy,
+    config: PPOConfig,
+    run_dir: Path,
+    *,
+    critic_state: dict | None = None,
+    estimator_lr: float = 0.0,
+    estimator_samples: int = 256,
+) -> PPOTrainer:
     """A :class:`PPOTrainer` whose actor starts as ``student``'s MLP and reads :class:`StudentFeatures`.
 
     Args:
@@ -176,16 +198,27 @@ def make_student_ppo(env, student: StudentPolicy, config: PPOConfig, run_dir: Pa
     config.actor_keys, config.actor_hidden = (STUDENT_KEY,), hidden
     base = env
     wrapped = TransformedEnv(env, InitTracker())
-    features = TensorDictModule(StudentFeatures(student, lambda h: base.commands[:, 4].copy_(h)),
-                                in_keys=["policy", "is_init"], out_keys=[STUDENT_KEY])
+    features = TensorDictModule(
+        StudentFeatures(student, lambda h: base.commands[:, 4].copy_(h)),
+        in_keys=["policy", "is_init"],
+        out_keys=[STUDENT_KEY],
+    )
     refit = None
     if estimator_lr > 0:
         if not env.cfg.history_length:
-            raise ValueError("estimator_lr > 0 refits the estimator on the env's history: the env needs history_length > 0")
-        refit = EstimatorRefit(student.estimator, dt=env.world.control_dt, learning_rate=estimator_lr,
-                               max_samples=estimator_samples, seed=config.seed)
-    trainer = PPOTrainer(wrapped, config, run_dir, preprocess=features,
-                         extra_sizes={STUDENT_KEY: linear[0].in_features}, auxiliary=refit)
+            raise ValueError(
+                "estimator_lr > 0 refits the estimator on the env's history: the env needs history_length > 0"
+            )
+        refit = EstimatorRefit(
+            student.estimator,
+            dt=env.world.control_dt,
+            learning_rate=estimator_lr,
+            max_samples=estimator_samples,
+            seed=config.seed,
+        )
+    trainer = PPOTrainer(
+        wrapped, config, run_dir, preprocess=features, extra_sizes={STUDENT_KEY: linear[0].in_features}, auxiliary=refit
+    )
     head = trainer.actor.module[0].module
     head.mlp.load_state_dict(student.mlp.state_dict())
     head.norm.load_state_dict(student.norm.state_dict())
@@ -193,8 +226,9 @@ def make_student_ppo(env, student: StudentPolicy, config: PPOConfig, run_dir: Pa
         try:
             trainer.critic.load_state_dict(critic_state)
         except RuntimeError as e:
-            raise ValueError(f"critic_state does not fit the critic ({config.critic_keys}, "
-                             f"{config.critic_hidden}): {e}") from None
+            raise ValueError(
+                f"critic_state does not fit the critic ({config.critic_keys}, {config.critic_hidden}): {e}"
+            ) from None
     return trainer
 
 

@@ -41,8 +41,8 @@ from ..envs.config_checks import check_fields
 from ..modules.td3 import action_mask, make_td3_actor, make_td3_critic
 from . import distributed as ddp
 from .checkpoint import Checkpointing
-from .optim import make_adam
 from .interrupts import sigterm_as_interrupt
+from .optim import make_adam
 from .td3_update import TD3Update
 
 __all__ = ["TD3Config", "TD3Trainer"]
@@ -164,10 +164,33 @@ class TD3Trainer(Checkpointing):
     """
 
     def __init__(self, env, config: TD3Config, run_dir: Path, eval_fn=None):
-        check_fields(config, positive=("total_steps", "steps_per_env", "buffer_size", "batch_size", "gamma", "policy_delay",
-                                       "save_interval", "updates_per_graph", "actor_hidden", "critic_hidden"),
-                     non_negative=("learning_rate", "init_random_steps", "updates_per_step", "tau", "policy_noise", "noise_clip",
-                                   "exploration_noise", "reward_scale", "eval_interval", "time_limit_min"))
+        check_fields(
+            config,
+            positive=(
+                "total_steps",
+                "steps_per_env",
+                "buffer_size",
+                "batch_size",
+                "gamma",
+                "policy_delay",
+                "save_interval",
+                "updates_per_graph",
+                "actor_hidden",
+                "critic_hidden",
+            ),
+            non_negative=(
+                "learning_rate",
+                "init_random_steps",
+                "updates_per_step",
+                "tau",
+                "policy_noise",
+                "noise_clip",
+                "exploration_noise",
+                "reward_scale",
+                "eval_interval",
+                "time_limit_min",
+            ),
+        )
         self.env, self.cfg, self.run_dir, self.eval_fn = env, config, Path(run_dir), eval_fn
         self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.manual_seed(config.seed)
@@ -176,22 +199,35 @@ class TD3Trainer(Checkpointing):
         controlled = tuple(int(d) for d in config.action_dims)
         if config.preactivation_penalty < 0:
             raise ValueError(f"preactivation_penalty={config.preactivation_penalty} must be >= 0")
-        self.actor = make_td3_actor(obs_dim, act_dim, config.actor_hidden,
-                                    output_init=config.actor_output_init if config.actor_output_init >= 0 else None,
-                                    obs_scale=config.obs_scale, action_dims=controlled).to(dev)
-        self.critic = make_td3_critic(obs_dim, act_dim, config.critic_hidden, obs_scale=config.obs_scale,
-                                      action_dims=controlled).to(dev)
+        self.actor = make_td3_actor(
+            obs_dim,
+            act_dim,
+            config.actor_hidden,
+            output_init=config.actor_output_init if config.actor_output_init >= 0 else None,
+            obs_scale=config.obs_scale,
+            action_dims=controlled,
+        ).to(dev)
+        self.critic = make_td3_critic(
+            obs_dim, act_dim, config.critic_hidden, obs_scale=config.obs_scale, action_dims=controlled
+        ).to(dev)
         dims = tuple(int(d) for d in config.exploration_dims) or controlled
         if dims and config.exploration != "ou":
             name = "exploration_dims" if config.exploration_dims else "action_dims"
             raise ValueError(f"{name}={dims} needs exploration='ou', got {config.exploration!r}")
         noisy = action_mask(act_dim, dims, "exploration_dims")  # validates the indices
         if controlled and not set(dims) <= set(controlled):
-            raise ValueError(f"exploration_dims={dims} must lie within action_dims={controlled}: noise elsewhere "
-                             "would reach the env but not the critic")
+            raise ValueError(
+                f"exploration_dims={dims} must lie within action_dims={controlled}: noise elsewhere "
+                "would reach the env but not the critic"
+            )
         if config.exploration == "gaussian":
-            noise = AdditiveGaussianModule(env.action_spec_unbatched.to(dev), sigma_init=float(config.exploration_noise),
-                                           sigma_end=float(config.exploration_noise), annealing_num_steps=1, device=dev)
+            noise = AdditiveGaussianModule(
+                env.action_spec_unbatched.to(dev),
+                sigma_init=float(config.exploration_noise),
+                sigma_end=float(config.exploration_noise),
+                annealing_num_steps=1,
+                device=dev,
+            )
         elif config.exploration == "ou":
             if not 0.0 < config.ou_theta < 1.0:
                 raise ValueError(f"ou_theta={config.ou_theta} must lie in (0, 1)")
@@ -199,14 +235,30 @@ class TD3Trainer(Checkpointing):
             sigma = float(config.exploration_noise) * math.sqrt(2 * theta - theta**2)
             if dims:  # TorchRL's OU noise takes a per-dimension sigma; zero leaves a dimension noise-free
                 sigma = noisy.to(dev) * sigma
-            noise = OrnsteinUhlenbeckProcessModule(env.action_spec_unbatched.to(dev), eps_init=1.0, eps_end=1.0,
-                                                   annealing_num_steps=1, theta=theta, sigma=sigma, dt=1.0, device=dev)
+            noise = OrnsteinUhlenbeckProcessModule(
+                env.action_spec_unbatched.to(dev),
+                eps_init=1.0,
+                eps_end=1.0,
+                annealing_num_steps=1,
+                theta=theta,
+                sigma=sigma,
+                dt=1.0,
+                device=dev,
+            )
         else:
             raise ValueError(f"exploration={config.exploration!r}: expected 'gaussian' or 'ou'")
         self.explore = TensorDictSequential(self.actor, noise)
-        self.loss = TD3Loss(self.actor, self.critic, action_spec=env.action_spec_unbatched.to(dev), num_qvalue_nets=2,
-                            policy_noise=config.policy_noise, noise_clip=config.noise_clip, loss_function="l2",
-                            delay_actor=True, delay_qvalue=True)
+        self.loss = TD3Loss(
+            self.actor,
+            self.critic,
+            action_spec=env.action_spec_unbatched.to(dev),
+            num_qvalue_nets=2,
+            policy_noise=config.policy_noise,
+            noise_clip=config.noise_clip,
+            loss_function="l2",
+            delay_actor=True,
+            delay_qvalue=True,
+        )
         self.loss.make_value_estimator(gamma=config.gamma)
         self.target_update = SoftUpdate(self.loss, tau=config.tau)
         ddp.broadcast_module(self.loss)  # data-parallel: every rank starts from rank 0's networks and targets
@@ -216,8 +268,10 @@ class TD3Trainer(Checkpointing):
         self.fast = bool(config.fast_update)
         if self.fast:
             if config.updates_per_graph <= 0 or config.updates_per_graph % config.policy_delay:
-                raise ValueError(f"updates_per_graph={config.updates_per_graph} must be a positive multiple of "
-                                 f"policy_delay={config.policy_delay}")
+                raise ValueError(
+                    f"updates_per_graph={config.updates_per_graph} must be a positive multiple of "
+                    f"policy_delay={config.policy_delay}"
+                )
             self.optim_actor = make_adam(self._actor_params, config.learning_rate, dev)
             self.optim_critic = make_adam(self._critic_params, config.learning_rate, dev)
         else:
@@ -225,7 +279,9 @@ class TD3Trainer(Checkpointing):
             self.optim_critic = torch.optim.Adam(self._critic_params, lr=config.learning_rate)
         self._chunk: TD3Update | None = None
         self._size = torch.zeros((), dtype=torch.long, device=dev)
-        self.buffer = ReplayBuffer(storage=LazyTensorStorage(config.buffer_size, device=dev), batch_size=config.batch_size)
+        self.buffer = ReplayBuffer(
+            storage=LazyTensorStorage(config.buffer_size, device=dev), batch_size=config.batch_size
+        )
         self.env_steps = self.updates = self.batches = 0
         self.history: list[dict] = []
         self.episodes: list[dict] = []  # {"env_steps", "return", "length"} of every finished episode
@@ -242,10 +298,18 @@ class TD3Trainer(Checkpointing):
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
-        return {"loss": self.loss.state_dict(), "optim_actor": self.optim_actor.state_dict(),
-                "optim_critic": self.optim_critic.state_dict(), "env_steps": self.env_steps, "updates": self.updates,
-                "batches": self.batches, "history": self.history, "episodes": self.episodes, "config": asdict(self.cfg),
-                "best": self.best}
+        return {
+            "loss": self.loss.state_dict(),
+            "optim_actor": self.optim_actor.state_dict(),
+            "optim_critic": self.optim_critic.state_dict(),
+            "env_steps": self.env_steps,
+            "updates": self.updates,
+            "batches": self.batches,
+            "history": self.history,
+            "episodes": self.episodes,
+            "config": asdict(self.cfg),
+            "best": self.best,
+        }
 
     def save(self, path: Path | None = None, *, replay: bool = False) -> Path:
         """Write the checkpoint (see ``Checkpointing.save``); with ``replay`` also the replay buffer."""
@@ -320,11 +384,18 @@ class TD3Trainer(Checkpointing):
         if self._chunk is None:
             distributed = ddp.is_distributed()
             self._chunk = TD3Update(
-                self.loss, self.target_update, self.optim_critic, self.optim_actor,
+                self.loss,
+                self.target_update,
+                self.optim_critic,
+                self.optim_actor,
                 self.buffer.storage._storage,  # the preallocated (capacity,) tensors that TorchRL's storage writes
-                batch_size=cfg.batch_size, chunk=cfg.updates_per_graph, policy_delay=cfg.policy_delay,
+                batch_size=cfg.batch_size,
+                chunk=cfg.updates_per_graph,
+                policy_delay=cfg.policy_delay,
                 actor_penalty=self._actor_penalty if cfg.preactivation_penalty > 0 else None,
-                all_reduce_grads=ddp.all_reduce_grads if distributed else None, capture=self.captured)
+                all_reduce_grads=ddp.all_reduce_grads if distributed else None,
+                capture=self.captured,
+            )
         self._size.fill_(len(self.buffer))
         # eager until the count is a multiple of the policy delay, then whole (graph) chunks, then the rest
         head = min(n, (-self.updates) % cfg.policy_delay)
@@ -370,8 +441,11 @@ class TD3Trainer(Checkpointing):
                 self.target_update.step()
                 a_sum += a_loss.detach()
                 actor_updates += 1
-        return {"loss_qvalue": float(q_sum) / max(n, 1), "loss_actor": float(a_sum) / max(actor_updates, 1),
-                "updates": self.updates}
+        return {
+            "loss_qvalue": float(q_sum) / max(n, 1),
+            "loss_actor": float(a_sum) / max(actor_updates, 1),
+            "updates": self.updates,
+        }
 
     def _evaluate(self) -> dict[str, float]:
         """Run ``eval_fn`` on the current actor; keep it as :attr:`best` if it ranks above the best so far."""
@@ -400,8 +474,14 @@ class TD3Trainer(Checkpointing):
         cfg = self.cfg
         # the OU noise keeps its state per env and restarts it where "is_init" is set (InitTracker)
         source = TransformedEnv(self.env, InitTracker()) if cfg.exploration == "ou" else self.env
-        return Collector(source, self.explore, frames_per_batch=self.env.num_envs * cfg.steps_per_env, total_frames=-1,
-                         trust_policy=True, init_random_frames=max(0, cfg.init_random_steps - self.env_steps))
+        return Collector(
+            source,
+            self.explore,
+            frames_per_batch=self.env.num_envs * cfg.steps_per_env,
+            total_frames=-1,
+            trust_policy=True,
+            init_random_frames=max(0, cfg.init_random_steps - self.env_steps),
+        )
 
     def store(self, batch) -> None:
         """Append a collected batch to the replay buffer (rewards scaled by ``reward_scale``)."""
@@ -418,7 +498,9 @@ class TD3Trainer(Checkpointing):
         target = total_steps or cfg.total_steps
         frames = env.num_envs * cfg.steps_per_env
         collector = self.make_collector()
-        bar = tqdm(total=target, initial=self.env_steps, desc="TD3", unit="step", unit_scale=True, disable=not self.is_main)
+        bar = tqdm(
+            total=target, initial=self.env_steps, desc="TD3", unit="step", unit_scale=True, disable=not self.is_main
+        )
         previous_sigterm = sigterm_as_interrupt()
         t_start = t_prev = time.perf_counter()
         eval_s = 0.0  # evaluation time, excluded from the training wall-clock
@@ -441,8 +523,13 @@ class TD3Trainer(Checkpointing):
                     metrics["episode_return_avg20"] = sum(recent) / len(recent)
                 metrics["episodes"] = len(self.episodes)
                 metrics["env_steps"] = self.env_steps
-                if (self.eval_fn is not None and self.is_main and cfg.eval_interval > 0
-                        and self.batches % cfg.eval_interval == 0 and self.env_steps >= cfg.init_random_steps):
+                if (
+                    self.eval_fn is not None
+                    and self.is_main
+                    and cfg.eval_interval > 0
+                    and self.batches % cfg.eval_interval == 0
+                    and self.env_steps >= cfg.init_random_steps
+                ):
                     t_eval = time.perf_counter()
                     metrics.update({f"eval/{k}": float(v) for k, v in self._evaluate().items()})
                     spent = time.perf_counter() - t_eval
@@ -457,8 +544,11 @@ class TD3Trainer(Checkpointing):
                     for k, v in metrics.items():
                         self.logger.log_scalar(k, v, step=self.env_steps)
                 bar.update(frames)
-                bar.set_postfix(ret=f"{metrics.get('episode_return_avg20', math.nan):.0f}", r=f"{metrics['reward']:.2f}",
-                                sps=f"{metrics['steps_per_s']:,.0f}")
+                bar.set_postfix(
+                    ret=f"{metrics.get('episode_return_avg20', math.nan):.0f}",
+                    r=f"{metrics['reward']:.2f}",
+                    sps=f"{metrics['steps_per_s']:,.0f}",
+                )
                 if self.batches % cfg.save_interval == 0:
                     self.save()
                 if ddp.any_flag(bool(cfg.time_limit_min) and now - t_start > 60.0 * cfg.time_limit_min, env.device):

@@ -43,8 +43,21 @@ class TD3Update:
         capture: Record the function as a CUDA graph (CUDA only).
     """
 
-    def __init__(self, loss, target_update, optim_critic, optim_actor, storage: TensorDictBase, *, batch_size: int,
-                 chunk: int, policy_delay: int, actor_penalty=None, all_reduce_grads=None, capture: bool = True):
+    def __init__(
+        self,
+        loss,
+        target_update,
+        optim_critic,
+        optim_actor,
+        storage: TensorDictBase,
+        *,
+        batch_size: int,
+        chunk: int,
+        policy_delay: int,
+        actor_penalty=None,
+        all_reduce_grads=None,
+        capture: bool = True,
+    ):
         if chunk <= 0 or chunk % policy_delay:
             raise ValueError(f"chunk={chunk} must be a positive multiple of policy_delay={policy_delay}")
         self.loss, self.target_update = loss, target_update

@@ -18,8 +18,18 @@ import os
 import torch
 import torch.distributed as dist
 
-__all__ = ["init_from_env", "is_distributed", "rank", "world_size", "broadcast_module", "all_reduce_grads", "mean_tensor",
-           "mean_scalars", "any_flag", "merged_moments"]
+__all__ = [
+    "init_from_env",
+    "is_distributed",
+    "rank",
+    "world_size",
+    "broadcast_module",
+    "all_reduce_grads",
+    "mean_tensor",
+    "mean_scalars",
+    "any_flag",
+    "merged_moments",
+]
 
 
 def init_from_env(device: str) -> tuple[str, int, int]:
@@ -32,8 +42,10 @@ def init_from_env(device: str) -> tuple[str, int, int]:
     """
     missing = [k for k in ("RANK", "WORLD_SIZE", "LOCAL_RANK") if k not in os.environ]
     if missing:
-        raise ValueError(f"--distributed needs torchrun's environment ({', '.join(missing)} unset); "
-                         "launch with `torchrun --nproc-per-node K ...`")
+        raise ValueError(
+            f"--distributed needs torchrun's environment ({', '.join(missing)} unset); "
+            "launch with `torchrun --nproc-per-node K ...`"
+        )
     local = int(os.environ["LOCAL_RANK"])
     if device.startswith("cuda"):
         device = f"cuda:{local}"
@@ -78,7 +90,7 @@ def all_reduce_grads(params) -> None:
     flat /= dist.get_world_size()
     offset = 0
     for g in grads:
-        g.copy_(flat[offset:offset + g.numel()].view_as(g))
+        g.copy_(flat[offset : offset + g.numel()].view_as(g))
         offset += g.numel()
 
 
@@ -121,5 +133,5 @@ def merged_moments(x: torch.Tensor) -> tuple[float, torch.Tensor, torch.Tensor]:
     dist.all_reduce(packed)
     d = x.shape[1]
     total = float(packed[0])
-    mean = packed[1:1 + d] / total
-    return total, mean, (packed[1 + d:] / total - mean * mean).clamp_min(0.0)
+    mean = packed[1 : 1 + d] / total
+    return total, mean, (packed[1 + d :] / total - mean * mean).clamp_min(0.0)

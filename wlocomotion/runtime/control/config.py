@@ -9,10 +9,10 @@ from enum import IntEnum
 
 import numpy as np
 
-from ..sensing.attitude import AttitudeFilterConfig
-from .deployment import DEFAULT_IMU_SCALE
-from ..sensing.imu import Mpu6050Scale
 from ..io.messages import DriveMode
+from ..sensing.attitude import AttitudeFilterConfig
+from ..sensing.imu import Mpu6050Scale
+from .deployment import DEFAULT_IMU_SCALE
 
 __all__ = ["ControllerConfig", "EstimatorHook", "EstimatorInput", "Phase"]
 
@@ -93,7 +93,9 @@ class ControllerConfig:
     """Largest |v_x| [m/s], |v_y| [m/s], |ω_z| [rad/s] the command setter accepts."""
     spin_s: float = 0.0005
     """Busy-wait before each cycle start (sleep/select until then) [s]."""
-    attitude: AttitudeFilterConfig = field(default_factory=lambda: AttitudeFilterConfig(r_measure=math.radians(2.0) ** 2))
+    attitude: AttitudeFilterConfig = field(
+        default_factory=lambda: AttitudeFilterConfig(r_measure=math.radians(2.0) ** 2)
+    )
     """Attitude filter noise model (R raised to (2°)² for a walking body)."""
     imu_scale: Mpu6050Scale = DEFAULT_IMU_SCALE
     """IMU full-scale ranges (must match the IMU board)."""

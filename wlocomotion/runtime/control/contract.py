@@ -47,8 +47,16 @@ import torch
 
 from ..io.protocol import MAX_JOINTS
 
-__all__ = ["MAX_ACTION_CLIP", "MAX_ACTION_SCALE", "BundleError", "check_policy", "describe_error", "load_policy_file",
-           "read_deploy_json", "validate_deployment"]
+__all__ = [
+    "MAX_ACTION_CLIP",
+    "MAX_ACTION_SCALE",
+    "BundleError",
+    "check_policy",
+    "describe_error",
+    "load_policy_file",
+    "read_deploy_json",
+    "validate_deployment",
+]
 
 DEPLOY_FORMAT = 2
 """The ``deploy.json`` format this runtime reads (:data:`wlocomotion.export.DEPLOY_FORMAT`)."""
@@ -86,15 +94,18 @@ def read_deploy_json(path: str | Path) -> dict:
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         raise BundleError(f"{path}: not valid JSON ({err})") from None
     if not isinstance(meta, dict):
-        raise BundleError(f"{path}: holds a JSON {type(meta).__name__}, expected an object "
-                          f"{{\"format\": 2, \"joint_names\": [...], ...}}")
+        raise BundleError(
+            f'{path}: holds a JSON {type(meta).__name__}, expected an object {{"format": 2, "joint_names": [...], ...}}'
+        )
     return meta
 
 
 def _number(source, meta, field, lo, hi, *, lo_open=True, unit=""):
     if field not in meta:
-        raise BundleError(f"{source}: '{field}' is missing (must be a finite number in "
-                          f"{'(' if lo_open else '['}{lo:g}, {hi:g}]{unit})")
+        raise BundleError(
+            f"{source}: '{field}' is missing (must be a finite number in "
+            f"{'(' if lo_open else '['}{lo:g}, {hi:g}]{unit})"
+        )
     value = meta[field]
     rule = f"must be a finite number in {'(' if lo_open else '['}{lo:g}, {hi:g}]{unit}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -170,8 +181,8 @@ def validate_deployment(meta, *, source: str = "deploy.json", robots_dir: Path |
     Raises:
         BundleError: Naming the file and the first bad field.
     """
-    from .deployment import joint_limits
     from ..sensing.observation import ObservationBuilder
+    from .deployment import joint_limits
 
     if not isinstance(meta, dict):
         raise BundleError(f"{source}: holds a {type(meta).__name__}, expected a JSON object")
@@ -183,14 +194,20 @@ def validate_deployment(meta, *, source: str = "deploy.json", robots_dir: Path |
         _fail(source, "output", output, "must be an object {kind, ...}")
     kind = output.get("kind", "action")
     if kind != "action":
-        raise BundleError(f"{source}: output kind {kind!r}: this controller runs policies whose output is an action "
-                          f"(target = default_joint_pos + action_scale * clip(action))")
+        raise BundleError(
+            f"{source}: output kind {kind!r}: this controller runs policies whose output is an action "
+            f"(target = default_joint_pos + action_scale * clip(action))"
+        )
     robot = meta.get("robot")
     if not isinstance(robot, str) or not robot:
         _fail(source, "robot", robot, "must be the robot's name (a folder of wlocomotion.assets.ROBOTS_DIR)")
     names = meta.get("joint_names")
-    if not isinstance(names, list) or not 1 <= len(names) <= MAX_JOINTS or \
-            not all(isinstance(x, str) and x for x in names) or len(set(names)) != len(names):
+    if (
+        not isinstance(names, list)
+        or not 1 <= len(names) <= MAX_JOINTS
+        or not all(isinstance(x, str) and x for x in names)
+        or len(set(names)) != len(names)
+    ):
         _fail(source, "joint_names", names, f"must be a list of 1 to {MAX_JOINTS} unique, non-empty joint names")
     n = len(names)
     if "action_dim" not in meta:
@@ -225,8 +242,9 @@ def validate_deployment(meta, *, source: str = "deploy.json", robots_dir: Path |
         bad = np.flatnonzero(~(lo < hi))
         if bad.size:
             i = int(bad[0])
-            raise BundleError(f"{source}: 'joint_lower[{i}]' = {lo[i]} is not below 'joint_upper[{i}]' = {hi[i]} "
-                              f"(joint {names[i]})")
+            raise BundleError(
+                f"{source}: 'joint_lower[{i}]' = {lo[i]} is not below 'joint_upper[{i}]' = {hi[i]} (joint {names[i]})"
+            )
     else:
         try:
             lo, hi = joint_limits(meta, robots_dir=robots_dir)
@@ -235,8 +253,10 @@ def validate_deployment(meta, *, source: str = "deploy.json", robots_dir: Path |
     outside = np.flatnonzero((default < lo) | (default > hi))
     if outside.size:
         i = int(outside[0])
-        raise BundleError(f"{source}: 'default_joint_pos[{i}]' = {default[i]} is outside the joint limits "
-                          f"[{lo[i]}, {hi[i]}] of {names[i]}")
+        raise BundleError(
+            f"{source}: 'default_joint_pos[{i}]' = {default[i]} is outside the joint limits "
+            f"[{lo[i]}, {hi[i]}] of {names[i]}"
+        )
     _layout(source, meta)
     try:
         builder = ObservationBuilder(meta)
@@ -261,8 +281,12 @@ def load_policy_file(folder: str | Path, meta: dict):
         raise BundleError(f"{policy_file}: missing (an export folder holds policy.pt and deploy.json)")
     sha = meta.get("policy_sha256")
     if not isinstance(sha, str) or not re.fullmatch(r"[0-9a-f]{64}", sha):
-        _fail(str(folder / "deploy.json"), "policy_sha256", sha,
-              "must be 64 lower-case hex digits (the SHA-256 of policy.pt)")
+        _fail(
+            str(folder / "deploy.json"),
+            "policy_sha256",
+            sha,
+            "must be 64 lower-case hex digits (the SHA-256 of policy.pt)",
+        )
     if _sha256(policy_file) != sha:
         raise BundleError(f"{policy_file}: does not match 'policy_sha256' of deploy.json (corrupted or swapped)")
     try:
@@ -279,7 +303,6 @@ def describe_error(err: BaseException) -> str:
     if inner:
         return f"{inner.group(1)}: {inner.group(2)}"
     return f"{type(err).__name__}: {last}"
-
 
 
 def check_policy(policy, meta: dict, obs_dim: int, *, source: str = "policy.pt", calls: int = 3) -> None:
@@ -306,15 +329,21 @@ def check_policy(policy, meta: dict, obs_dim: int, *, source: str = "policy.pt",
             with torch.no_grad():
                 out = policy(obs)
         except Exception as err:  # noqa: BLE001 — any failure of the network on the declared input is a refusal
-            raise BundleError(f"{source}: the policy fails on a (1, {obs_dim}) observation, the size deploy.json's "
-                              f"'observation' declares ({describe_error(err)})") from None
+            raise BundleError(
+                f"{source}: the policy fails on a (1, {obs_dim}) observation, the size deploy.json's "
+                f"'observation' declares ({describe_error(err)})"
+            ) from None
         if not isinstance(out, torch.Tensor):
-            raise BundleError(f"{source}: the policy returns a {type(out).__name__}, expected a tensor "
-                              f"(1, {adim}) ('action_dim')")
+            raise BundleError(
+                f"{source}: the policy returns a {type(out).__name__}, expected a tensor (1, {adim}) ('action_dim')"
+            )
         if out.dtype != torch.float32 or tuple(out.shape) != (1, adim):
-            raise BundleError(f"{source}: the policy returns {out.dtype} {tuple(out.shape)} for a (1, {obs_dim}) "
-                              f"observation, expected torch.float32 (1, {adim}) ('action_dim')")
+            raise BundleError(
+                f"{source}: the policy returns {out.dtype} {tuple(out.shape)} for a (1, {obs_dim}) "
+                f"observation, expected torch.float32 (1, {adim}) ('action_dim')"
+            )
         if not bool(torch.isfinite(out).all()):
             which = "zero" if k % 2 == 0 else "random"
-            raise BundleError(f"{source}: the policy returns non-finite actions {out[0].tolist()[:4]}... for a "
-                              f"{which} observation")
+            raise BundleError(
+                f"{source}: the policy returns non-finite actions {out[0].tolist()[:4]}... for a {which} observation"
+            )

@@ -61,11 +61,7 @@ import numpy as np
 import serial
 import torch
 
-from ..sensing.attitude import AttitudeKalmanFilter
-from .contract import BundleError, check_policy, describe_error, validate_deployment
-from .config import ControllerConfig, EstimatorHook, EstimatorInput, Phase
 from ..io.cyclelog import CycleLog
-from .deployment import joint_limits, mid_travel_calibration
 from ..io.messages import (
     DriveMode,
     Fault,
@@ -75,11 +71,15 @@ from ..io.messages import (
     JointCommand,
     JointState,
 )
+from ..sensing.attitude import AttitudeKalmanFilter
 from ..sensing.observation import GAIT_PARAM_NAMES, JointVelocityEstimator, ObservationBuilder
+from ..sensing.sensors import EncoderCalibration
+from ..sensing.state import SensorState
+from .config import ControllerConfig, EstimatorHook, EstimatorInput, Phase
+from .contract import BundleError, check_policy, describe_error, validate_deployment
+from .deployment import joint_limits, mid_travel_calibration
 from .safety import SensorWatchdog, StartupRamp, TargetLimiter, TiltGuard
 from .scheduler import FixedRateLoop
-from ..sensing.state import SensorState
-from ..sensing.sensors import EncoderCalibration
 
 __all__ = ["Controller", "ControllerConfig", "EstimatorHook", "EstimatorInput", "Phase"]
 
@@ -102,8 +102,16 @@ class Controller:
         ValueError: Limits or calibration do not fit the bundle's joints.
     """
 
-    def __init__(self, link, policy, meta: dict, *, config: ControllerConfig | None = None,
-                 calibration: EncoderCalibration | None = None, clock: Callable[[], float] = time.perf_counter):
+    def __init__(
+        self,
+        link,
+        policy,
+        meta: dict,
+        *,
+        config: ControllerConfig | None = None,
+        calibration: EncoderCalibration | None = None,
+        clock: Callable[[], float] = time.perf_counter,
+    ):
         self.config = cfg = config or ControllerConfig()
         self.link, self.policy, self.meta, self._clock = link, policy, meta, clock
         validate_deployment(meta)
@@ -118,8 +126,9 @@ class Controller:
         n = len(self.joint_names)
         self.calibration = calibration or mid_travel_calibration(self.joint_names)
         if list(self.calibration.joint_names) != self.joint_names:
-            raise ValueError(f"calibration joints {list(self.calibration.joint_names)} differ from the bundle's "
-                             f"{self.joint_names}")
+            raise ValueError(
+                f"calibration joints {list(self.calibration.joint_names)} differ from the bundle's {self.joint_names}"
+            )
         self.rate_hz = float(meta["control_rate_hz"])
         self.period = 1.0 / self.rate_hz
         self.default_joint_pos = np.asarray(meta["default_joint_pos"], dtype=np.float64)
@@ -128,15 +137,22 @@ class Controller:
         outside = np.flatnonzero((self.default_joint_pos < lower) | (self.default_joint_pos > upper))
         if outside.size:
             i = int(outside[0])
-            raise BundleError(f"deploy.json: 'default_joint_pos[{i}]' = {self.default_joint_pos[i]} is outside the "
-                              f"joint limits in use [{lower[i]}, {upper[i]}] of {self.joint_names[i]}")
+            raise BundleError(
+                f"deploy.json: 'default_joint_pos[{i}]' = {self.default_joint_pos[i]} is outside the "
+                f"joint limits in use [{lower[i]}, {upper[i]}] of {self.joint_names[i]}"
+            )
         self.limiter = TargetLimiter(lower, upper, cfg.max_target_step)
         self.watchdog = SensorWatchdog(("joint_state", "imu"), cfg.sensor_timeout_s, cfg.limp_timeout_s)
         self.tilt = TiltGuard(cfg.tilt_limit_rad)
-        self.sensors = SensorState(self.calibration, cfg.imu_scale, cfg.attitude,
-                                   velocity_cutoff_hz=cfg.velocity_cutoff_hz,
-                                   gyro_calibration_s=cfg.gyro_calibration_s, use_driver_angles=cfg.use_driver_angles,
-                                   accel_smoothing_s=cfg.accel_tilt_smoothing_s)
+        self.sensors = SensorState(
+            self.calibration,
+            cfg.imu_scale,
+            cfg.attitude,
+            velocity_cutoff_hz=cfg.velocity_cutoff_hz,
+            gyro_calibration_s=cfg.gyro_calibration_s,
+            use_driver_angles=cfg.use_driver_angles,
+            accel_smoothing_s=cfg.accel_tilt_smoothing_s,
+        )
         """Joint angles, joint-velocity estimate and attitude from the sensor streams."""
         self.drivers_mode: DriveMode | None = None
         """Mode in the drivers' latest HEARTBEAT."""
@@ -174,12 +190,33 @@ class Controller:
         check_policy(policy, meta, self.builder.obs_dim)  # also the TorchScript warm-up, before the loop
         self.log: CycleLog | None = None
         if cfg.log_path:
-            schema = {"t": (), "scheduled": (), "period_error": (), "compute": (), "phase": (), "mode": (),
-                      "target": (n,), "action": (n,), "obs": (self.builder.obs_dim,), "joint_pos": (n,),
-                      "joint_vel": (n,), "rpy": (3,), "gyro": (3,), "age_joint": (), "age_imu": (),
-                      "rate_clamped": (), "limit_clamped": (), "command": (3,), "h_cmd": ()}
-            header = {"robot": meta.get("robot"), "policy_sha256": meta.get("policy_sha256"),
-                      "control_rate_hz": self.rate_hz, "config": _config_dict(cfg)}
+            schema = {
+                "t": (),
+                "scheduled": (),
+                "period_error": (),
+                "compute": (),
+                "phase": (),
+                "mode": (),
+                "target": (n,),
+                "action": (n,),
+                "obs": (self.builder.obs_dim,),
+                "joint_pos": (n,),
+                "joint_vel": (n,),
+                "rpy": (3,),
+                "gyro": (3,),
+                "age_joint": (),
+                "age_imu": (),
+                "rate_clamped": (),
+                "limit_clamped": (),
+                "command": (3,),
+                "h_cmd": (),
+            }
+            header = {
+                "robot": meta.get("robot"),
+                "policy_sha256": meta.get("policy_sha256"),
+                "control_rate_hz": self.rate_hz,
+                "config": _config_dict(cfg),
+            }
             self.log = CycleLog(cfg.log_path, schema, header)
 
     # --- operator interface ----------------------------------------------------------------------
@@ -264,7 +301,9 @@ class Controller:
         return True
 
     def _stale_note(self) -> str:
-        notes = [f"{self._consecutive[s]} {self._stale_cause[s]}" for s in ("joint_state", "imu") if self._consecutive[s]]
+        notes = [
+            f"{self._consecutive[s]} {self._stale_cause[s]}" for s in ("joint_state", "imu") if self._consecutive[s]
+        ]
         return f"; last frames not fresh: {', '.join(notes)}" if notes else ""
 
     def _on_joint_state(self, msg: JointState, now: float) -> None:
@@ -343,7 +382,8 @@ class Controller:
 
     def _check_watchdog(self, now: float) -> None:
         active = self.phase in (Phase.RAMP, Phase.STAND, Phase.POLICY) or (
-            self.phase is Phase.STOPPED and self.stop_mode == DriveMode.HOLD)
+            self.phase is Phase.STOPPED and self.stop_mode == DriveMode.HOLD
+        )
         if not active:
             return
         demanded = self.watchdog.check(now)
@@ -360,10 +400,13 @@ class Controller:
         if self._disagree_since is None:
             self._disagree_since = now
         elif now - self._disagree_since > self.config.accel_tilt_timeout_s:
-            self._stop(self.config.tilt_action,
-                       f"tilt (accelerometer): roll {acc_roll:.3f} rad, pitch {acc_pitch:.3f} rad beyond "
-                       f"{self.tilt.limit:g} rad for {now - self._disagree_since:.2f} s while the attitude filter "
-                       f"reads roll {roll:.3f}, pitch {pitch:.3f} (it ignores its accelerometer)", now)
+            self._stop(
+                self.config.tilt_action,
+                f"tilt (accelerometer): roll {acc_roll:.3f} rad, pitch {acc_pitch:.3f} rad beyond "
+                f"{self.tilt.limit:g} rad for {now - self._disagree_since:.2f} s while the attitude filter "
+                f"reads roll {roll:.3f}, pitch {pitch:.3f} (it ignores its accelerometer)",
+                now,
+            )
 
     def _safety_deadline(self) -> float:
         """Clock time at which the watchdog would next act (HOLD while running, LIMP while holding)."""
@@ -385,7 +428,9 @@ class Controller:
             # pyserial also raises this when the whole frame was written but the process was descheduled
             # past write_timeout; either way the next cycle sends again and the drivers' watchdog covers gaps
             self.send_timeout_count += 1
-            self._event(self._clock(), "send_timeout", f"JOINT_COMMAND {DriveMode(mode).name} (#{self.send_timeout_count})")
+            self._event(
+                self._clock(), "send_timeout", f"JOINT_COMMAND {DriveMode(mode).name} (#{self.send_timeout_count})"
+            )
         self._sent_mode = int(mode)
 
     def _event(self, now: float, kind: str, text: str) -> None:
@@ -409,8 +454,12 @@ class Controller:
                 if self.watchdog.check(now) is None:
                     self._start_ramp(now)
             elif now - self._t0 > self.config.startup_timeout_s and self.stop_time is None:
-                self._stop(DriveMode.LIMP, f"no sensor data within {self.config.startup_timeout_s} s "
-                           f"(ages {self.watchdog.ages(now)}){self._stale_note()}", now)
+                self._stop(
+                    DriveMode.LIMP,
+                    f"no sensor data within {self.config.startup_timeout_s} s "
+                    f"(ages {self.watchdog.ages(now)}){self._stale_note()}",
+                    now,
+                )
         if self.phase in (Phase.RAMP, Phase.STAND, Phase.POLICY):
             roll, pitch, _ = self.attitude.attitude
             if self.tilt.check(roll, pitch):
@@ -460,8 +509,12 @@ class Controller:
 
     def _policy_step(self) -> tuple[np.ndarray, np.ndarray]:
         rpy_gravity = self.attitude.projected_gravity
-        obs = self.builder.build(joint_pos=self.joint_pos, joint_vel=self.velocity.velocity,
-                                 base_ang_vel=self.attitude.angular_velocity, projected_gravity=rpy_gravity)
+        obs = self.builder.build(
+            joint_pos=self.joint_pos,
+            joint_vel=self.velocity.velocity,
+            base_ang_vel=self.attitude.angular_velocity,
+            projected_gravity=rpy_gravity,
+        )
         with torch.no_grad():
             action = self.policy(self.builder.tensor)[0].numpy()
             if self._has_height:
@@ -472,10 +525,18 @@ class Controller:
     def _run_estimator(self, now: float, obs: np.ndarray) -> None:
         if self._estimator is None or self._policy_cycles % self._estimator_every:
             return
-        out = self._estimator(EstimatorInput(now - self._t0, obs.copy(), self.joint_pos.copy(),
-                                             self.velocity.velocity.copy(), self.attitude.angular_velocity,
-                                             self.attitude.projected_gravity, self.builder.command.copy(),
-                                             self.builder.gait_params.copy()))
+        out = self._estimator(
+            EstimatorInput(
+                now - self._t0,
+                obs.copy(),
+                self.joint_pos.copy(),
+                self.velocity.velocity.copy(),
+                self.attitude.angular_velocity,
+                self.attitude.projected_gravity,
+                self.builder.command.copy(),
+                self.builder.gait_params.copy(),
+            )
+        )
         if out:
             unknown = set(out) - set(GAIT_PARAM_NAMES)
             if unknown:
@@ -485,14 +546,29 @@ class Controller:
     def _log_cycle(self, now, scheduled, compute, target, action, obs, rate_n, limit_n) -> None:
         t0 = self._t0
         ages = self.watchdog.ages(now)
-        self.log.record({
-            "t": now - t0, "scheduled": None if scheduled is None else scheduled - t0,
-            "period_error": None if scheduled is None else now - scheduled, "compute": compute,
-            "phase": int(self.phase), "mode": self._sent_mode, "target": target, "action": action, "obs": obs,
-            "joint_pos": self.joint_pos, "joint_vel": self.velocity.velocity, "rpy": np.array(self.attitude.attitude),
-            "gyro": self.attitude.angular_velocity, "age_joint": min(ages["joint_state"], 1e9),
-            "age_imu": min(ages["imu"], 1e9), "rate_clamped": rate_n, "limit_clamped": limit_n,
-            "command": self.builder.command, "h_cmd": self.height_command})
+        self.log.record(
+            {
+                "t": now - t0,
+                "scheduled": None if scheduled is None else scheduled - t0,
+                "period_error": None if scheduled is None else now - scheduled,
+                "compute": compute,
+                "phase": int(self.phase),
+                "mode": self._sent_mode,
+                "target": target,
+                "action": action,
+                "obs": obs,
+                "joint_pos": self.joint_pos,
+                "joint_vel": self.velocity.velocity,
+                "rpy": np.array(self.attitude.attitude),
+                "gyro": self.attitude.angular_velocity,
+                "age_joint": min(ages["joint_state"], 1e9),
+                "age_imu": min(ages["imu"], 1e9),
+                "rate_clamped": rate_n,
+                "limit_clamped": limit_n,
+                "command": self.builder.command,
+                "h_cmd": self.height_command,
+            }
+        )
 
     # --- the real-time loop ----------------------------------------------------------------------------
     def _wait_until(self, deadline: float) -> None:
@@ -512,8 +588,14 @@ class Controller:
             self._drain(now)
             self._check_watchdog(now)
 
-    def run(self, duration: float | None = None, *, hold_at_end: bool = True,
-            on_status: Callable[[str], None] | None = None, status_every_s: float = 1.0) -> dict:
+    def run(
+        self,
+        duration: float | None = None,
+        *,
+        hold_at_end: bool = True,
+        on_status: Callable[[str], None] | None = None,
+        status_every_s: float = 1.0,
+    ) -> dict:
         """Run cycles at the control rate until ``duration`` [s] elapsed, :meth:`request_stop` or Ctrl-C.
 
         Ctrl-C and every exception (a policy that raises, a link error such as ``OSError: [Errno 5]``
@@ -565,9 +647,11 @@ class Controller:
         ages = self.watchdog.ages(now)
         age = " ".join(f"{k.split('_')[0]} {min(v * 1e3, 9999):.0f}" for k, v in ages.items())
         recent = self.loop.recent_stats(int(self.rate_hz))
-        line = (f"t {t:7.1f} s  {self.phase.name:7s}  cmd ({', '.join(f'{v:+.2f}' for v in self.builder.command)})  "
-                f"roll {roll:+.3f} pitch {pitch:+.3f} rad  ages [ms] {age}  "
-                f"compute p99 {recent.get('compute_ms_p99', math.nan):.2f} ms  late {recent.get('late', 0)}")
+        line = (
+            f"t {t:7.1f} s  {self.phase.name:7s}  cmd ({', '.join(f'{v:+.2f}' for v in self.builder.command)})  "
+            f"roll {roll:+.3f} pitch {pitch:+.3f} rad  ages [ms] {age}  "
+            f"compute p99 {recent.get('compute_ms_p99', math.nan):.2f} ms  late {recent.get('late', 0)}"
+        )
         stats = getattr(self.link, "decoder_stats", None)
         if stats is not None:
             line += f"  rx {stats.message_count} msgs, {stats.error_count} bad"
@@ -585,11 +669,19 @@ class Controller:
 
     def summary(self) -> dict:
         """Phase, stop reason, timing and link counters."""
-        out = {"phase": self.phase.name, "stop_mode": None if self.stop_mode is None else self.stop_mode.name,
-               "stop_reason": self.stop_reason, "error": self.error, "interrupted": self.interrupted,
-               "cycles": self.cycle_count, "timing": self.timing(), "faults": len(self.faults),
-               "send_timeouts": self.send_timeout_count, "send_errors": self.send_error_count,
-               "implausible": dict(self.implausible)}
+        out = {
+            "phase": self.phase.name,
+            "stop_mode": None if self.stop_mode is None else self.stop_mode.name,
+            "stop_reason": self.stop_reason,
+            "error": self.error,
+            "interrupted": self.interrupted,
+            "cycles": self.cycle_count,
+            "timing": self.timing(),
+            "faults": len(self.faults),
+            "send_timeouts": self.send_timeout_count,
+            "send_errors": self.send_error_count,
+            "implausible": dict(self.implausible),
+        }
         stats = getattr(self.link, "decoder_stats", None)
         if stats is not None:
             out["decoder"] = stats.as_dict()
@@ -604,6 +696,9 @@ class Controller:
 def _config_dict(cfg: ControllerConfig) -> dict:
     out = {}
     for k, v in asdict(cfg).items():
-        out[k] = v.name if isinstance(v, DriveMode) else (v if isinstance(v, (int, float, str, bool, type(None), list,
-                                                                                  tuple, dict)) else str(v))
+        out[k] = (
+            v.name
+            if isinstance(v, DriveMode)
+            else (v if isinstance(v, (int, float, str, bool, type(None), list, tuple, dict)) else str(v))
+        )
     return out

@@ -22,15 +22,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ...assets import ROBOTS_DIR  # standard library only; $WLOCOMOTION_ROBOTS_DIR overrides it
 from ..sensing.imu import Mpu6050Scale
 from ..sensing.sensors import EncoderCalibration
-from ...assets import ROBOTS_DIR  # standard library only; $WLOCOMOTION_ROBOTS_DIR overrides it
 
 __all__ = ["DEFAULT_IMU_SCALE", "ROBOTS_DIR", "joint_limits", "load_bundle", "mid_travel_calibration"]
 
 DEFAULT_IMU_SCALE = Mpu6050Scale(accel_range_g=8, gyro_range_dps=1000)
 """IMU full-scale ranges shared by the controller and the virtual robot's IMU board."""
-
 
 
 def load_bundle(path: str | Path, *, threads: int = 1):
@@ -58,7 +57,9 @@ def load_bundle(path: str | Path, *, threads: int = 1):
     return policy, meta
 
 
-def joint_limits(meta: dict, *, lower=None, upper=None, robots_dir: Path | None = None) -> tuple[np.ndarray, np.ndarray]:
+def joint_limits(
+    meta: dict, *, lower=None, upper=None, robots_dir: Path | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """``(lower, upper)`` joint-target limits [rad] for the bundle's joints.
 
     Precedence: explicit ``lower``/``upper``; ``meta["joint_lower"]``/``meta["joint_upper"]``; the
@@ -75,14 +76,17 @@ def joint_limits(meta: dict, *, lower=None, upper=None, robots_dir: Path | None 
         else:
             constants = Path(robots_dir or ROBOTS_DIR) / str(meta.get("robot")) / "constants.py"
             if not constants.is_file():
-                raise ValueError(f"no joint limits: deploy.json has no joint_lower/joint_upper and {constants} does "
-                                 f"not exist; pass the limits explicitly (--joint-limits FILE)")
+                raise ValueError(
+                    f"no joint limits: deploy.json has no joint_lower/joint_upper and {constants} does "
+                    f"not exist; pass the limits explicitly (--joint-limits FILE)"
+                )
             values = runpy.run_path(str(constants))
             lower, upper, source = values["JOINT_LOWER"], values["JOINT_UPPER"], str(constants)
             names = tuple(values.get("JOINT_NAMES", meta["joint_names"]))
             if list(names) != list(meta["joint_names"]):
-                raise ValueError(f"{constants}: joint order {list(names)} differs from deploy.json's "
-                                 f"{meta['joint_names']}")
+                raise ValueError(
+                    f"{constants}: joint order {list(names)} differs from deploy.json's {meta['joint_names']}"
+                )
     lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
     if lo.shape != (n,) or hi.shape != (n,):
         raise ValueError(f"joint limits ({source}) have shapes {lo.shape} / {hi.shape}, expected ({n},)")

@@ -81,7 +81,9 @@ class TargetLimiter:
         self.lower = np.asarray(lower, dtype=np.float64).copy()
         self.upper = np.asarray(upper, dtype=np.float64).copy()
         if self.lower.shape != self.upper.shape or self.lower.ndim != 1:
-            raise ValueError(f"joint limits must be two equal 1-D arrays, got {self.lower.shape} and {self.upper.shape}")
+            raise ValueError(
+                f"joint limits must be two equal 1-D arrays, got {self.lower.shape} and {self.upper.shape}"
+            )
         bad = np.flatnonzero(~(self.lower < self.upper))
         if bad.size:
             i = int(bad[0])
@@ -94,8 +96,9 @@ class TargetLimiter:
 
     def reset(self, previous=None) -> None:
         """Set the reference of the rate clamp (``None``: the next target is limit-clamped only)."""
-        self.previous = None if previous is None else np.clip(np.asarray(previous, dtype=np.float64), self.lower,
-                                                              self.upper)
+        self.previous = (
+            None if previous is None else np.clip(np.asarray(previous, dtype=np.float64), self.lower, self.upper)
+        )
 
     def apply(self, target) -> tuple[np.ndarray, int, int]:
         """Clamp one ``(N,)`` target.

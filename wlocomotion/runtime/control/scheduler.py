@@ -46,8 +46,13 @@ class FixedRateLoop:
         self._errors: list[float] = []
         self._computes: list[float] = []
 
-    def run(self, cycle: Callable[[float, float], None], *, duration: float | None = None,
-            wait: Callable[[float], None] | None = None) -> None:
+    def run(
+        self,
+        cycle: Callable[[float, float], None],
+        *,
+        duration: float | None = None,
+        wait: Callable[[float], None] | None = None,
+    ) -> None:
         """Call ``cycle(now, scheduled)`` every period until ``duration`` [s] or :attr:`stop_event`.
 
         Args:
@@ -92,8 +97,13 @@ class FixedRateLoop:
         out: dict[str, float] = {"cycles": len(err), "skipped_cycles": self.skipped_cycles}
         for name, arr in (("start_error_ms", err), ("compute_ms", comp), ("period_ms", periods)):
             if arr.size:
-                out.update({f"{name}_p50": float(np.percentile(arr, 50)), f"{name}_p99": float(np.percentile(arr, 99)),
-                            f"{name}_max": float(arr.max())})
+                out.update(
+                    {
+                        f"{name}_p50": float(np.percentile(arr, 50)),
+                        f"{name}_p99": float(np.percentile(arr, 99)),
+                        f"{name}_max": float(arr.max()),
+                    }
+                )
         if periods.size:
             out["period_ms_min"] = float(periods.min())
             out["period_error_ms_p99"] = float(np.percentile(np.abs(periods - self.period * 1e3), 99))

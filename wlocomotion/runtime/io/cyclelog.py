@@ -37,8 +37,14 @@ class CycleLog:
         flush_every: JSON lines: flush after this many cycles.
     """
 
-    def __init__(self, path: str | Path, schema: dict[str, tuple[int, ...]], header: dict | None = None, *,
-                 flush_every: int = 100):
+    def __init__(
+        self,
+        path: str | Path,
+        schema: dict[str, tuple[int, ...]],
+        header: dict | None = None,
+        *,
+        flush_every: int = 100,
+    ):
         self.path = Path(path)
         if self.path.suffix not in (".npz", ".jsonl"):
             raise ValueError(f"log path {self.path} must end in .npz or .jsonl")
@@ -55,8 +61,9 @@ class CycleLog:
         else:
             self._file = None
             self._capacity = 1024
-            self._arrays = {k: np.empty((self._capacity, *shape), dtype=self._dtype(k)) for k, shape in
-                            self.schema.items()}
+            self._arrays = {
+                k: np.empty((self._capacity, *shape), dtype=self._dtype(k)) for k, shape in self.schema.items()
+            }
         self.closed = False
 
     @staticmethod
@@ -81,7 +88,7 @@ class CycleLog:
             self._capacity *= 2
             for k, arr in self._arrays.items():
                 grown = np.empty((self._capacity, *arr.shape[1:]), dtype=arr.dtype)
-                grown[:self.count] = arr[:self.count]
+                grown[: self.count] = arr[: self.count]
                 self._arrays[k] = grown
         i = self.count
         for k, arr in self._arrays.items():
@@ -105,9 +112,10 @@ class CycleLog:
         if self._file is not None:
             self._file.close()
         else:
-            arrays = {k: v[:self.count] for k, v in self._arrays.items()}
-            np.savez_compressed(self.path, **arrays, events=np.array(json.dumps(self.events)),
-                                header=np.array(json.dumps(self.header)))
+            arrays = {k: v[: self.count] for k, v in self._arrays.items()}
+            np.savez_compressed(
+                self.path, **arrays, events=np.array(json.dumps(self.events)), header=np.array(json.dumps(self.header))
+            )
         return self.path
 
 
@@ -143,9 +151,12 @@ def load_log(path: str | Path) -> dict:
     schema = {k: tuple(v) for k, v in header.get("schema", {}).items()}
     out = {}
     for k, shape in schema.items():
-        vals = [np.full(shape, np.nan) if r.get(k) is None else
-                np.array([np.nan if x is None else x for x in np.atleast_1d(r[k])], dtype=np.float64).reshape(shape)
-                for r in rows]
+        vals = [
+            np.full(shape, np.nan)
+            if r.get(k) is None
+            else np.array([np.nan if x is None else x for x in np.atleast_1d(r[k])], dtype=np.float64).reshape(shape)
+            for r in rows
+        ]
         out[k] = np.stack(vals) if vals else np.zeros((0, *shape))
     out["events"], out["header"] = events, header
     return out

@@ -134,7 +134,7 @@ class FrameDecoder:
             if end > n:
                 break
             (crc,) = struct.unpack_from("<I", buf, end - CRC_SIZE)
-            if crc != crc32(bytes(buf[i + 2:end - CRC_SIZE])):
+            if crc != crc32(bytes(buf[i + 2 : end - CRC_SIZE])):
                 stats.crc_error_count += 1
                 stats.dropped_byte_count += 1
                 i += 1
@@ -143,7 +143,7 @@ class FrameDecoder:
             stats.frame_byte_count += end - i
             self._track_sequence(seq)
             try:
-                msg = cls.decode_payload(bytes(buf[i + HEADER_SIZE:end - CRC_SIZE]), seq=seq)
+                msg = cls.decode_payload(bytes(buf[i + HEADER_SIZE : end - CRC_SIZE]), seq=seq)
             except (ValueError, TypeError, struct.error):
                 stats.bad_payload_count += 1
             else:

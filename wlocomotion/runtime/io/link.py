@@ -63,8 +63,15 @@ class SerialLink:
         True
     """
 
-    def __init__(self, port: str, baudrate: int = 1_000_000, *, timeout: float = 0.0,
-                 write_timeout: float | None = 0.01, flush_input: bool = True):
+    def __init__(
+        self,
+        port: str,
+        baudrate: int = 1_000_000,
+        *,
+        timeout: float = 0.0,
+        write_timeout: float | None = 0.01,
+        flush_input: bool = True,
+    ):
         for name, value in (("timeout", timeout), ("write_timeout", write_timeout)):
             if value is not None and not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}={value} must be a finite number of seconds >= 0")
@@ -192,4 +199,6 @@ class SerialLink:
 
     def __repr__(self) -> str:
         state = "open" if self.is_open else "closed"
-        return f"SerialLink({self.port!r}, {state}, tx={self.stats.tx_frame_count}, rx={self.decoder.stats.message_count})"
+        return (
+            f"SerialLink({self.port!r}, {state}, tx={self.stats.tx_frame_count}, rx={self.decoder.stats.message_count})"
+        )

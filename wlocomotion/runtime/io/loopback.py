@@ -26,10 +26,10 @@ from collections.abc import Callable
 import numpy as np
 
 from ..sensing.attitude import body_rates_from_euler_rates, specific_force_at_rest
-from .framing import FrameDecoder
 from ..sensing.imu import Mpu6050Scale
-from .messages import DriveMode, JointCommand, JointState, Message
 from ..sensing.sensors import EncoderCalibration
+from .framing import FrameDecoder
+from .messages import DriveMode, JointCommand, JointState, Message
 
 __all__ = ["LoopbackRobot"]
 
@@ -50,9 +50,17 @@ class LoopbackRobot:
         clock: Time source [s] (``time.perf_counter``; tests may pass a fake clock).
     """
 
-    def __init__(self, calibration: EncoderCalibration, imu_scale: Mpu6050Scale, start_pose, *,
-                 joint_state_rate_hz: float = 200.0, imu_rate_hz: float = 200.0, tau: float = 0.02,
-                 clock: Callable[[], float] = time.perf_counter):
+    def __init__(
+        self,
+        calibration: EncoderCalibration,
+        imu_scale: Mpu6050Scale,
+        start_pose,
+        *,
+        joint_state_rate_hz: float = 200.0,
+        imu_rate_hz: float = 200.0,
+        tau: float = 0.02,
+        clock: Callable[[], float] = time.perf_counter,
+    ):
         for name, v in (("joint_state_rate_hz", joint_state_rate_hz), ("imu_rate_hz", imu_rate_hz), ("tau", tau)):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}={v} must be > 0")

@@ -234,8 +234,9 @@ class JointState(Message):
         has_angles = bool(flags & cls.ANGLES_FLAG)
         need = 6 + (6 if has_angles else 2) * n
         if len(payload) != need:
-            raise ValueError(f"JOINT_STATE payload is {len(payload)} bytes but says N={n}, flags=0x{flags:02x} "
-                             f"(needs {need})")
+            raise ValueError(
+                f"JOINT_STATE payload is {len(payload)} bytes but says N={n}, flags=0x{flags:02x} (needs {need})"
+            )
         adc = struct.unpack_from(f"<{n}H", payload, 6)
         angles = struct.unpack_from(f"<{n}f", payload, 6 + 2 * n) if has_angles else None
         return cls(stamp, adc, angles, seq=seq)
@@ -371,17 +372,17 @@ def decode_frame(frame: bytes) -> Message:
         raise ValueError(f"frame starts with {frame[:2].hex()}, not {START_BYTES.hex()}")
     msg_type, seq, length = frame[2], frame[3], frame[4]
     if len(frame) != HEADER_SIZE + length + CRC_SIZE:
-        raise ValueError(f"frame is {len(frame)} bytes but its length field says {length} payload bytes "
-                         f"(frame of {HEADER_SIZE + length + CRC_SIZE})")
+        raise ValueError(
+            f"frame is {len(frame)} bytes but its length field says {length} payload bytes "
+            f"(frame of {HEADER_SIZE + length + CRC_SIZE})"
+        )
     cls = MESSAGE_CLASSES.get(msg_type)
     if cls is None:
         raise ValueError(f"unknown message type 0x{msg_type:02x}")
     if not cls.valid_length(length):
         raise ValueError(f"payload length {length} is invalid for {cls.TYPE.name}")
     (crc,) = struct.unpack_from("<I", frame, HEADER_SIZE + length)
-    expected = crc32(frame[2:HEADER_SIZE + length])
+    expected = crc32(frame[2 : HEADER_SIZE + length])
     if crc != expected:
         raise ValueError(f"CRC mismatch: frame carries 0x{crc:08x}, contents give 0x{expected:08x}")
-    return cls.decode_payload(frame[HEADER_SIZE:HEADER_SIZE + length], seq=seq)
-
-
+    return cls.decode_payload(frame[HEADER_SIZE : HEADER_SIZE + length], seq=seq)

@@ -124,9 +124,9 @@ CRC32_TABLE = _make_crc_table()
 def crc32_reference(data: bytes) -> int:
     """Table-driven CRC-32, byte by byte as firmware computes it (slow in Python)::
 
-        crc = 0xFFFFFFFF
-        for each byte b:  crc = (crc >> 8) ^ CRC32_TABLE[(crc ^ b) & 0xFF]
-        return crc ^ 0xFFFFFFFF
+    crc = 0xFFFFFFFF
+    for each byte b:  crc = (crc >> 8) ^ CRC32_TABLE[(crc ^ b) & 0xFF]
+    return crc ^ 0xFFFFFFFF
     """
     crc = 0xFFFFFFFF
     for byte in data:
@@ -176,4 +176,3 @@ def encode_frame(msg_type: int, seq: int, payload: bytes) -> bytes:
 def elapsed_us(now_us: int, then_us: int) -> int:
     """Microseconds from ``then_us`` to ``now_us`` on a wrapping uint32 clock (correct across one wrap)."""
     return (int(now_us) - int(then_us)) & 0xFFFFFFFF
-

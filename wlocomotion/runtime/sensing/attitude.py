@@ -47,8 +47,13 @@ import numpy as np
 from .imu import STANDARD_GRAVITY
 
 __all__ = [
-    "Attitude", "AttitudeFilterConfig", "AttitudeKalmanFilter", "accel_tilt", "body_rates_from_euler_rates",
-    "euler_rates_from_body_rates", "specific_force_at_rest",
+    "Attitude",
+    "AttitudeFilterConfig",
+    "AttitudeKalmanFilter",
+    "accel_tilt",
+    "body_rates_from_euler_rates",
+    "euler_rates_from_body_rates",
+    "specific_force_at_rest",
 ]
 
 _DEG2 = (math.pi / 180.0) ** 2
@@ -87,7 +92,9 @@ class AttitudeFilterConfig:
         for name in ("q_angle", "q_bias", "r_measure", "initial_angle_std", "initial_bias_std", "gravity"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0) or (name in ("r_measure", "gravity") and value == 0):
-                raise ValueError(f"{name}={value} must be finite and {'> 0' if name in ('r_measure', 'gravity') else '>= 0'}")
+                raise ValueError(
+                    f"{name}={value} must be finite and {'> 0' if name in ('r_measure', 'gravity') else '>= 0'}"
+                )
         if self.accel_gate is not None and not (math.isfinite(self.accel_gate) and self.accel_gate > 0):
             raise ValueError(f"accel_gate={self.accel_gate} must be > 0 or None")
         if not 0 < self.max_pitch < math.pi / 2:
@@ -117,9 +124,9 @@ def body_rates_from_euler_rates(roll, pitch, euler_rates) -> np.ndarray:
     roll, pitch = np.asarray(roll, dtype=np.float64), np.asarray(pitch, dtype=np.float64)
     d = np.asarray(euler_rates, dtype=np.float64)
     sr, cr, sp, cp = np.sin(roll), np.cos(roll), np.sin(pitch), np.cos(pitch)
-    return np.stack([d[..., 0] - d[..., 2] * sp,
-                     d[..., 1] * cr + d[..., 2] * sr * cp,
-                     -d[..., 1] * sr + d[..., 2] * cr * cp], -1)
+    return np.stack(
+        [d[..., 0] - d[..., 2] * sp, d[..., 1] * cr + d[..., 2] * sr * cp, -d[..., 1] * sr + d[..., 2] * cr * cp], -1
+    )
 
 
 def euler_rates_from_body_rates(roll, pitch, body_rates) -> np.ndarray:
@@ -145,8 +152,9 @@ class AttitudeKalmanFilter:
         self.config = config or AttitudeFilterConfig()
         self.reset()
 
-    def reset(self, roll: float | None = None, pitch: float | None = None, yaw: float = 0.0,
-              gyro_bias=(0.0, 0.0, 0.0)) -> None:
+    def reset(
+        self, roll: float | None = None, pitch: float | None = None, yaw: float = 0.0, gyro_bias=(0.0, 0.0, 0.0)
+    ) -> None:
         """Restart. With ``roll``/``pitch`` None, the next :meth:`update` initialises them from its accelerometer.
 
         Args:
@@ -162,7 +170,7 @@ class AttitudeKalmanFilter:
         self._yaw = _wrap(float(yaw))
         self._bias = bias
         self._rates = (0.0, 0.0, 0.0)
-        angle_var, bias_var = c.initial_angle_std ** 2, c.initial_bias_std ** 2
+        angle_var, bias_var = c.initial_angle_std**2, c.initial_bias_std**2
         self._p_roll = [angle_var, 0.0, bias_var]  # P00, P01 (= P10), P11
         self._p_pitch = [angle_var, 0.0, bias_var]
         self.initialized = roll is not None and pitch is not None
@@ -188,7 +196,7 @@ class AttitudeKalmanFilter:
         roll, pitch = accel_tilt(accel.mean(axis=0))
         self.reset(float(roll), float(pitch), 0.0, gyro.mean(axis=0))
         n = len(gyro)
-        bias_var = gyro[:, :2].var(axis=0) / n if n > 1 else np.full(2, self.config.initial_bias_std ** 2)
+        bias_var = gyro[:, :2].var(axis=0) / n if n > 1 else np.full(2, self.config.initial_bias_std**2)
         self._p_roll = [self.config.r_measure / n, 0.0, max(float(bias_var[0]), 1e-12)]
         self._p_pitch = [self.config.r_measure / n, 0.0, max(float(bias_var[1]), 1e-12)]
 
@@ -270,8 +278,9 @@ class AttitudeKalmanFilter:
             self.rejected_measurement_count += 1
             return self.attitude
         cp_meas = max(math.cos(pitch_acc), math.cos(c.max_pitch))
-        self._roll, self._bias[0] = _correct(self._p_roll, self._roll, self._bias[0], roll_acc,
-                                             c.r_measure / (cp_meas * cp_meas))
+        self._roll, self._bias[0] = _correct(
+            self._p_roll, self._roll, self._bias[0], roll_acc, c.r_measure / (cp_meas * cp_meas)
+        )
         self._roll = _wrap(self._roll)
         self._pitch, self._bias[1] = _correct(self._p_pitch, self._pitch, self._bias[1], pitch_acc, c.r_measure)
         return self.attitude

@@ -24,8 +24,13 @@ import numpy as np
 from ..io.messages import ImuSample
 
 __all__ = [
-    "ACCEL_LSB_PER_G", "GYRO_LSB_PER_DPS", "STANDARD_GRAVITY", "TEMP_LSB_PER_DEG_C", "TEMP_OFFSET_DEG_C",
-    "ImuReading", "Mpu6050Scale",
+    "ACCEL_LSB_PER_G",
+    "GYRO_LSB_PER_DPS",
+    "STANDARD_GRAVITY",
+    "TEMP_LSB_PER_DEG_C",
+    "TEMP_OFFSET_DEG_C",
+    "ImuReading",
+    "Mpu6050Scale",
 ]
 
 STANDARD_GRAVITY = 9.80665
@@ -122,8 +127,12 @@ class Mpu6050Scale:
 
     def convert(self, sample: ImuSample) -> ImuReading:
         """An IMU_SAMPLE message in SI units."""
-        return ImuReading(sample.timestamp_us, self.accel_to_si(sample.accel), self.gyro_to_si(sample.gyro),
-                          self.temperature_to_celsius(sample.temperature))
+        return ImuReading(
+            sample.timestamp_us,
+            self.accel_to_si(sample.accel),
+            self.gyro_to_si(sample.gyro),
+            self.temperature_to_celsius(sample.temperature),
+        )
 
     # --- SI → raw (simulating the chip) ----------------------------------------------------------
     def accel_to_raw(self, accel) -> np.ndarray:
@@ -137,8 +146,9 @@ class Mpu6050Scale:
     @staticmethod
     def celsius_to_raw(celsius) -> np.ndarray:
         """Temperature [°C] → int16 counts."""
-        return _to_int16((np.asarray(celsius, dtype=np.float64) - TEMP_OFFSET_DEG_C) * TEMP_LSB_PER_DEG_C,
-                         "temperature")
+        return _to_int16(
+            (np.asarray(celsius, dtype=np.float64) - TEMP_OFFSET_DEG_C) * TEMP_LSB_PER_DEG_C, "temperature"
+        )
 
     def make_sample(self, timestamp_us: int, accel, gyro, temperature: float = 25.0, *, seq: int = 0) -> ImuSample:
         """The IMU_SAMPLE message a chip with this configuration would send.
@@ -150,6 +160,10 @@ class Mpu6050Scale:
             temperature: Die temperature [°C].
             seq: Frame sequence number.
         """
-        return ImuSample(int(timestamp_us) & 0xFFFFFFFF, tuple(int(v) for v in self.accel_to_raw(accel)),
-                         tuple(int(v) for v in self.gyro_to_raw(gyro)), int(self.celsius_to_raw(temperature)),
-                         seq=seq)
+        return ImuSample(
+            int(timestamp_us) & 0xFFFFFFFF,
+            tuple(int(v) for v in self.accel_to_raw(accel)),
+            tuple(int(v) for v in self.gyro_to_raw(gyro)),
+            int(self.celsius_to_raw(temperature)),
+            seq=seq,
+        )

@@ -39,8 +39,17 @@ import torch
 
 __all__ = ["GAIT_PARAM_NAMES", "ROBOT_FIELDS", "GaitPhaseClock", "JointVelocityEstimator", "ObservationBuilder"]
 
-ROBOT_FIELDS = ("joint_pos_rel", "joint_vel", "base_ang_vel", "projected_gravity", "command_vel", "gait_params",
-                "gait_phase", "gait_clock", "last_action")
+ROBOT_FIELDS = (
+    "joint_pos_rel",
+    "joint_vel",
+    "base_ang_vel",
+    "projected_gravity",
+    "command_vel",
+    "gait_params",
+    "gait_phase",
+    "gait_clock",
+    "last_action",
+)
 """Observation fields a robot can provide (everything else is privileged)."""
 GAIT_PARAM_NAMES = ("f", "h_com", "h_foot")
 """Order of ``gait_params``: stepping frequency [Hz], CoM height offset [m], swing height [m]."""
@@ -162,9 +171,17 @@ class JointVelocityEstimator:
 
 def _field_size(name: str, meta: dict, num_legs: int | None) -> int:
     n = len(meta["joint_names"])
-    return {"joint_pos_rel": n, "joint_vel": n, "base_ang_vel": 3, "projected_gravity": 3, "command_vel": 3,
-            "gait_params": 3, "gait_phase": 1, "gait_clock": 2 * (num_legs or 0),
-            "last_action": int(meta.get("action_dim", n))}[name]
+    return {
+        "joint_pos_rel": n,
+        "joint_vel": n,
+        "base_ang_vel": 3,
+        "projected_gravity": 3,
+        "command_vel": 3,
+        "gait_params": 3,
+        "gait_phase": 1,
+        "gait_clock": 2 * (num_legs or 0),
+        "last_action": int(meta.get("action_dim", n)),
+    }[name]
 
 
 def _layout(meta: dict) -> list[tuple[str, int, int]]:
@@ -176,8 +193,10 @@ def _layout(meta: dict) -> list[tuple[str, int, int]]:
     for group in groups:
         key, size = group.get("key"), int(group.get("size", -1))
         if int(group.get("start", offset)) != offset or size <= 0:
-            raise ValueError(f"observation group {key!r}: start {group.get('start')} / size {group.get('size')} "
-                             f"do not follow the previous groups (expected start {offset}, size > 0)")
+            raise ValueError(
+                f"observation group {key!r}: start {group.get('start')} / size {group.get('size')} "
+                f"do not follow the previous groups (expected start {offset}, size > 0)"
+            )
         described = group.get("fields")
         if not described:
             undescribed.append(key)
@@ -185,8 +204,10 @@ def _layout(meta: dict) -> list[tuple[str, int, int]]:
             covered = 0
             for f in described:
                 if int(f["start"]) != covered:
-                    raise ValueError(f"observation group {key!r}: field {f['name']!r} starts at {f['start']}, "
-                                     f"expected {covered} (fields must tile the group)")
+                    raise ValueError(
+                        f"observation group {key!r}: field {f['name']!r} starts at {f['start']}, "
+                        f"expected {covered} (fields must tile the group)"
+                    )
                 covered += int(f["size"])
                 if f["name"] in ROBOT_FIELDS:
                     fields.append((f["name"], offset + int(f["start"]), int(f["size"])))
@@ -201,9 +222,11 @@ def _layout(meta: dict) -> list[tuple[str, int, int]]:
             parts.append(f"fields {privileged}")
         if undescribed:
             parts.append(f"groups {undescribed} without named fields")
-        raise ValueError(f"this bundle needs privileged inputs ({'; '.join(parts)}) that only the simulator "
-                         f"knows: it cannot run on a robot. Export a policy that reads only robot-measurable "
-                         f"fields {list(ROBOT_FIELDS)} (e.g. observation={{'policy': 57}} of GaitTrotEnv)")
+        raise ValueError(
+            f"this bundle needs privileged inputs ({'; '.join(parts)}) that only the simulator "
+            f"knows: it cannot run on a robot. Export a policy that reads only robot-measurable "
+            f"fields {list(ROBOT_FIELDS)} (e.g. observation={{'policy': 57}} of GaitTrotEnv)"
+        )
     names = [f[0] for f in fields]
     duplicated = sorted({n for n in names if names.count(n) > 1})
     if duplicated:
@@ -238,12 +261,15 @@ class ObservationBuilder:
         if names & {*_CLOCK_FIELDS, "gait_params"}:
             gait = meta.get("gait")
             if not gait or "theta_rad" not in gait or "update_rate_hz" not in gait:
-                raise ValueError("the policy reads the gait clock but deploy.json has no 'gait' "
-                                 "{theta_rad, update_rate_hz} entry")
+                raise ValueError(
+                    "the policy reads the gait clock but deploy.json has no 'gait' {theta_rad, update_rate_hz} entry"
+                )
             rate = float(meta["control_rate_hz"])
             if abs(float(gait["update_rate_hz"]) - rate) > 1e-9 * rate:
-                raise ValueError(f"gait.update_rate_hz={gait['update_rate_hz']} differs from control_rate_hz={rate}: "
-                                 f"the runtime steps the clock once per control cycle")
+                raise ValueError(
+                    f"gait.update_rate_hz={gait['update_rate_hz']} differs from control_rate_hz={rate}: "
+                    f"the runtime steps the clock once per control cycle"
+                )
             self.clock = GaitPhaseClock(gait["theta_rad"], gait["update_rate_hz"])
         for name, _, size in self.fields:
             want = _field_size(name, meta, self.clock.num_legs if self.clock else None)
@@ -267,7 +293,9 @@ class ObservationBuilder:
         """``(1, obs_dim)`` float32 torch view of the observation buffer (the policy's input, no copy)."""
         self._slices = {name: slice(start, start + size) for name, start, size in self.fields}
 
-    def set_gait_params(self, *, f: float | None = None, h_com: float | None = None, h_foot: float | None = None) -> None:
+    def set_gait_params(
+        self, *, f: float | None = None, h_com: float | None = None, h_foot: float | None = None
+    ) -> None:
         """Change some of (f [Hz], h_com [m], h_foot [m]); ``None`` keeps a value (e.g. an estimator's h_com)."""
         for i, (name, value) in enumerate(zip(GAIT_PARAM_NAMES, (f, h_com, h_foot))):
             if value is None:
@@ -296,9 +324,15 @@ class ObservationBuilder:
             The ``(obs_dim,)`` float32 buffer (shared with :attr:`tensor`; overwritten by the next call).
         """
         obs, s = self._obs, self._slices
-        values = {"joint_pos_rel": (np.asarray(joint_pos, dtype=np.float64) - self.default_joint_pos),
-                  "joint_vel": joint_vel, "base_ang_vel": base_ang_vel, "projected_gravity": projected_gravity,
-                  "command_vel": self.command, "gait_params": self.gait_params, "last_action": self.last_action}
+        values = {
+            "joint_pos_rel": (np.asarray(joint_pos, dtype=np.float64) - self.default_joint_pos),
+            "joint_vel": joint_vel,
+            "base_ang_vel": base_ang_vel,
+            "projected_gravity": projected_gravity,
+            "command_vel": self.command,
+            "gait_params": self.gait_params,
+            "last_action": self.last_action,
+        }
         for name, value in values.items():
             if name in s:
                 obs[s[name]] = value

@@ -89,9 +89,11 @@ class EncoderCalibration:
             if not 0 < self.travel_deg[i] <= 3600:
                 raise ValueError(f"travel_deg[{i}]={self.travel_deg[i]} (joint {name!r}) must be in (0, 3600]")
             if not 0 <= self.adc_valid_min[i] <= self.adc_valid_max[i] <= self.adc_full_scale[i]:
-                raise ValueError(f"joint {name!r}: need 0 <= adc_valid_min ({self.adc_valid_min[i]}) <= "
-                                 f"adc_valid_max ({self.adc_valid_max[i]}) <= adc_full_scale "
-                                 f"({self.adc_full_scale[i]})")
+                raise ValueError(
+                    f"joint {name!r}: need 0 <= adc_valid_min ({self.adc_valid_min[i]}) <= "
+                    f"adc_valid_max ({self.adc_valid_max[i]}) <= adc_full_scale "
+                    f"({self.adc_full_scale[i]})"
+                )
 
     # --- arrays ----------------------------------------------------------------------------------
     @property
@@ -100,8 +102,12 @@ class EncoderCalibration:
         return len(self.joint_names)
 
     def _arrays(self):
-        return (np.asarray(self.offset), np.asarray(self.sign, dtype=np.float64),
-                np.asarray(self.adc_full_scale, dtype=np.float64), np.radians(np.asarray(self.travel_deg)))
+        return (
+            np.asarray(self.offset),
+            np.asarray(self.sign, dtype=np.float64),
+            np.asarray(self.adc_full_scale, dtype=np.float64),
+            np.radians(np.asarray(self.travel_deg)),
+        )
 
     def _check_last_dim(self, name: str, arr: np.ndarray) -> None:
         if arr.ndim == 0 or arr.shape[-1] != self.num_joints:
@@ -141,8 +147,10 @@ class EncoderCalibration:
         counts = np.rint(full_scale * (sign * angle + offset) / travel)
         if not clip and np.any((counts < 0) | (counts > full_scale)):
             bad = np.argwhere((counts < 0) | (counts > full_scale))[0]
-            raise ValueError(f"angle{tuple(int(b) for b in bad)}={angle[tuple(bad)]} rad is outside the "
-                             f"potentiometer's travel (would read {counts[tuple(bad)]:.0f} counts)")
+            raise ValueError(
+                f"angle{tuple(int(b) for b in bad)}={angle[tuple(bad)]} rad is outside the "
+                f"potentiometer's travel (would read {counts[tuple(bad)]:.0f} counts)"
+            )
         return np.clip(counts, 0, full_scale).astype(np.uint16)
 
     def adc_in_range(self, adc) -> np.ndarray:
@@ -203,4 +211,3 @@ class EncoderCalibration:
     def uniform(cls, joint_names, *, adc_full_scale: int = 4095, travel_deg: float = 360.0) -> EncoderCalibration:
         """All joints alike, zero offset, sign +1 (a starting point before calibrating)."""
         return cls(tuple(joint_names), adc_full_scale=adc_full_scale, travel_deg=travel_deg)
-

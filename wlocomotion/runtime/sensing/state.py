@@ -19,11 +19,11 @@ import math
 
 import numpy as np
 
+from ..io.messages import ImuSample, JointState
+from ..io.protocol import elapsed_us
 from .attitude import AttitudeFilterConfig, AttitudeKalmanFilter, accel_tilt
 from .imu import Mpu6050Scale
-from ..io.messages import ImuSample, JointState
 from .observation import JointVelocityEstimator
-from ..io.protocol import elapsed_us
 from .sensors import EncoderCalibration
 
 __all__ = ["SensorState"]
@@ -45,9 +45,17 @@ class SensorState:
         accel_smoothing_s: Time constant of the accelerometer low-pass behind :attr:`accel_tilt` [s].
     """
 
-    def __init__(self, calibration: EncoderCalibration, imu_scale: Mpu6050Scale, attitude: AttitudeFilterConfig, *,
-                 velocity_cutoff_hz: float | None = 25.0, gyro_calibration_s: float = 0.2,
-                 use_driver_angles: bool = False, accel_smoothing_s: float = 0.1):
+    def __init__(
+        self,
+        calibration: EncoderCalibration,
+        imu_scale: Mpu6050Scale,
+        attitude: AttitudeFilterConfig,
+        *,
+        velocity_cutoff_hz: float | None = 25.0,
+        gyro_calibration_s: float = 0.2,
+        use_driver_angles: bool = False,
+        accel_smoothing_s: float = 0.1,
+    ):
         self.calibration, self.imu_scale = calibration, imu_scale
         self.attitude = AttitudeKalmanFilter(attitude)
         """Roll/pitch/yaw filter (its ``projected_gravity`` and ``angular_velocity`` feed the policy)."""
@@ -109,5 +117,7 @@ class SensorState:
             return None
         self.attitude.calibrate_still(np.array([s[0] for s in self._samples]), np.array([s[1] for s in self._samples]))
         self.calibrated = True
-        return (f"{len(self._samples)} IMU samples, gyro bias {np.round(self.attitude.gyro_bias, 5).tolist()} rad/s, "
-                f"roll/pitch {np.round(self.attitude.attitude[:2], 4).tolist()} rad")
+        return (
+            f"{len(self._samples)} IMU samples, gyro bias {np.round(self.attitude.gyro_bias, 5).tolist()} rad/s, "
+            f"roll/pitch {np.round(self.attitude.attitude[:2], 4).tolist()} rad"
+        )

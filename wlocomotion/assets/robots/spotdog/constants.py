@@ -55,16 +55,24 @@ TOTAL_MASS = MASS_BODY + 4 * (2 * MASS_CRANK + MASS_LOWER_REAR + MASS_LOWER_FRON
 
 # Static standing equilibrium under zero action (wlocomotion.robots.standing_equilibrium)
 STANDING_JOINT_POS = (
-    -0.03942, 0.03691,  # LF rear, front
-    -0.03942, 0.03691,  # RF
-    -0.03758, 0.03506,  # LH
-    -0.03758, 0.03506,  # RH
+    -0.03942,
+    0.03691,  # LF rear, front
+    -0.03942,
+    0.03691,  # RF
+    -0.03758,
+    0.03506,  # LH
+    -0.03758,
+    0.03506,  # RH
 )
 STANDING_PASSIVE_POS = (
-    0.05956, -0.04423,  # LF knee rear, front
-    0.05956, -0.04423,  # RF
-    0.05674, -0.04207,  # LH
-    0.05674, -0.04207,  # RH
+    0.05956,
+    -0.04423,  # LF knee rear, front
+    0.05956,
+    -0.04423,  # RF
+    0.05674,
+    -0.04207,  # LH
+    0.05674,
+    -0.04207,  # RH
 )
 STANDING_BASE_QUAT_XYZW = (0.0, 0.00027, 0.0, 1.0)
 NOMINAL_BASE_HEIGHT = 0.2685

@@ -40,10 +40,11 @@ def nominal_angles(c) -> tuple[float, float, float, float]:
     return tuple(round(float(v), 6) for v in (q1, q2, q3, q4))
 
 
-def _link(name: str, pos: str, angle: float, length: float, mass: float, joint: str, joint_class: str,
-          child: str, indent: str) -> str:
+def _link(
+    name: str, pos: str, angle: float, length: float, mass: float, joint: str, joint_class: str, child: str, indent: str
+) -> str:
     """One link body along its local x (a capsule of ``length``), rotated by ``angle`` about body -y."""
-    rod = f"{mass * length ** 2 / 12:.3e}"
+    rod = f"{mass * length**2 / 12:.3e}"
     return f"""
 {indent}<body name="{name}" pos="{pos}" axisangle="0 -1 0 {angle}">
 {indent}  <inertial pos="{length / 2} 0 0" mass="{mass}" diaginertia="1e-5 {rod} {rod}"/>
@@ -52,21 +53,51 @@ def _link(name: str, pos: str, angle: float, length: float, mass: float, joint: 
 {indent}</body>"""
 
 
-def _chain(c, leg: str, side: str, motor_x: float, hip_y: float, q_crank: float, q_lower: float,
-           crank: float, lower: float, lower_mass: float, foot: bool) -> str:
+def _chain(
+    c,
+    leg: str,
+    side: str,
+    motor_x: float,
+    hip_y: float,
+    q_crank: float,
+    q_lower: float,
+    crank: float,
+    lower: float,
+    lower_mass: float,
+    foot: bool,
+) -> str:
     """Crank (actuated) + lower link (passive knee) of one side of a leg; the rear lower link carries the foot."""
     foot_geom = f'\n          <geom name="{leg}_foot" class="foot" pos="{lower} 0 0"/>' if foot else ""
-    lower_body = _link(f"{leg}_lower_{side}", f"{crank} 0 0", round(q_lower - q_crank, 6), lower, lower_mass,
-                       f"{leg}_knee_{side}", "passive", foot_geom, "        ")
-    return _link(f"{leg}_crank_{side}", f"{motor_x:.4f} {hip_y:.4f} 0", q_crank, crank, c.MASS_CRANK,
-                 f"{leg}_crank_{side}", "motor", lower_body, "      ")
+    lower_body = _link(
+        f"{leg}_lower_{side}",
+        f"{crank} 0 0",
+        round(q_lower - q_crank, 6),
+        lower,
+        lower_mass,
+        f"{leg}_knee_{side}",
+        "passive",
+        foot_geom,
+        "        ",
+    )
+    return _link(
+        f"{leg}_crank_{side}",
+        f"{motor_x:.4f} {hip_y:.4f} 0",
+        q_crank,
+        crank,
+        c.MASS_CRANK,
+        f"{leg}_crank_{side}",
+        "motor",
+        lower_body,
+        "      ",
+    )
 
 
 def _leg(c, leg: str, hip_x: float, hip_y: float, q) -> tuple[str, str]:
     q1, q2, q3, q4 = q
     # leg-frame angles are counter-clockwise in the x-z plane, i.e. rotations about body -y
-    body = (_chain(c, leg, "rear", hip_x - c.L5 / 2, hip_y, q1, q3, c.L1, c.L3, c.MASS_LOWER_REAR, True)
-            + _chain(c, leg, "front", hip_x + c.L5 / 2, hip_y, q2, q4, c.L2, c.L4, c.MASS_LOWER_FRONT, False))
+    body = _chain(c, leg, "rear", hip_x - c.L5 / 2, hip_y, q1, q3, c.L1, c.L3, c.MASS_LOWER_REAR, True) + _chain(
+        c, leg, "front", hip_x + c.L5 / 2, hip_y, q2, q4, c.L2, c.L4, c.MASS_LOWER_FRONT, False
+    )
     loop = f'    <connect name="{leg}_loop" body1="{leg}_lower_rear" body2="{leg}_lower_front" anchor="{c.L3} 0 0" solref="{c.LOOP_SOLREF[0]} {c.LOOP_SOLREF[1]}"/>\n'
     return body, loop
 

@@ -29,10 +29,18 @@ BASE_BODY = "base"
 
 # PD target of a zero action [rad], per joint in JOINT_NAMES order.
 DEFAULT_JOINT_POS = (
-    0.0, 0.8, -1.5,   # LF
-    0.0, 0.8, -1.5,   # RF
-    0.0, 1.0, -1.5,   # LH
-    0.0, 1.0, -1.5,   # RH
+    0.0,
+    0.8,
+    -1.5,  # LF
+    0.0,
+    0.8,
+    -1.5,  # RF
+    0.0,
+    1.0,
+    -1.5,  # LH
+    0.0,
+    1.0,
+    -1.5,  # RH
 )
 KP = 20.0  # N·m/rad
 KD = 0.5  # N·m·s/rad
@@ -42,10 +50,18 @@ JOINT_UPPER = (0.863, 4.501, -0.888) * 4  # rad
 
 # Static standing equilibrium under zero action (see module docstring) -------------------------
 STANDING_JOINT_POS = (
-    0.16524, 0.73524, -1.79616,
-    -0.16556, 0.73837, -1.79022,
-    0.12191, 1.09437, -1.64513,
-    -0.11930, 1.09145, -1.64040,
+    0.16524,
+    0.73524,
+    -1.79616,
+    -0.16556,
+    0.73837,
+    -1.79022,
+    0.12191,
+    1.09437,
+    -1.64513,
+    -0.11930,
+    1.09145,
+    -1.64040,
 )
 STANDING_BASE_QUAT_XYZW = (-0.00169, 0.02248, 0.00070, 0.99975)
 NOMINAL_BASE_HEIGHT = 0.2746
