@@ -112,7 +112,15 @@ class PPOUpdate:
     def __call__(self, flat: TensorDictBase, perms: torch.Tensor) -> TensorDictBase:
         """Run the update on ``flat`` ``(n,)`` (the batch after GAE) with mini-batch indices ``perms``
         ``(epochs, n)``; returns the iteration's mean of every :data:`METRICS` entry (device tensors)."""
-        return self._fn(flat, perms)
+        if not self.captured:
+            return self._fn(flat, perms)
+        try:
+            return self._fn(flat, perms)
+        except RuntimeError as e:  # e.g. an operation that synchronises with the host inside the capture
+            raise RuntimeError(
+                f"recording the PPO update as a CUDA graph failed ({e}); run with cuda_graphs=False "
+                "(--cuda-graphs false) to use the uncaptured fast path"
+            ) from e
 
     def _run(self, flat: TensorDictBase, perms: torch.Tensor) -> TensorDictBase:
         n = flat.shape[0]

@@ -77,9 +77,17 @@ class TD3Update:
         ``start`` is the number of updates done before (the actor steps after every ``policy_delay``-th
         critic update in all). A whole chunk starting on a multiple of ``policy_delay`` replays the
         graph; other counts run the same function eagerly (a batch's remainder, a realignment)."""
-        if count is None or (count == self.chunk and start % self.policy_delay == 0):
+        if not (count is None or (count == self.chunk and start % self.policy_delay == 0)):
+            return self._run(size, count, start)
+        if not self.captured:
             return self._fn(size)
-        return self._run(size, count, start)
+        try:
+            return self._fn(size)
+        except RuntimeError as e:  # e.g. an operation that synchronises with the host inside the capture
+            raise RuntimeError(
+                f"recording the TD3 updates as a CUDA graph failed ({e}); run with cuda_graphs=False "
+                "(--cuda-graphs false) to use the uncaptured fast path"
+            ) from e
 
     def _run(self, size: torch.Tensor, count: int | None = None, start: int = 0) -> TensorDictBase:
         q_sum = torch.zeros((), device=size.device)
