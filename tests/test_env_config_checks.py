@@ -39,6 +39,12 @@ def test_spotdog_env_refuses_a_bad_field():
 
 
 def test_the_defaults_pass():
-    TrotEnvConfig().validate()
-    GaitTrotEnvConfig(friction=0.0, reset_joint_noise=0.0).validate()
-    SpotDogSlopeEnvConfig(slope_deg=(0.0, 5.0, 9.0)).validate()
+    # validate() returns None for valid configs and leaves every field as it was
+    for cfg in (
+        TrotEnvConfig(),
+        GaitTrotEnvConfig(friction=0.0, reset_joint_noise=0.0),
+        SpotDogSlopeEnvConfig(slope_deg=(0.0, 5.0, 9.0)),
+    ):
+        before = dict(vars(cfg))
+        assert cfg.validate() is None
+        assert vars(cfg) == before

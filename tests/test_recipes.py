@@ -96,34 +96,13 @@ def test_td3_slope_recipe(tmp_path):
 
     import td3_slope
 
-    run = td3_slope.main(
-        [
-            "--num-envs",
-            "2",
-            "--steps",
-            "96",
-            "--init-random-steps",
-            "32",
-            "--batch-size",
-            "16",
-            "--actor-hidden",
-            "16",
-            "--critic-hidden",
-            "16",
-            "--run-dir",
-            str(tmp_path),
-            "--eval-seconds",
-            "1.5",
-            "--slope-deg",
-            "5",
-            "--hill-seconds",
-            "0.5",
-            "--eval-interval",
-            "4",
-            "--periodic-eval-seconds",
-            "1.2",
-        ]
-    )
+    # the same small run, trained, then re-evaluated with --eval-only (a longer hill walk)
+    common = (
+        "--num-envs 2 --steps 96 --init-random-steps 32 --batch-size 16 --actor-hidden 16 --critic-hidden 16 "
+        "--eval-seconds 1.5 --slope-deg 5 --eval-interval 4 --periodic-eval-seconds 1.2"
+    ).split()
+    common += ["--run-dir", str(tmp_path)]
+    run = td3_slope.main([*common, "--hill-seconds", "0.5"])
     for name in (
         "policy.pt",
         "deploy.json",
@@ -143,36 +122,7 @@ def test_td3_slope_recipe(tmp_path):
     assert summary["exported"] == "best evaluated actor, at env step 64 / update 12"
     assert summary["eval_open_loop"]["falls"] >= 0 and "reward_per_step" in summary["eval"]
     # --eval-only re-evaluates the checkpoint without training: same step count, same best actor
-    td3_slope.main(
-        [
-            "--num-envs",
-            "2",
-            "--steps",
-            "96",
-            "--init-random-steps",
-            "32",
-            "--batch-size",
-            "16",
-            "--actor-hidden",
-            "16",
-            "--critic-hidden",
-            "16",
-            "--run-dir",
-            str(tmp_path),
-            "--eval-seconds",
-            "1.5",
-            "--slope-deg",
-            "5",
-            "--hill-seconds",
-            "1.0",
-            "--eval-interval",
-            "4",
-            "--periodic-eval-seconds",
-            "1.2",
-            "--resume",
-            "--eval-only",
-        ]
-    )
+    td3_slope.main([*common, "--hill-seconds", "1.0", "--resume", "--eval-only"])
     again = json.loads((run / "summary.json").read_text())
     assert again["env_steps"] == 96 and again["updates"] == summary["updates"]
     assert again["exported"] == summary["exported"] and again["hill"]["steps"] > summary["hill"]["steps"]
