@@ -360,6 +360,20 @@ def test_presets_and_overrides_reach_the_env(tmp_path):
     assert friction.env.friction_range == (0.05, 1.0) and friction.run.task == "Trot12-Gait-Friction"
 
 
+def test_tf32_is_off_unless_asked_for_and_then_set_before_training(tmp_path):
+    import torch
+
+    from wlocomotion.tasks.options import SlopeRun, TeacherRun
+
+    assert torch.backends.cuda.matmul.allow_tf32 is False
+    assert _tree(TeacherRun, [], tmp_path).run.tf32 is False and torch.backends.cuda.matmul.allow_tf32 is False
+    try:
+        assert _tree(SlopeRun, ["--tf32"], tmp_path).run.tf32 is True
+        assert torch.backends.cuda.matmul.allow_tf32 is True
+    finally:
+        torch.backends.cuda.matmul.allow_tf32 = False
+
+
 def test_named_tasks_from_python():
     from wlocomotion.tasks import get_task, list_tasks, make_env, task_config
 

@@ -295,4 +295,8 @@ def parse_recipe(run_cls, argv=None, *, prog: str, description: str):
         prepare_run_dir(tree.run.run_dir, resume=resume, overwrite=tree.run.overwrite, sources=tree.run.sources())
     except UsageError as e:
         usage_exit(prog, str(e))
+    if getattr(tree.run, "tf32", False):
+        import torch
+
+        torch.backends.cuda.matmul.allow_tf32 = True
     return tree

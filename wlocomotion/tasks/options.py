@@ -92,6 +92,9 @@ class TrainRun(RunOptions):
     this run's task; their sizes come from that run's saved config."""
     distributed: bool = False
     """Data-parallel over torchrun's processes (one GPU each; gloo on the CPU); ``--num-envs`` is per rank."""
+    tf32: bool = False
+    """TF32 matrix products on CUDA (``torch.backends.cuda.matmul.allow_tf32``: float32 storage, 10-bit
+    mantissa products); the PPO update is bound by float32 matrix products, which TF32 runs on tensor cores."""
 
     def check(self) -> None:
         if self.init_from is not None:
