@@ -102,3 +102,17 @@ def test_replay_refuses_files_that_are_not_cycle_logs(tmp_path, capsys):
         assert f"{tmp_path / name}: " in err and message in err, (name, err)
     assert run_cli(["--log", str(tmp_path / "missing.npz"), "--deploy", str(BLIND)]) == 2
     assert "missing.npz: no such file" in capsys.readouterr().err
+
+
+def test_trace_buffer_keeps_the_window_of_its_ring_oldest_first():
+    from wlocomotion.console.page import TraceBuffer
+
+    trace = TraceBuffer(2, window_s=1.0, capacity=5)
+    assert [a.tolist() for a in trace.arrays()] == [[0.0]] * 3 and np.isnan(trace.last_t)
+    trace.add(0.0, 1.0, float("nan"))  # a non-finite sample is not a point
+    for i in range(8):  # 0.0 .. 2.1 s: the ring wraps once and keeps the last 5 samples
+        trace.add(0.3 * i, i, -i)
+    t, a, b = trace.arrays()
+    assert t.tolist() == pytest.approx([1.2, 1.5, 1.8, 2.1])  # the samples of the last second
+    assert a.tolist() == [4, 5, 6, 7] and b.tolist() == [-4, -5, -6, -7]
+    assert trace.count == 8 and trace.last_t == pytest.approx(2.1)
