@@ -33,16 +33,18 @@ pytestmark = [
     pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a POSIX pty"),
     pytest.mark.skipif(
         os.environ.get("WLOCOMOTION_BROWSER_TEST") != "1",
-        reason="opt-in (WLOCOMOTION_BROWSER_TEST=1): on a 2-vCPU VM with no GPU the desk's one core does not hold "
-        "the console (about half a core: twin, shadow, page) and SwiftShader's software WebGL together: the "
-        "console falls behind (the page stops updating and the stop button moves to the second tab), or, with "
-        "the browser ranked last, the page's screenshots never complete",
+        reason="opt-in (WLOCOMOTION_BROWSER_TEST=1): on a 2-vCPU VM with no GPU the desk's one core holds the "
+        "console (20-43 % of a core) and SwiftShader's software WebGL, but loading the page is slow there: the "
+        "first tab showed its role after 17 s, the second after 45 s in one run and not within 180 s in another",
     ),
 ]
 
 REPO = Path(__file__).resolve().parent.parent
 BLIND = REPO / "docs/results/models/trot_blind_cpu"
 STOP = "Stop robot (safe stop)"
+POLL_MS = 200
+"""How often a ``wait_for_function`` reads the page: Playwright's default reads ``innerText`` (a layout of the
+whole page) at every animation frame, which on the desk's one core starves the page it is waiting for."""
 
 
 def _free_port() -> int:
@@ -97,7 +99,7 @@ def _cycle(page) -> int:
 def test_console_in_headless_chromium_drives_the_safe_stop(tmp_path):
     port = _free_port()
     cmd = [sys.executable, "-m", "wlocomotion.runtime", "--deploy", str(BLIND), "--virtual", "--vx", "0.5"]
-    cmd += ["--console", str(port), "--console-wait", "--seconds", "90", "--ramp", "1.0", "--settle", "0.5"]
+    cmd += ["--console", str(port), "--console-wait", "--seconds", "300", "--ramp", "1.0", "--settle", "0.5"]
     cmd += ["--status-every", "0", "--console-cpus", *map(str, DESK_CPUS)]
     env = {**os.environ, "PYTHONPATH": str(REPO), "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
@@ -126,10 +128,12 @@ def test_console_in_headless_chromium_drives_the_safe_stop(tmp_path):
             page.goto(url)
             page.get_by_text("This tab is the operator").wait_for(timeout=120_000)
             second.goto(url)  # a second operator: read-only
-            second.get_by_text("Read-only view").wait_for(timeout=60_000)
+            second.get_by_text("Read-only view").wait_for(timeout=180_000)
             t_loop, _ = out.wait_for(r"^running: ", timeout=60)
             try:
-                page.wait_for_function("/phase:\\s*(policy|stopped)/.test(document.body.innerText)", timeout=120_000)
+                page.wait_for_function(
+                    "/phase:\\s*(policy|stopped)/.test(document.body.innerText)", polling=POLL_MS, timeout=120_000
+                )
             except sync_api.TimeoutError:
                 raise AssertionError(page.inner_text("body")[:600] + "\n" + out.tail()) from None
             body = page.inner_text("body")
@@ -137,15 +141,15 @@ def test_console_in_headless_chromium_drives_the_safe_stop(tmp_path):
                 r"last stop: .*", body
             ).group(0)
             # the traces advance: the cycle counter and the joint chart move on
-            chart = page.locator(".uplot").first
-            c1, shot1 = _cycle(page), chart.screenshot()
+            chart = page.locator(".uplot canvas").first  # its pixels, read without waiting for a stable frame
+            c1, shot1 = _cycle(page), chart.evaluate("c => c.toDataURL()")
             time.sleep(1.5)
-            c2, shot2 = _cycle(page), chart.screenshot()
+            c2, shot2 = _cycle(page), chart.evaluate("c => c.toDataURL()")
             print(f"cycles {c1} -> {c2} in 1.5 s")
             assert c2 - c1 >= 60, (c1, c2)  # 150 at 100 Hz; the page refreshes at 5 Hz
             assert shot1 != shot2
             assert re.search(r"mirroring latency: p50 [\d.]+ ms", page.inner_text("body"))
-            page.screenshot(path=str(tmp_path / "console.png"))
+            page.screenshot(path=str(tmp_path / "console.png"), timeout=120_000)
             assert (tmp_path / "console.png").stat().st_size > 20_000
             assert second.get_by_role("button", name=STOP).is_disabled()
             assert page.get_by_role("button", name=STOP).is_enabled()
@@ -157,10 +161,14 @@ def test_console_in_headless_chromium_drives_the_safe_stop(tmp_path):
             # the stop button: the controller's safe stop, with its reason on the page
             second.get_by_role("button", name=STOP).click()
             second.wait_for_function(
-                "document.body.innerText.includes('last stop: operator stop (console)')", timeout=10_000
+                "document.body.innerText.includes('last stop: operator stop (console)')",
+                polling=POLL_MS,
+                timeout=10_000,
             )
-            second.wait_for_function("document.body.innerText.includes('STOPPED, LIMP')", timeout=10_000)
-            second.screenshot(path=str(tmp_path / "console_stopped.png"))
+            second.wait_for_function(
+                "document.body.innerText.includes('STOPPED, LIMP')", polling=POLL_MS, timeout=10_000
+            )
+            second.screenshot(path=str(tmp_path / "console_stopped.png"), timeout=120_000)
             second.close()
             out.wait_for(r"console: operator tab \d+ closed; .*the next tab to open gets the stop button", 10)
             browser.close()
