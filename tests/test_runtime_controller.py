@@ -354,7 +354,9 @@ def test_cli_dry_run(bundle, tmp_path, capsys):
         ]
     )
     assert summary["phase"] == "STOPPED" and summary["stop_reason"] == "run ended"
-    assert summary["timing"]["cycles"] >= 240
+    timing = summary["timing"]
+    # every 10 ms slot of the 2.5 s is run or counted as skipped (a loaded machine skips some, never loses them)
+    assert 240 <= timing["cycles"] + timing["skipped_cycles"] <= 252 and timing["cycles"] >= 150
     out = capsys.readouterr().out
     assert "cmd      0 RUN" in out and "HOLD" in out
     log = load_log(tmp_path / "dry.jsonl")
