@@ -39,29 +39,26 @@ class TraceBuffer:
     def __init__(self, width: int, window_s: float, capacity: int = 4000):
         self.width, self.window_s = int(width), float(window_s)
         self._ring = np.zeros((int(capacity), self.width + 1))
-        self._next = 0  # the row the next sample goes to
-        self._size = 0  # rows held (≤ capacity)
         self.count = 0
-        """Samples added so far."""
+        """Samples added so far (the next goes to row ``count % capacity``)."""
 
     def add(self, t: float, *values: float) -> None:
         if len(values) != self.width or not math.isfinite(t) or not all(math.isfinite(v) for v in values):
             return
-        self._ring[self._next, 0] = t
-        self._ring[self._next, 1:] = values
-        self._next = (self._next + 1) % len(self._ring)
-        self._size = min(self._size + 1, len(self._ring))
+        row = self._ring[self.count % len(self._ring)]
+        row[0], row[1:] = t, values
         self.count += 1
 
     @property
     def last_t(self) -> float:
-        return float(self._ring[self._next - 1, 0]) if self._size else math.nan
+        return float(self._ring[(self.count - 1) % len(self._ring), 0]) if self.count else math.nan
 
     def arrays(self) -> tuple[np.ndarray, ...]:
         """``width + 1`` 1-D arrays (t first) over the window ending at the latest sample."""
-        if not self._size:
+        if not self.count:
             return tuple(np.zeros(1) for _ in range(self.width + 1))
-        rows = np.roll(self._ring, -(self._next - self._size), axis=0)[: self._size]  # oldest first
+        cap = len(self._ring)
+        rows = self._ring[: self.count] if self.count <= cap else np.roll(self._ring, -(self.count % cap), axis=0)
         first = int(np.searchsorted(rows[:, 0], rows[-1, 0] - self.window_s, side="left"))
         return tuple(rows[first:, i].copy() for i in range(self.width + 1))
 

@@ -239,7 +239,8 @@ def parse_recipe(run_cls, argv=None, *, prog: str, description: str):
         description: First line of ``--help``.
 
     Returns:
-        The config tree; its run folder is checked (and cleared with ``--overwrite``). ``--help`` and
+        The config tree; its run folder is checked (and cleared with ``--overwrite``), and with ``--tf32``
+        TF32 matrix products are on for the rest of the process. ``--help`` and
         ``--list-tasks`` print and exit with code 0; a bad value exits with a usage error (code 2).
     """
     import tyro
