@@ -31,12 +31,6 @@ pytestmark = [
         CHROMIUM is None, reason="no browser: Debian's chromium is not installed (apt-get install chromium)"
     ),
     pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a POSIX pty"),
-    pytest.mark.skipif(
-        os.environ.get("WLOCOMOTION_BROWSER_TEST") != "1",
-        reason="opt-in (WLOCOMOTION_BROWSER_TEST=1): on a 2-vCPU VM with no GPU the desk's one core holds the "
-        "console (20-43 % of a core) and SwiftShader's software WebGL, but loading the page is slow there: the "
-        "first tab showed its role after 17 s, the second after 45 s in one run and not within 180 s in another",
-    ),
 ]
 
 REPO = Path(__file__).resolve().parent.parent
@@ -125,10 +119,10 @@ def test_console_in_headless_chromium_drives_the_safe_stop(tmp_path):
             url = m.group(1)
             assert url == f"http://127.0.0.1:{port}"
             # --console-wait: the robot starts once the first tab is open
+            t0 = time.monotonic()
             page.goto(url)
             page.get_by_text("This tab is the operator").wait_for(timeout=120_000)
-            second.goto(url)  # a second operator: read-only
-            second.get_by_text("Read-only view").wait_for(timeout=180_000)
+            t_operator = time.monotonic() - t0
             t_loop, _ = out.wait_for(r"^running: ", timeout=60)
             try:
                 page.wait_for_function(
@@ -151,8 +145,18 @@ def test_console_in_headless_chromium_drives_the_safe_stop(tmp_path):
             assert re.search(r"mirroring latency: p50 [\d.]+ ms", page.inner_text("body"))
             page.screenshot(path=str(tmp_path / "console.png"), timeout=120_000)
             assert (tmp_path / "console.png").stat().st_size > 20_000
-            assert second.get_by_role("button", name=STOP).is_disabled()
             assert page.get_by_role("button", name=STOP).is_enabled()
+            # a second operator: read-only while the first tab stays connected. The first tab is frozen meanwhile
+            # (its connection open, its scripts and drawing paused): with no GPU, its software-WebGL 3D view
+            # would take most of the desk's one core from the loading tab
+            frozen = page.context.new_cdp_session(page)
+            frozen.send("Page.setWebLifecycleState", {"state": "frozen"})
+            t1 = time.monotonic()
+            second.goto(url)
+            second.get_by_text("Read-only view").wait_for(timeout=180_000)
+            print(f"page loads: operator tab {t_operator:.1f} s, read-only tab {time.monotonic() - t1:.1f} s")
+            assert second.get_by_role("button", name=STOP).is_disabled()
+            frozen.send("Page.setWebLifecycleState", {"state": "active"})
             # the operator's tab closes: the run goes on, the remaining tab takes the stop button over
             page.close()
             out.wait_for(r"console: operator tab \d+ closed; the robot loop goes on .*tab \d+ now holds", 10)

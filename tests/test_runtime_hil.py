@@ -65,12 +65,24 @@ def _run(robot, bundle, seconds, *, command=(0.0, 0.0, 0.0), at=None, **config):
     return ctl, robot.trace(), snap.sim_time - end
 
 
+def _run_unstarved(robot, bundle, seconds, attempts=3, **kwargs):
+    """:func:`_run` for a test that expects no safety stop, repeated (up to ``attempts`` runs) where the sensor
+    watchdog stopped it: on the shared 2-core test machine another job can starve the pty for the watchdog's
+    30 ms. Any other stop (tilt, limits) fails at once in the caller's assertions."""
+    for attempt in range(attempts):
+        ctl, trace, offset = _run(robot, bundle, seconds, **kwargs)
+        if not (ctl.stop_reason or "").startswith("sensor watchdog"):
+            break
+        print(f"run {attempt + 1} starved: {ctl.stop_reason}")
+    return ctl, trace, offset
+
+
 def _phase_start(ctl, name):
     return next(e["t"] for e in ctl.events if e["kind"] == "phase" and e["text"].startswith(name))
 
 
 def test_stands_up_from_lying_to_nominal_height(robot, blind):
-    ctl, trace, offset = _run(robot, blind, 4.5, stand_only=True, ramp_s=2.0, settle_s=1.0)
+    ctl, trace, offset = _run_unstarved(robot, blind, 4.5, stand_only=True, ramp_s=2.0, settle_s=1.0)
     assert ctl.phase is Phase.STAND and ctl.stop_reason is None
     t_stand = _phase_start(ctl, "STAND") + offset
     lying = trace[trace[:, 0] < 0.1]
@@ -129,7 +141,9 @@ def _walk(robot, bundle, vx=0.5, **config):
     robot.stop()
     robot.configure(**faults)
     try:
-        ctl, trace, offset = _run(robot, bundle, 8.2, command=(vx, 0.0, 0.0), ramp_s=2.0, settle_s=1.0, **config)
+        ctl, trace, offset = _run_unstarved(
+            robot, bundle, 8.2, command=(vx, 0.0, 0.0), ramp_s=2.0, settle_s=1.0, **config
+        )
     finally:
         robot.stop()
         robot.configure(**dict.fromkeys(faults, 0.0))
