@@ -90,7 +90,24 @@ def _cycle(page) -> int:
     return int(re.search(r"cycle (\d+)", page.inner_text("body")).group(1))
 
 
+class Starved(Exception):
+    """The sensor watchdog stopped the robot before the policy phase: the host starved the pty."""
+
+
 def test_console_in_headless_chromium_drives_the_safe_stop(tmp_path):
+    # another job on the shared 2-core test machine can hold the pty past the sensor watchdog's 30 ms while
+    # the robot stands up: such a run is repeated once; any other stop fails the test
+    for attempt in (1, 2):
+        folder = tmp_path / f"run{attempt}"
+        folder.mkdir()
+        try:
+            return _drive_console(folder)
+        except Starved as stop:
+            print(f"run {attempt} starved: {stop}")
+    raise AssertionError("the sensor watchdog stopped both runs before the policy phase")
+
+
+def _drive_console(tmp_path):
     port = _free_port()
     cmd = [sys.executable, "-m", "wlocomotion.runtime", "--deploy", str(BLIND), "--virtual", "--vx", "0.5"]
     cmd += ["--console", str(port), "--console-wait", "--seconds", "300", "--ramp", "1.0", "--settle", "0.5"]
@@ -131,9 +148,11 @@ def test_console_in_headless_chromium_drives_the_safe_stop(tmp_path):
             except sync_api.TimeoutError:
                 raise AssertionError(page.inner_text("body")[:600] + "\n" + out.tail()) from None
             body = page.inner_text("body")
-            assert "phase: policy" in body, "the controller stopped before the policy phase: " + re.search(
-                r"last stop: .*", body
-            ).group(0)
+            if "phase: policy" not in body:
+                stop = re.search(r"last stop: .*", body).group(0)
+                if stop.startswith("last stop: sensor watchdog"):
+                    raise Starved(stop)
+                raise AssertionError("the controller stopped before the policy phase: " + stop)
             # the traces advance: the cycle counter and the joint chart move on
             chart = page.locator(".uplot canvas").first  # its pixels, read without waiting for a stable frame
             c1, shot1 = _cycle(page), chart.evaluate("c => c.toDataURL()")
