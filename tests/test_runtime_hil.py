@@ -74,6 +74,7 @@ def _run_unstarved(robot, bundle, seconds, attempts=3, **kwargs):
         if not (ctl.stop_reason or "").startswith("sensor watchdog"):
             break
         print(f"run {attempt + 1} starved: {ctl.stop_reason}")
+        ctl.close()  # its log (if any) is written and then replaced by the next run's
     return ctl, trace, offset
 
 
