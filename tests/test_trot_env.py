@@ -158,7 +158,8 @@ def test_graph_warm_up_does_not_advance_the_env(kind):
 @pytest.mark.parametrize("kind", ["trot", "gait_trot"])
 def test_cuda_graph_step_equals_eager_step(kind):
     """The CUDA-graph replay of the per-step torch work gives the eager results (random commands and
-    observation noise included: they are drawn outside the graphs)."""
+    observation noise included: they are drawn outside the graphs), whether the graphs are recorded in the
+    first step or before it by ``prepare_step`` (as the trainers do)."""
     from wlocomotion.envs import GaitTrotEnv
 
     make = (
@@ -168,6 +169,8 @@ def test_cuda_graph_step_equals_eager_step(kind):
     )
     a, b = make(), make(use_cuda_graph=False)
     ta, tb = a.reset(), b.reset()
+    if kind == "gait_trot":
+        assert a.prepare_step() > 0.0 and a.prepare_step() == 0.0  # recorded once, without advancing the env
     g = torch.Generator().manual_seed(4)
     for i in range(30):
         act = torch.randn(64, 12, generator=g).to(DEVICE)

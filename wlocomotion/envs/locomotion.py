@@ -11,6 +11,7 @@ every robot's env follows the same contract: reward ``(N, 1)``, ``done``/``termi
 from __future__ import annotations
 
 import abc
+import time
 import warnings
 
 import torch
@@ -20,16 +21,10 @@ from torchrl.envs import EnvBase
 
 from ..sim import BatchedWorld
 
-__all__ = ["LocomotionEnv"]
+__all__ = ["LocomotionEnv", "prepare_env_step"]
 
 
 class LocomotionEnv(EnvBase):
-    compile_step: bool = True
-    """With CUDA graphs: compile the torch work before and after the physics with ``torch.compile``
-    before recording it, so that its ~150 small elementwise kernels become a few fused ones (each tiny
-    kernel costs microseconds of GPU time even inside a graph). Set it to False on an instance before its
-    first step to record the eager kernels; if compiling fails (no Triton), the eager kernels are kept."""
-
     """Base class: a batched TorchRL env with ``batch_size=[num_envs]`` over one :class:`BatchedWorld`.
 
     Args:
@@ -41,6 +36,12 @@ class LocomotionEnv(EnvBase):
         use_cuda_graph: On CUDA, replay the per-step torch work as CUDA graphs. Subclasses must then
             keep every tensor their hooks read or write in place (``copy_``, never rebinding).
     """
+
+    compile_step: bool = True
+    """With CUDA graphs: compile the torch work before and after the physics with ``torch.compile``
+    before recording it, so that its ~150 small elementwise kernels become a few fused ones (each tiny
+    kernel costs microseconds of GPU time even inside a graph). Set it to False on an instance before its
+    first step to record the eager kernels; if compiling fails (no Triton), the eager kernels are kept."""
 
     def __init__(
         self,
@@ -177,6 +178,21 @@ class LocomotionEnv(EnvBase):
         with torch.cuda.graph(self._post_graph):
             self._post_out = post()
 
+    def prepare_step(self) -> float:
+        """Compile and record the step's CUDA graphs now instead of in the first :meth:`step`; returns the seconds
+        it took (0 on the CPU, without ``use_cuda_graph`` or once recorded).
+
+        The trainers call it before their clock starts: like the Warp kernels, which are compiled when the
+        world is built, the step's ``torch.compile`` is a one-time cost (seconds, more with a cold kernel
+        cache), not training time. The env's state does not advance.
+        """
+        if not self.use_cuda_graph or self._pre_graph is not None:
+            return 0.0
+        t0 = time.perf_counter()
+        self._capture_step_graphs()
+        torch.cuda.synchronize(self.device)
+        return time.perf_counter() - t0
+
     @staticmethod
     def _warm_up(pre, post) -> None:
         for _ in range(2):
@@ -260,3 +276,10 @@ class LocomotionEnv(EnvBase):
 
     def _rng_seeded(self, seed: int) -> None:
         """Subclass hook called after :meth:`set_seed` reseeds the world's generator."""
+
+
+def prepare_env_step(env) -> float:
+    """:meth:`LocomotionEnv.prepare_step` of ``env`` (or of the env a ``TransformedEnv`` wraps); 0 for other
+    envs. Returns the seconds it took."""
+    prepare = getattr(getattr(env, "base_env", env), "prepare_step", None)
+    return float(prepare()) if prepare is not None else 0.0

@@ -36,6 +36,7 @@ from torchrl.objectives import SoftUpdate, TD3Loss
 from tqdm import tqdm
 
 from ..envs.config_checks import check_fields
+from ..envs.locomotion import prepare_env_step
 from ..modules.td3 import action_mask, make_td3_actor, make_td3_critic
 from . import distributed as ddp
 from .checkpoint import Checkpointing
@@ -285,6 +286,8 @@ class TD3Trainer(Checkpointing):
         )
         self.env_steps = self.updates = self.batches = 0
         self.history: list[dict] = []
+        self.setup_s = 0.0
+        """Seconds the last :meth:`train` spent compiling and recording the env step before its clock started."""
         self.episodes: list[dict] = []  # {"env_steps", "return", "length"} of every finished episode
         self._ep_return = torch.zeros(env.num_envs, device=dev)
         self._ep_length = torch.zeros(env.num_envs, dtype=torch.long, device=dev)
@@ -500,6 +503,7 @@ class TD3Trainer(Checkpointing):
         cfg, env = self.cfg, self.env
         target = total_steps or cfg.total_steps
         frames = env.num_envs * cfg.steps_per_env
+        self.setup_s = prepare_env_step(env)  # compiled before the clock, as the world's Warp kernels are
         collector = self.make_collector()
         bar = tqdm(
             total=target, initial=self.env_steps, desc="TD3", unit="step", unit_scale=True, disable=not self.is_main
