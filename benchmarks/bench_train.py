@@ -16,7 +16,8 @@ Each path runs on a fresh env of the same settings, one after the other, in one 
 compares like with like on one card. ``eager`` is the code before: ``fast_update=False`` (the
 per-mini-batch loop with host reads, one ``ReplayBuffer.sample`` per TD3 update) and the env step's
 torch work recorded uncompiled (``compile_step=False``); ``fast`` is the default (device-side updates, CUDA graphs
-on CUDA); ``fast_tf32`` is the fast path with TF32 matrix products (not a default). ``--profile`` adds a ``torch.profiler`` summary of the fast path's iterations.
+on CUDA); ``fast_tf32`` is the fast path with TF32 matrix products (not a default). ``--profile`` adds a ``torch.profiler`` summary of the fast path's iterations
+(and its host time by region: TorchRL's labels ``Collector.policy``, ``EnvBase.step``, ... and ``bench.collect``/``bench.update``).
 
 ``--no-sim`` times the updates alone: the batches are random observations of the envs' shapes
 (:data:`SYNTHETIC`) with the policy's own actions, made on the device, so neither Warp nor Newton is
@@ -125,11 +126,13 @@ def _time_loop(trainer, collector, update, warmup: int, iterations: int, profile
             profile.__enter__()
         _sync(dev)
         t0 = time.perf_counter()
-        batch = next(it)
-        _sync(dev)
+        with torch.profiler.record_function("bench.collect"):
+            batch = next(it)
+            _sync(dev)
         t1 = time.perf_counter()
-        update(batch)
-        _sync(dev)
+        with torch.profiler.record_function("bench.update"):
+            update(batch)
+            _sync(dev)
         t2 = time.perf_counter()
         if i >= warmup:
             collect.append(0.0 if synthetic else t1 - t0)
@@ -267,6 +270,8 @@ def main(argv=None) -> None:
     if args.warmup < 1:
         p.error(f"--warmup must be >= 1 (the first iterations record the CUDA graphs), got {args.warmup}")
 
+    if args.profile:  # TorchRL's own record_function labels (Collector.policy, EnvBase.step, ...) in the profile
+        os.environ.setdefault("TORCHRL_PROFILING", "1")
     import torch
 
     if not args.no_sim:
@@ -318,6 +323,11 @@ def main(argv=None) -> None:
                 profiles.append(
                     f"### {algo} fast path: torch.profiler, {args.iterations} iterations\n\n```\n"
                     f"{prof.key_averages().table(sort_by=key, row_limit=25)}\n```"
+                )
+                # where the host's time goes: the labelled regions and the calls that wait for the GPU
+                profiles.append(
+                    f"### {algo} fast path: host time (CPU total with children), {args.iterations} iterations"
+                    f"\n\n```\n{prof.key_averages().table(sort_by='cpu_time_total', row_limit=40)}\n```"
                 )
     settings = ("update only, synthetic batches (no simulator); " if args.no_sim else "") + (
         f"PPO {n_ppo} envs × {args.steps_per_env} steps, TD3 {n_td3} envs × {args.td3_steps_per_env} steps; "
