@@ -371,6 +371,7 @@ class PPOTrainer(Checkpointing):
             frames_per_batch=self.env.num_envs * self.cfg.steps_per_env,
             total_frames=-1,
             device=self.env.device,  # policy, env and storage: the carrier keeps one device, as a replayed graph needs
+            track_traj_ids=False,  # unused here; tracking them reads a done flag back to the host every step
             trust_policy=True,
             cudagraph_policy=self.captured and self.preprocess is None,
             auto_register_policy_transforms=True,  # the InitTracker ("is_init") TorchRL's policies expect

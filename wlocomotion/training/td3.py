@@ -484,6 +484,7 @@ class TD3Trainer(Checkpointing):
             frames_per_batch=self.env.num_envs * cfg.steps_per_env,
             total_frames=-1,
             device=self.env.device,
+            track_traj_ids=False,  # unused here; tracking them reads a done flag back to the host every step
             trust_policy=True,
             init_random_frames=max(0, cfg.init_random_steps - self.env_steps),
             auto_register_policy_transforms=True,
