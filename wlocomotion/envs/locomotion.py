@@ -189,7 +189,8 @@ class LocomotionEnv(EnvBase):
         if not self.use_cuda_graph or self._pre_graph is not None:
             return 0.0
         t0 = time.perf_counter()
-        self._capture_step_graphs()
+        with torch.no_grad():  # as inside TorchRL's collectors, where the first step would have recorded them
+            self._capture_step_graphs()
         torch.cuda.synchronize(self.device)
         return time.perf_counter() - t0
 
