@@ -67,7 +67,7 @@ def test_ppo_collector_carries_is_init_without_warnings(tmp_path):
     batch, messages = _collect_one_batch(PPOTrainer(env, config, tmp_path))
     assert messages == []
     assert batch["is_init"][..., 0].tolist() == [[True, False, False, False]] * 2
-    # one device for the whole batch (the collector's trajectory ids included): a CUDA-graph replay of the
-    # policy refuses inputs that hold a tensor on another device
+    # one device for the whole batch: a CUDA-graph replay of the policy refuses inputs that hold a tensor
+    # on another device
     assert batch.device == env.device
     assert {v.device for v in batch.values(include_nested=True, leaves_only=True)} == {env.device}
