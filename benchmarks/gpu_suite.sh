@@ -15,6 +15,7 @@ set -u
 out=${1:?usage: gpu_suite.sh OUT [TD3_MINUTES]}
 td3_min=${2:-0}
 cd "$(dirname "$0")/.."
+export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"  # the recipes import wlocomotion from this checkout
 mkdir -p "$out"
 out=$(cd "$out" && pwd)
 export WARP_CACHE_PATH="$out/cache/warp" TORCHINDUCTOR_CACHE_DIR="$out/cache/inductor" MPLBACKEND=Agg
