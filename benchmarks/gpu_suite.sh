@@ -18,8 +18,9 @@ cd "$(dirname "$0")/.."
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"  # the recipes import wlocomotion from this checkout
 mkdir -p "$out"
 out=$(cd "$out" && pwd)
-export WARP_CACHE_PATH="$out/cache/warp" TORCHINDUCTOR_CACHE_DIR="$out/cache/inductor" MPLBACKEND=Agg
-rm -rf "$out/cache"
+cache="${out}_kernel_cache"  # beside OUT, so that OUT holds only results
+export WARP_CACHE_PATH="$cache/warp" TORCHINDUCTOR_CACHE_DIR="$cache/inductor" MPLBACKEND=Agg
+rm -rf "$cache"
 stamp() { echo "$(date +%s) $1 rc=$2" >> "$out/stamps.txt"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$out/gpu.txt" 2>&1
 stamp start 0
@@ -49,5 +50,5 @@ if awk -v m="$td3_min" 'BEGIN { exit !(m + 0 > 0) }'; then
         --out "$out/eval_spotdog.md" > "$out/eval_spotdog.log" 2>&1
     stamp eval_spotdog $?
 fi
-rm -rf "$out/cache"
+rm -rf "$cache"
 touch "$out/done"
