@@ -14,10 +14,10 @@
 set -u
 out=${1:?usage: gpu_suite.sh OUT [TD3_MINUTES]}
 td3_min=${2:-0}
+mkdir -p "$out"
+out=$(cd "$out" && pwd)  # relative to where it is called from
 cd "$(dirname "$0")/.."
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"  # the recipes import wlocomotion from this checkout
-mkdir -p "$out"
-out=$(cd "$out" && pwd)
 cache="${out}_kernel_cache"  # beside OUT, so that OUT holds only results
 export WARP_CACHE_PATH="$cache/warp" TORCHINDUCTOR_CACHE_DIR="$cache/inductor" MPLBACKEND=Agg
 rm -rf "$cache"
