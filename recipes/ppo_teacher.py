@@ -99,7 +99,7 @@ def main(argv=None) -> Path:
         run.run_dir / "learning_curves.png",
         keys=("reward", "lin_vel_error", "eval/speed_error", "eval/falls", "done_fraction", "learning_rate"),
     )
-    _write_summary(run.run_dir / "summary.json", history, cfg, final, baseline, trainer.setup_s)
+    _write_summary(run.run_dir / "summary.json", history, cfg, final, baseline, trainer.env_compile_s)
     observation = {k: env.observation_spec[k].shape[-1] for k in algo.actor_keys}
     export_policy(
         head,
@@ -132,7 +132,7 @@ def tqdm_write(msg: str) -> None:
     tqdm.write(msg)
 
 
-def _write_summary(path: Path, history: list[dict], cfg, final: dict, baseline: dict, setup_s: float) -> None:
+def _write_summary(path: Path, history: list[dict], cfg, final: dict, baseline: dict, env_compile_s: float) -> None:
     """Final metrics, throughput, the final evaluation against the baseline and the first periodic
     evaluation that met the tracking target."""
     import json
@@ -154,7 +154,7 @@ def _write_summary(path: Path, history: list[dict], cfg, final: dict, baseline: 
         "iterations": last["iteration"],
         "env_steps": last["env_steps"],
         "wall_s": last["wall_s"],
-        "env_compile_s": setup_s,  # before wall_s started: torch.compile and recording of the env step (CUDA)
+        "env_compile_s": env_compile_s,  # before wall_s started: torch.compile and recording of the env step (CUDA)
         "env_steps_per_s": last["env_steps"] / max(last["wall_s"], 1e-9),
         "eval": {
             "vx": cfg.eval.vx,

@@ -111,6 +111,7 @@ def main(argv=None) -> Path:
         "episodes": len(trainer.episodes),
         "init_from": None if run.init_from is None else str(run.init_checkpoint()),
         "wall_s": history[-1]["wall_s"] if history else 0.0,
+        "env_compile_s": trainer.env_compile_s,  # before wall_s started: torch.compile and recording of the env step
         "eval": result,
         "eval_final_actor": final,
         "eval_open_loop": open_loop,

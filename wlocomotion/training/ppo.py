@@ -196,7 +196,7 @@ class PPOTrainer(Checkpointing):
         ddp.broadcast_module(self.critic)
         self.logger = make_logger(logger, "ppo", self.run_dir, config=asdict(config)) if self.is_main else None
         self.history: list[dict] = []
-        self.setup_s = 0.0
+        self.env_compile_s = 0.0
         """Seconds the last :meth:`train` spent compiling and recording the env step before its clock started."""
         self.local_history: list[dict] = []
         """This rank's own batch metrics before averaging over ranks (equal to ``history`` on one process)."""
@@ -392,7 +392,7 @@ class PPOTrainer(Checkpointing):
         cfg, env = self.cfg, self.env
         target = iterations or cfg.iterations
         frames = env.num_envs * cfg.steps_per_env
-        self.setup_s = prepare_env_step(env)  # compiled before the clock, as the world's Warp kernels are
+        self.env_compile_s = prepare_env_step(env)  # compiled before the clock, as the world's Warp kernels are
         collector = self.make_collector()
         if cfg.random_episode_start:  # after the collector's reset, before its first rollout
             env.randomize_episode_steps()

@@ -286,7 +286,7 @@ class TD3Trainer(Checkpointing):
         )
         self.env_steps = self.updates = self.batches = 0
         self.history: list[dict] = []
-        self.setup_s = 0.0
+        self.env_compile_s = 0.0
         """Seconds the last :meth:`train` spent compiling and recording the env step before its clock started."""
         self.episodes: list[dict] = []  # {"env_steps", "return", "length"} of every finished episode
         self._ep_return = torch.zeros(env.num_envs, device=dev)
@@ -504,7 +504,7 @@ class TD3Trainer(Checkpointing):
         cfg, env = self.cfg, self.env
         target = total_steps or cfg.total_steps
         frames = env.num_envs * cfg.steps_per_env
-        self.setup_s = prepare_env_step(env)  # compiled before the clock, as the world's Warp kernels are
+        self.env_compile_s = prepare_env_step(env)  # compiled before the clock, as the world's Warp kernels are
         collector = self.make_collector()
         bar = tqdm(
             total=target, initial=self.env_steps, desc="TD3", unit="step", unit_scale=True, disable=not self.is_main
