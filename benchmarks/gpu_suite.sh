@@ -5,12 +5,13 @@
 #
 #   bash benchmarks/gpu_suite.sh OUT [TD3_MINUTES]
 #
-# 1. recipes/ppo_teacher.py --device cuda from empty Warp and inductor caches (seconds to the tracking
-#    target in OUT/ppo_fast/summary.json; the whole call's cold wall time in OUT/ppo_fast.log);
-# 2. bench_train.py PPO (eager, fast, fast_tf32, with the profiler), 3. bench_env.py at 4096 worlds,
-# 4. bench_train.py TD3 (eager, fast), 5. the teacher recipe with --tf32,
+# 1. bench_train.py PPO (eager, fast, fast_sync_reset, fast_tf32, with the profiler);
+# 2. recipes/ppo_teacher.py --device cuda from empty Warp and inductor caches of its own (seconds to the
+#    tracking target in OUT/ppo_fast/summary.json; the whole call's cold wall time in OUT/ppo_fast.log);
+# 3. bench_train.py TD3 (eager, fast, fast_sync_reset), 4. bench_env.py at 4096 worlds,
+# 5. the teacher recipe with --tf32,
 # 6. recipes/td3_slope.py --device cuda for TD3_MINUTES (default 0: skipped) and eval_spotdog.py on it.
-# Later steps reuse the kernel caches the first one filled. Runs detached too (setsid nohup ... &).
+# Steps other than 2 share one kernel cache. Runs detached too (setsid nohup ... &).
 set -u
 out=${1:?usage: gpu_suite.sh OUT [TD3_MINUTES]}
 td3_min=${2:-0}
@@ -19,25 +20,28 @@ out=$(cd "$out" && pwd)  # relative to where it is called from
 cd "$(dirname "$0")/.."
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"  # the recipes import wlocomotion from this checkout
 cache="${out}_kernel_cache"  # beside OUT, so that OUT holds only results
-export WARP_CACHE_PATH="$cache/warp" TORCHINDUCTOR_CACHE_DIR="$cache/inductor" MPLBACKEND=Agg
-rm -rf "$cache"
+export TORCHINDUCTOR_CACHE_DIR="$cache/inductor" MPLBACKEND=Agg
+export WARP_CACHE_PATH="$cache/warp"
+rm -rf "$cache" "${cache}_cold"
 stamp() { echo "$(date +%s) $1 rc=$2" >> "$out/stamps.txt"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$out/gpu.txt" 2>&1
 stamp start 0
 
+python benchmarks/bench_train.py --device cuda --algos ppo --profile --paths eager fast fast_sync_reset fast_tf32 \
+    --iterations 3 --warmup 1 --out "$out/bench_train_ppo.md" > "$out/bench_train_ppo.log" 2>&1
+stamp bench_train_ppo $?
+
 t0=$(date +%s)
-python recipes/ppo_teacher.py --device cuda --algo.iterations 200 --eval.interval 10 --run-dir "$out/ppo_fast" \
+WARP_CACHE_PATH="${cache}_cold/warp" TORCHINDUCTOR_CACHE_DIR="${cache}_cold/inductor" \
+    python recipes/ppo_teacher.py --device cuda --algo.iterations 200 --eval.interval 10 --run-dir "$out/ppo_fast" \
     > "$out/ppo_fast.log" 2>&1
 rc=$?; echo "cold_wall_s $(( $(date +%s) - t0 ))" >> "$out/ppo_fast.log"; stamp ppo_fast $rc
 
-python benchmarks/bench_train.py --device cuda --algos ppo --profile --paths eager fast fast_tf32 --iterations 3 \
-    --warmup 1 --out "$out/bench_train_ppo.md" > "$out/bench_train_ppo.log" 2>&1
-stamp bench_train_ppo $?
+python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast fast_sync_reset \
+    --out "$out/bench_train_td3.md" > "$out/bench_train_td3.log" 2>&1
+stamp bench_train_td3 $?
 python benchmarks/bench_env.py --device cuda --num-worlds 4096 --out "$out/bench_env.md" > "$out/bench_env.log" 2>&1
 stamp bench_env $?
-python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast --out "$out/bench_train_td3.md" \
-    > "$out/bench_train_td3.log" 2>&1
-stamp bench_train_td3 $?
 python recipes/ppo_teacher.py --device cuda --tf32 --algo.iterations 200 --eval.interval 10 \
     --run-dir "$out/ppo_fast_tf32" > "$out/ppo_fast_tf32.log" 2>&1
 stamp ppo_fast_tf32 $?
@@ -50,5 +54,5 @@ if awk -v m="$td3_min" 'BEGIN { exit !(m + 0 > 0) }'; then
         --out "$out/eval_spotdog.md" > "$out/eval_spotdog.log" 2>&1
     stamp eval_spotdog $?
 fi
-rm -rf "$cache"
+rm -rf "$cache" "${cache}_cold"
 touch "$out/done"

@@ -58,12 +58,13 @@ def test_no_sim_mode_times_the_updates_on_batches_of_the_envs_shapes(tmp_path):
 
     for algo, env in (("ppo", GaitTrotEnv(2, device="cpu", seed=0)), ("td3", SpotDogSlopeEnv(2, device="cpu", seed=0))):
         groups, act, bound = bench_train.SYNTHETIC[algo]
-        assert {k: s.shape[-1] for k, s in env.observation_spec.items()} == groups
+        floats = {k: s.shape[-1] for k, s in env.observation_spec.items() if k != "is_init"}  # is_init: a flag
+        assert floats == groups
         spec = env.action_spec_unbatched
         assert spec.shape == (act,) and spec.space.low.eq(-bound).all() and spec.space.high.eq(bound).all()
         fake = bench_train.SpecEnv(algo, 2, "cpu")
         assert fake.action_spec.shape == env.action_spec.shape
-        assert set(fake.observation_spec.keys()) == set(env.observation_spec.keys())
+        assert set(fake.observation_spec.keys()) | {"is_init"} == set(env.observation_spec.keys())
     out = tmp_path / "update.md"
     bench_train.main(
         ["--device", "cpu", "--no-sim", "--num-envs", "8", "--steps-per-env", "4", "--td3-envs", "2"]

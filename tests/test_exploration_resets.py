@@ -1,8 +1,10 @@
-"""The trainers' collectors carry TorchRL's ``InitTracker``: the OU exploration noise restarts with every episode,
-and neither the OU module nor the collector warns about a missing ``is_init``."""
+"""The envs write ``is_init`` as TorchRL's ``InitTracker`` would: the OU exploration noise restarts with every
+episode (with either reset path of ``maybe_reset``), and neither the OU module nor the collector warns about a
+missing ``is_init``."""
 
 import warnings
 
+import pytest
 import torch
 from conftest import DEVICE
 
@@ -20,11 +22,13 @@ def _collect_one_batch(trainer) -> tuple:
     return batch, messages
 
 
-def test_td3_ou_noise_restarts_at_every_episode_start(tmp_path):
+@pytest.mark.parametrize("sync_free_reset", [False, True])
+def test_td3_ou_noise_restarts_at_every_episode_start(tmp_path, sync_free_reset):
     from wlocomotion.training.td3 import TD3Config, TD3Trainer
 
     # 10-step episodes (0.2 s at 50 Hz), 30 steps per env: every env starts 3 episodes in the batch
     env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=0.0, episode_length_s=0.2)
+    env.sync_free_reset = sync_free_reset
     theta = 0.04
     cfg = TD3Config(
         init_random_steps=0,
@@ -54,8 +58,8 @@ def test_td3_ou_noise_restarts_at_every_episode_start(tmp_path):
     # within an episode the noise carries over (corr ~ 0.96); at a reset it starts again from zero:
     # uncorrelated with the last episode's state, and of one step's size
     assert corr(cur[~fresh], prev[~fresh]) > 0.8  # measured 0.90
-    assert abs(corr(cur[fresh], prev[fresh])) < 0.3  # measured -0.08; without the InitTracker 0.96
-    # measured 0.089 and 0.25 (without the InitTracker 0.26 at the resets too)
+    assert abs(corr(cur[fresh], prev[fresh])) < 0.3  # measured -0.08; without is_init 0.96
+    # measured 0.089 and 0.25 (without is_init 0.26 at the resets too)
     assert 0.6 * step_std < float(cur[fresh].std()) < 1.4 * step_std < float(prev[fresh].std())
 
 

@@ -238,7 +238,7 @@ class GaitTrotEnv(TrotEnv):
         if self.cfg.friction_range is not None:
             lo, hi = self.cfg.friction_range
             u = torch.rand(self.num_envs, generator=self._friction_generator, device=self.device)
-            self.world.set_friction(torch.where(mask, lo + (hi - lo) * u, self.world.friction))
+            self.world.set_friction(torch.where(mask, lo + (hi - lo) * u, self.world.friction), check=False)
         self._push_history(rows=mask)
 
     def _step_state(self) -> list[torch.Tensor]:

@@ -4,8 +4,9 @@ Subclasses implement :meth:`LocomotionEnv._observations`, :meth:`LocomotionEnv._
 :meth:`LocomotionEnv._fallen`, :meth:`LocomotionEnv._apply_action` and the spec of their observation
 groups; this class owns the episode counters, the ``"_reset"`` mask, seeding and the done flags, so
 every robot's env follows the same contract: reward ``(N, 1)``, ``done``/``terminated``/``truncated``
-``(N, 1)`` bool, a partial reset that touches only the masked rows, and no host synchronisation in
-``_step``.
+``(N, 1)`` bool, ``is_init`` ``(N, 1)`` bool set on the first step of every episode (what TorchRL's
+``InitTracker`` writes, so that collectors need no transform for it), a partial reset that touches only the
+masked rows, and no host synchronisation in ``_step`` or, on CUDA, in :meth:`LocomotionEnv.maybe_reset`.
 """
 
 from __future__ import annotations
@@ -43,6 +44,13 @@ class LocomotionEnv(EnvBase):
     kernel costs microseconds of GPU time even inside a graph). Set it to False on an instance before its
     first step to record the eager kernels; if compiling fails (no Triton), the eager kernels are kept."""
 
+    sync_free_reset: bool | None = None
+    """How :meth:`maybe_reset` (called by ``step_and_maybe_reset``, so by TorchRL's collectors) resets the rows
+    that are done. True: a masked reset on every step, which never reads ``done`` back to the host; False:
+    TorchRL's ``EnvBase.maybe_reset``, which asks ``done.any()`` and resets only when it is true. None (default):
+    True on CUDA, False on the CPU, where that read costs nothing. Both give the same states and observations;
+    the masked reset draws the reset's random numbers on every step, so its random streams differ."""
+
     def __init__(
         self,
         world: BatchedWorld,
@@ -69,6 +77,8 @@ class LocomotionEnv(EnvBase):
         self.use_cuda_graph = bool(use_cuda_graph) and self.device.type == "cuda"
         """Replay the per-step torch work as CUDA graphs (CUDA only; see ``_capture_step_graphs``)."""
         self._pre_graph = self._post_graph = None
+        self._not_init = torch.zeros(n, 1, dtype=torch.bool, device=self.device)  # "is_init" of a stepped row
+        self._reset_obs_fn = None  # _observations as the resets call it (compiled on CUDA, see _reset_observations)
         self._make_specs(observation_sizes)
 
     def _make_specs(self, observation_sizes: dict[str, int]) -> None:
@@ -78,6 +88,7 @@ class LocomotionEnv(EnvBase):
             shape=(n,),
             device=dev,
         )
+        self.observation_spec["is_init"] = Categorical(2, shape=(n, 1), dtype=torch.bool, device=dev)
         self.action_spec = Bounded(
             low=-self.action_clip, high=self.action_clip, shape=(n, self.action_dim), dtype=torch.float32, device=dev
         )
@@ -145,6 +156,7 @@ class LocomotionEnv(EnvBase):
         out["terminated"] = terminated.unsqueeze(-1)
         out["truncated"] = truncated.unsqueeze(-1)
         out["done"] = (terminated | truncated).unsqueeze(-1)
+        out["is_init"] = self._not_init
         return out
 
     def _capture_step_graphs(self) -> None:
@@ -191,6 +203,7 @@ class LocomotionEnv(EnvBase):
         t0 = time.perf_counter()
         with torch.no_grad():  # as inside TorchRL's collectors, where the first step would have recorded them
             self._capture_step_graphs()
+            self._reset_observations()  # compiles the resets' observations too (pure: nothing advances)
         torch.cuda.synchronize(self.device)
         return time.perf_counter() - t0
 
@@ -239,12 +252,37 @@ class LocomotionEnv(EnvBase):
         else:
             mask = mask.reshape(self.num_envs).to(torch.bool)
         if tensordict is not None and not bool(mask.any()):  # nothing to reset
-            return self._reset_output()
+            return self._reset_output(torch.zeros_like(mask))
+        self._reset_rows(mask)
+        return self._reset_output(mask)
+
+    def _reset_rows(self, mask: torch.Tensor) -> None:
+        """Reset the world, the counters and the subclass state of the rows in ``mask`` ``(N,)`` (no host sync)."""
         self._reset_world(mask)
         self.episode_step.masked_fill_(mask, 0)
         self.last_action.masked_fill_(mask[:, None], 0.0)
         self._on_reset(mask)
-        return self._reset_output()
+
+    def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Reset the rows whose ``"done"`` is set in ``tensordict`` (the root of the next step, from ``step_mdp``).
+
+        With :attr:`sync_free_reset` the reset is masked and runs on every step: ``EnvBase.maybe_reset`` reads
+        ``done.any()`` to the host first, which makes the host wait for the GPU to finish each step before it
+        can queue the next one, and at thousands of envs some row is done on almost every step anyway. The
+        rows that are not done keep their state bit for bit and their entries of ``tensordict``.
+        """
+        if not self._sync_free():
+            return super().maybe_reset(tensordict)
+        mask = tensordict.get("done").reshape(self.num_envs)
+        self._reset_rows(mask)
+        for key, fresh in self._reset_output(mask).items():
+            old = tensordict.get(key, None)
+            rows = mask.reshape(-1, *([1] * (fresh.ndim - 1)))
+            tensordict.set(key, fresh if old is None else torch.where(rows, fresh, old))
+        return tensordict
+
+    def _sync_free(self) -> bool:
+        return self.device.type == "cuda" if self.sync_free_reset is None else bool(self.sync_free_reset)
 
     def randomize_episode_steps(self, generator: torch.Generator | None = None) -> None:
         """Spread the episode clocks: set every robot's ``episode_step`` to a uniform integer in
@@ -264,10 +302,32 @@ class LocomotionEnv(EnvBase):
     def _reset_world(self, mask: torch.Tensor) -> None:
         self.world.reset(mask)
 
-    def _reset_output(self) -> TensorDictBase:
-        out = TensorDict(self._observations(), batch_size=self.batch_size, device=self.device)
+    def _reset_observations(self) -> dict[str, torch.Tensor]:
+        """:meth:`_observations` for the resets: compiled with ``torch.compile`` on CUDA (with CUDA graphs and
+        :attr:`compile_step`), as the step's are, since the masked reset computes them on every step."""
+        if self._reset_obs_fn is None:
+            if not (self.use_cuda_graph and self.compile_step):
+                self._reset_obs_fn = self._observations
+                return self._reset_obs_fn()
+            try:
+                self._reset_obs_fn = torch.compile(self._observations, dynamic=False)
+                return self._reset_obs_fn()
+            except Exception as e:  # no Triton: the eager kernels
+                warnings.warn(
+                    f"torch.compile of the reset observations failed ({type(e).__name__}: {e}); running them eagerly",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+                self._reset_obs_fn = self._observations
+        return self._reset_obs_fn()
+
+    def _reset_output(self, mask: torch.Tensor) -> TensorDictBase:
+        """The observations of every row, done flags cleared, and ``is_init`` set on the ``mask`` ``(N,)`` rows."""
+        out = TensorDict(self._reset_observations(), batch_size=self.batch_size, device=self.device)
         false = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
-        out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
+        out.update(
+            {"done": false, "terminated": false.clone(), "truncated": false.clone(), "is_init": mask[:, None].clone()}
+        )
         return out
 
     def _set_seed(self, seed: int | None) -> None:

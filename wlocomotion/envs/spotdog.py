@@ -265,7 +265,7 @@ class SpotDogSlopeEnv(LocomotionEnv):
     def _reset_world(self, mask: torch.Tensor) -> None:
         if self.cfg.friction_range is not None:
             mu = self._uniform(self.cfg.friction_range, self.num_envs)
-            self.world.set_friction(torch.where(mask, mu, self.world.friction))
+            self.world.set_friction(torch.where(mask, mu, self.world.friction), check=False)
         self.world.reset(mask, joint_pos_noise=self.cfg.reset_joint_noise, base_quat=self._start_quat)
 
     def _on_reset(self, mask: torch.Tensor) -> None:

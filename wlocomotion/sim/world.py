@@ -421,13 +421,15 @@ class BatchedWorld(StateViews):
         self._reset_mask_t.copy_(mask)
         wp.capture_launch(self._reset_graph, stream=self._wp_stream)
 
-    def set_friction(self, mu: torch.Tensor) -> None:
+    def set_friction(self, mu: torch.Tensor, *, check: bool = True) -> None:
         """Set each world's foot and ground friction coefficient (sliding, MuJoCo ``friction[0]``).
 
         Both the feet and the world's own ground get ``mu`` (MuJoCo uses the max of the two geoms).
 
         Args:
             mu: ``(N,)`` friction coefficients, finite and ≥ 0.
+            check: Check the values (a read back to the host); the envs' resets pass False for values they
+                draw from a range checked when the env was built.
 
         Raises:
             ValueError: On a wrong shape or a negative/non-finite entry.
@@ -435,7 +437,7 @@ class BatchedWorld(StateViews):
         mu = torch.as_tensor(mu, dtype=torch.float32, device=self.device)
         if tuple(mu.shape) != (self.num_worlds,):
             raise ValueError(f"mu must have shape ({self.num_worlds},), got {tuple(mu.shape)}")
-        if not bool(torch.isfinite(mu).all() and (mu >= 0).all()):
+        if check and not bool(torch.isfinite(mu).all() and (mu >= 0).all()):
             raise ValueError(f"mu must be finite and >= 0, got {mu.tolist()}")
         table = wp.to_torch(self.model.shape_material_mu)
         table[self._foot_shapes] = mu[:, None]

@@ -374,7 +374,7 @@ class PPOTrainer(Checkpointing):
             track_traj_ids=False,  # unused here; tracking them reads a done flag back to the host every step
             trust_policy=True,
             cudagraph_policy=self.captured and self.preprocess is None,
-            auto_register_policy_transforms=True,  # the InitTracker ("is_init") TorchRL's policies expect
+            auto_register_policy_transforms=True,  # an InitTracker for an env that writes no "is_init"
         )
 
     def train(self, iterations: int | None = None, on_iteration=None) -> list[dict]:

@@ -5,9 +5,9 @@ velocity on ice), the copy falls short. Fine-tuning optimises the student on the
 
 * :class:`StudentFeatures` runs the student's decision layer (history, estimator, centroid
   adapter: :meth:`StudentPolicy.observe`) inside the collector, before the actor, and writes its MLP
-  input under ``"student"``. It clears the rows that TorchRL's ``InitTracker`` marks ``"is_init"`` (the
-  first step of an episode) and, with an adaptive student, sends the adapter's height command to the env,
-  as the robot would run it.
+  input under ``"student"``. It clears the rows that the env marks ``"is_init"`` (the first step of an
+  episode, as TorchRL's ``InitTracker`` marks them) and, with an adaptive student, sends the adapter's
+  height command to the env, as the robot would run it.
 * The actor is a Gaussian over the student's MLP (:class:`~wlocomotion.modules.policies.GaussianHead`,
   initialised with the student's MLP and normaliser); the critic may read privileged observations (an
   asymmetric critic: it is not deployed), e.g. the teacher's critic as a warm start.
@@ -30,7 +30,6 @@ from pathlib import Path
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.envs import InitTracker, TransformedEnv
 
 from ..modules.estimator import TerrainEstimator, estimator_loss
 from ..modules.student import StudentPolicy
@@ -176,8 +175,7 @@ def make_student_ppo(
     """A :class:`PPOTrainer` whose actor starts as ``student``'s MLP and reads :class:`StudentFeatures`.
 
     Args:
-        env: A :class:`~wlocomotion.envs.GaitTrotEnv` with ``student``'s batch (it is wrapped in an
-            ``InitTracker``).
+        env: A :class:`~wlocomotion.envs.GaitTrotEnv` with ``student``'s batch (it writes ``"is_init"``).
         student: The distilled student.
         config: PPO settings; ``actor_keys`` is set to ``("student",)``, ``actor_hidden`` to the
             student's, ``init_std`` is the initial exploration std. ``critic_keys`` and
@@ -198,10 +196,8 @@ def make_student_ppo(
     linear = [m for m in student.mlp if isinstance(m, nn.Linear)]
     hidden = tuple(m.out_features for m in linear[:-1])
     config.actor_keys, config.actor_hidden = (STUDENT_KEY,), hidden
-    base = env
-    wrapped = TransformedEnv(env, InitTracker())
     features = TensorDictModule(
-        StudentFeatures(student, lambda h: base.commands[:, 4].copy_(h)),
+        StudentFeatures(student, lambda h: env.commands[:, 4].copy_(h)),
         in_keys=["policy", "is_init"],
         out_keys=[STUDENT_KEY],
     )
@@ -219,7 +215,7 @@ def make_student_ppo(
             seed=config.seed,
         )
     trainer = PPOTrainer(
-        wrapped,
+        env,
         config,
         run_dir,
         preprocess=features,

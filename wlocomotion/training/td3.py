@@ -476,8 +476,8 @@ class TD3Trainer(Checkpointing):
         """TorchRL's ``Collector`` of this trainer: batches of ``num_envs × steps_per_env`` from the
         exploring actor, uniform random actions for the first ``init_random_steps`` transitions."""
         cfg = self.cfg
-        # TorchRL appends the InitTracker that the policy expects: the OU noise keeps its state per env
-        # and restarts it where "is_init" marks a fresh episode
+        # the OU noise keeps its state per env and restarts it where "is_init" marks a fresh episode: the
+        # locomotion envs write it, and TorchRL appends an InitTracker to an env that does not
         return Collector(
             self.env,
             self.explore,
