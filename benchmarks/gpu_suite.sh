@@ -19,7 +19,7 @@ mkdir -p "$out"
 out=$(cd "$out" && pwd)  # relative to where it is called from
 cd "$(dirname "$0")/.."
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"  # the recipes import wlocomotion from this checkout
-cache="${out}_kernel_cache"  # beside OUT, so that OUT holds only results
+cache="${out}_kernel_cache"  # beside OUT, so that OUT holds only results (emptied at the start)
 export TORCHINDUCTOR_CACHE_DIR="$cache/inductor" MPLBACKEND=Agg
 export WARP_CACHE_PATH="$cache/warp"
 rm -rf "$cache" "${cache}_cold"
@@ -54,5 +54,5 @@ if awk -v m="$td3_min" 'BEGIN { exit !(m + 0 > 0) }'; then
         --out "$out/eval_spotdog.md" > "$out/eval_spotdog.log" 2>&1
     stamp eval_spotdog $?
 fi
-rm -rf "$cache" "${cache}_cold"
+rm -rf "${cache}_cold"  # OUT_kernel_cache stays, for runs after this one
 touch "$out/done"
