@@ -15,10 +15,10 @@ reports the median iteration:
 Each path runs on a fresh env of the same settings, one after the other, in one process, so the ratio
 compares like with like on one card. ``eager`` is the code before: ``fast_update=False`` (the
 per-mini-batch loop with host reads, one ``ReplayBuffer.sample`` per TD3 update) and the env step's
-torch work recorded uncompiled (``compile_step=False``) and TorchRL's ``maybe_reset`` (``sync_free_reset=False``);
-``fast`` is the default (device-side updates, CUDA graphs and the env's masked reset on CUDA); ``fast_sync_reset``
-is the fast path with TorchRL's ``maybe_reset``, which reads ``done.any()`` back to the host every step (what the
-masked reset saves); ``fast_tf32`` is the fast path with TF32 matrix products (not a default). ``--profile`` adds a
+torch work recorded uncompiled (``compile_step=False``); ``fast`` is the default (device-side updates, CUDA graphs
+on CUDA); ``fast_masked_reset`` is the fast path with the env's masked reset on every step
+(``LocomotionEnv.masked_reset``) instead of TorchRL's ``maybe_reset``, which reads ``done.any()`` back to the host
+every step; ``fast_tf32`` is the fast path with TF32 matrix products (the teacher recipe's default on CUDA). ``--profile`` adds a
 ``torch.profiler`` summary of the fast path's iterations (and its host time by region: TorchRL's labels
 ``Collector.policy``, ``EnvBase.step``, ... and ``bench.collect``/``bench.update``).
 
@@ -50,7 +50,7 @@ from pathlib import Path
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-PATHS = ("eager", "fast", "fast_sync_reset", "fast_tf32")
+PATHS = ("eager", "fast", "fast_masked_reset", "fast_tf32")
 
 SYNTHETIC = {
     "ppo": ({"policy": 57, "privileged": 22}, 12, 4.0),
@@ -251,7 +251,7 @@ def main(argv=None) -> None:
         default=["eager", "fast"],
         choices=PATHS,
         help="fast_tf32: the fast path with TF32 matrix products (CUDA; float32 storage, 10-bit mantissa products); "
-        "fast_sync_reset: the fast path with TorchRL's maybe_reset (a host read of done.any() every step)",
+        "fast_masked_reset: the fast path with the env's masked reset on every step instead of TorchRL's maybe_reset",
     )
     p.add_argument("--num-envs", type=int, default=None, help="PPO envs (default: 4096 on CUDA, 64 on CPU)")
     p.add_argument("--steps-per-env", type=int, default=24, help="PPO steps per env per iteration (Table 3: 24)")
@@ -303,8 +303,7 @@ def main(argv=None) -> None:
                     else SpotDogSlopeEnv(n_td3, device=args.device, seed=0, slope_deg=9.0)
                 )
                 env.compile_step = path != "eager"  # the eager path is the code before: env step uncompiled too
-                if path in ("eager", "fast_sync_reset"):  # and TorchRL's maybe_reset (None: the default)
-                    env.sync_free_reset = False
+                env.masked_reset = path == "fast_masked_reset"
             if cuda:
                 torch.cuda.reset_peak_memory_stats(dev)
             prof = _profiler(dev) if args.profile and path == "fast" else None

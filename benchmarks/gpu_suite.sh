@@ -5,11 +5,11 @@
 #
 #   bash benchmarks/gpu_suite.sh OUT [TD3_MINUTES]
 #
-# 1. bench_train.py PPO (eager, fast, fast_sync_reset, fast_tf32, with the profiler);
-# 2. recipes/ppo_teacher.py --device cuda from empty Warp and inductor caches of its own (seconds to the
-#    tracking target in OUT/ppo_fast/summary.json; the whole call's cold wall time in OUT/ppo_fast.log);
-# 3. bench_train.py TD3 (eager, fast, fast_sync_reset), 4. bench_env.py at 4096 worlds,
-# 5. the teacher recipe with --tf32,
+# 1. bench_train.py PPO (eager, fast, fast_masked_reset, fast_tf32, with the profiler);
+# 2. recipes/ppo_teacher.py --device cuda (TF32, its default) from empty Warp and inductor caches of its own
+#    (seconds to the tracking target in OUT/ppo_fast/summary.json; the cold wall time in OUT/ppo_fast.log);
+# 3. bench_train.py TD3 (eager, fast, fast_masked_reset), 4. bench_env.py at 4096 worlds,
+# 5. the teacher recipe with --no-tf32 (float32 products),
 # 6. recipes/td3_slope.py --device cuda for TD3_MINUTES (default 0: skipped) and eval_spotdog.py on it.
 # Steps other than 2 share one kernel cache. Runs detached too (setsid nohup ... &).
 set -u
@@ -27,7 +27,7 @@ stamp() { echo "$(date +%s) $1 rc=$2" >> "$out/stamps.txt"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$out/gpu.txt" 2>&1
 stamp start 0
 
-python benchmarks/bench_train.py --device cuda --algos ppo --profile --paths eager fast fast_sync_reset fast_tf32 \
+python benchmarks/bench_train.py --device cuda --algos ppo --profile --paths eager fast fast_masked_reset fast_tf32 \
     --iterations 3 --warmup 1 --out "$out/bench_train_ppo.md" > "$out/bench_train_ppo.log" 2>&1
 stamp bench_train_ppo $?
 
@@ -37,14 +37,14 @@ WARP_CACHE_PATH="${cache}_cold/warp" TORCHINDUCTOR_CACHE_DIR="${cache}_cold/indu
     > "$out/ppo_fast.log" 2>&1
 rc=$?; echo "cold_wall_s $(( $(date +%s) - t0 ))" >> "$out/ppo_fast.log"; stamp ppo_fast $rc
 
-python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast fast_sync_reset \
+python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast fast_masked_reset \
     --out "$out/bench_train_td3.md" > "$out/bench_train_td3.log" 2>&1
 stamp bench_train_td3 $?
 python benchmarks/bench_env.py --device cuda --num-worlds 4096 --out "$out/bench_env.md" > "$out/bench_env.log" 2>&1
 stamp bench_env $?
-python recipes/ppo_teacher.py --device cuda --tf32 --algo.iterations 200 --eval.interval 10 \
-    --run-dir "$out/ppo_fast_tf32" > "$out/ppo_fast_tf32.log" 2>&1
-stamp ppo_fast_tf32 $?
+python recipes/ppo_teacher.py --device cuda --no-tf32 --algo.iterations 200 --eval.interval 10 \
+    --run-dir "$out/ppo_fast_fp32" > "$out/ppo_fast_fp32.log" 2>&1
+stamp ppo_fast_fp32 $?
 
 if awk -v m="$td3_min" 'BEGIN { exit !(m + 0 > 0) }'; then
     python recipes/td3_slope.py --device cuda --algo.time-limit-min "$td3_min" --run-dir "$out/td3_mix" \

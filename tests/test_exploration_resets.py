@@ -22,13 +22,13 @@ def _collect_one_batch(trainer) -> tuple:
     return batch, messages
 
 
-@pytest.mark.parametrize("sync_free_reset", [False, True])
-def test_td3_ou_noise_restarts_at_every_episode_start(tmp_path, sync_free_reset):
+@pytest.mark.parametrize("masked_reset", [False, True])
+def test_td3_ou_noise_restarts_at_every_episode_start(tmp_path, masked_reset):
     from wlocomotion.training.td3 import TD3Config, TD3Trainer
 
     # 10-step episodes (0.2 s at 50 Hz), 30 steps per env: every env starts 3 episodes in the batch
     env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=0.0, episode_length_s=0.2)
-    env.sync_free_reset = sync_free_reset
+    env.masked_reset = masked_reset
     theta = 0.04
     cfg = TD3Config(
         init_random_steps=0,

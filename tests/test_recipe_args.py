@@ -360,16 +360,24 @@ def test_presets_and_overrides_reach_the_env(tmp_path):
     assert friction.env.friction_range == (0.05, 1.0) and friction.run.task == "Trot12-Gait-Friction"
 
 
-def test_tf32_is_off_unless_asked_for_and_then_set_before_training(tmp_path):
+def test_tf32_is_the_teachers_default_on_cuda_and_set_before_training(tmp_path, monkeypatch):
     import torch
 
+    from wlocomotion.tasks import cli
     from wlocomotion.tasks.options import SlopeRun, TeacherRun
 
     assert torch.backends.cuda.matmul.allow_tf32 is False
-    assert _tree(TeacherRun, [], tmp_path).run.tf32 is False and torch.backends.cuda.matmul.allow_tf32 is False
+    # on the CPU the flag changes nothing
+    assert _tree(TeacherRun, [], tmp_path).run.tf32 is True and torch.backends.cuda.matmul.allow_tf32 is False
+    assert _tree(TeacherRun, ["--no-tf32"], tmp_path).run.tf32 is False
+    assert _tree(SlopeRun, [], tmp_path).run.tf32 is False  # TD3's small networks are launch-bound
+    monkeypatch.setattr(cli, "check_device", lambda device, flag="--device": None)  # a CUDA run without a GPU
     try:
-        assert _tree(SlopeRun, ["--tf32"], tmp_path).run.tf32 is True
+        assert _tree(TeacherRun, ["--device", "cuda"], tmp_path).run.tf32 is True
         assert torch.backends.cuda.matmul.allow_tf32 is True
+        torch.backends.cuda.matmul.allow_tf32 = False
+        _tree(TeacherRun, ["--device", "cuda", "--no-tf32"], tmp_path)
+        assert torch.backends.cuda.matmul.allow_tf32 is False
     finally:
         torch.backends.cuda.matmul.allow_tf32 = False
 

@@ -6,7 +6,8 @@ groups; this class owns the episode counters, the ``"_reset"`` mask, seeding and
 every robot's env follows the same contract: reward ``(N, 1)``, ``done``/``terminated``/``truncated``
 ``(N, 1)`` bool, ``is_init`` ``(N, 1)`` bool set on the first step of every episode (what TorchRL's
 ``InitTracker`` writes, so that collectors need no transform for it), a partial reset that touches only the
-masked rows, and no host synchronisation in ``_step`` or, on CUDA, in :meth:`LocomotionEnv.maybe_reset`.
+masked rows, and no host synchronisation in ``_step`` (nor in :meth:`LocomotionEnv.maybe_reset` with
+``masked_reset``).
 """
 
 from __future__ import annotations
@@ -44,12 +45,13 @@ class LocomotionEnv(EnvBase):
     kernel costs microseconds of GPU time even inside a graph). Set it to False on an instance before its
     first step to record the eager kernels; if compiling fails (no Triton), the eager kernels are kept."""
 
-    sync_free_reset: bool | None = None
+    masked_reset: bool = False
     """How :meth:`maybe_reset` (called by ``step_and_maybe_reset``, so by TorchRL's collectors) resets the rows
-    that are done. True: a masked reset on every step, which never reads ``done`` back to the host; False:
-    TorchRL's ``EnvBase.maybe_reset``, which asks ``done.any()`` and resets only when it is true. None (default):
-    True on CUDA, False on the CPU, where that read costs nothing. Both give the same states and observations;
-    the masked reset draws the reset's random numbers on every step, so its random streams differ."""
+    that are done. False: TorchRL's ``EnvBase.maybe_reset``, which reads ``done.any()`` back to the host and
+    resets only when it is true. True: a masked reset on every step, which never reads ``done`` back. Both give
+    the same states and observations; the masked reset draws the reset's random numbers on every step, so its
+    random streams differ. On an H200 at 4096 ``GaitTrotEnv`` robots the masked reset is the slower of the two
+    (docs/performance.md): an eager reset on every step costs more host time than the read it saves."""
 
     def __init__(
         self,
@@ -266,12 +268,12 @@ class LocomotionEnv(EnvBase):
     def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Reset the rows whose ``"done"`` is set in ``tensordict`` (the root of the next step, from ``step_mdp``).
 
-        With :attr:`sync_free_reset` the reset is masked and runs on every step: ``EnvBase.maybe_reset`` reads
+        With :attr:`masked_reset` the reset is masked and runs on every step: ``EnvBase.maybe_reset`` reads
         ``done.any()`` to the host first, which makes the host wait for the GPU to finish each step before it
-        can queue the next one, and at thousands of envs some row is done on almost every step anyway. The
-        rows that are not done keep their state bit for bit and their entries of ``tensordict``.
+        can queue the next one. The rows that are not done keep their state bit for bit and their entries of
+        ``tensordict``.
         """
-        if not self._sync_free():
+        if not self.masked_reset:
             return super().maybe_reset(tensordict)
         mask = tensordict.get("done").reshape(self.num_envs)
         self._reset_rows(mask)
@@ -280,9 +282,6 @@ class LocomotionEnv(EnvBase):
             rows = mask.reshape(-1, *([1] * (fresh.ndim - 1)))
             tensordict.set(key, fresh if old is None else torch.where(rows, fresh, old))
         return tensordict
-
-    def _sync_free(self) -> bool:
-        return self.device.type == "cuda" if self.sync_free_reset is None else bool(self.sync_free_reset)
 
     def randomize_episode_steps(self, generator: torch.Generator | None = None) -> None:
         """Spread the episode clocks: set every robot's ``episode_step`` to a uniform integer in
@@ -304,7 +303,7 @@ class LocomotionEnv(EnvBase):
 
     def _reset_observations(self) -> dict[str, torch.Tensor]:
         """:meth:`_observations` for the resets: compiled with ``torch.compile`` on CUDA (with CUDA graphs and
-        :attr:`compile_step`), as the step's are, since the masked reset computes them on every step."""
+        :attr:`compile_step`), as the step's are (a reset of a few rows computes the observations of all)."""
         if self._reset_obs_fn is None:
             if not (self.use_cuda_graph and self.compile_step):
                 self._reset_obs_fn = self._observations

@@ -239,8 +239,8 @@ def parse_recipe(run_cls, argv=None, *, prog: str, description: str):
         description: First line of ``--help``.
 
     Returns:
-        The config tree; its run folder is checked (and cleared with ``--overwrite``), and with ``--tf32``
-        TF32 matrix products are on for the rest of the process. ``--help`` and
+        The config tree; its run folder is checked (and cleared with ``--overwrite``), and with ``tf32`` on a
+        CUDA device TF32 matrix products are on for the rest of the process. ``--help`` and
         ``--list-tasks`` print and exit with code 0; a bad value exits with a usage error (code 2).
     """
     import tyro
@@ -296,7 +296,7 @@ def parse_recipe(run_cls, argv=None, *, prog: str, description: str):
         prepare_run_dir(tree.run.run_dir, resume=resume, overwrite=tree.run.overwrite, sources=tree.run.sources())
     except UsageError as e:
         usage_exit(prog, str(e))
-    if getattr(tree.run, "tf32", False):
+    if getattr(tree.run, "tf32", False) and str(tree.run.device).startswith("cuda"):
         import torch
 
         torch.backends.cuda.matmul.allow_tf32 = True

@@ -1,5 +1,5 @@
-"""The masked reset of ``LocomotionEnv.maybe_reset`` (the CUDA default, no host read of ``done``) gives the
-same states and root tensordicts as TorchRL's ``EnvBase.maybe_reset``, and leaves rows that are not done alone."""
+"""The masked reset of ``LocomotionEnv.maybe_reset`` (``masked_reset``: no host read of ``done``) gives the same
+states and root tensordicts as TorchRL's ``EnvBase.maybe_reset``, and leaves rows that are not done alone."""
 
 import pytest
 import torch
@@ -20,7 +20,6 @@ def _stepped_twins(kind: str, steps: int = 5):
     envs, roots = [], []
     for _ in range(2):
         env = _make(kind)
-        env.sync_free_reset = False
         td = env.reset()
         gen = torch.Generator(device=DEVICE).manual_seed(0)
         for _ in range(steps):
@@ -45,7 +44,7 @@ def test_masked_reset_equals_torchrl_partial_reset(kind):
         td.set("done", done.clone()).set("truncated", done.clone())
     before = [t.clone() for t in _state(b)]
     out_a = a.maybe_reset(ta)  # TorchRL: done.any() on the host, then reset(td) with "_reset"
-    b.sync_free_reset = True
+    b.masked_reset = True
     out_b = b.maybe_reset(tb)
     assert "_reset" not in out_b.keys()
     for key in out_a.keys(include_nested=True, leaves_only=True):
@@ -67,7 +66,7 @@ def test_masked_reset_without_done_rows_changes_nothing(kind):
     (_, b), (_, tb) = _stepped_twins(kind)
     assert not tb["done"].any()
     before, root = [t.clone() for t in _state(b)], tb.clone()
-    b.sync_free_reset = True
+    b.masked_reset = True
     out = b.maybe_reset(tb)
     for now, then in zip(_state(b), before):
         assert torch.equal(now, then)
@@ -75,6 +74,6 @@ def test_masked_reset_without_done_rows_changes_nothing(kind):
         assert torch.equal(out[key], root[key]), key
 
 
-def test_sync_free_reset_defaults_to_cuda_only():
+def test_torchrl_reset_is_the_default():
     env = SpotDogSlopeEnv(2, device=DEVICE, seed=0)
-    assert env._sync_free() == (torch.device(DEVICE).type == "cuda")
+    assert env.masked_reset is False
