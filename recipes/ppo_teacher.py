@@ -136,6 +136,9 @@ def _write_summary(path: Path, history: list[dict], cfg, final: dict, baseline: 
     """Final metrics, throughput, the final evaluation against the baseline and the first periodic
     evaluation that met the tracking target."""
     import json
+    from dataclasses import asdict
+
+    from wlocomotion.sim.contact import default_contact
 
     if not history:
         return
@@ -151,6 +154,7 @@ def _write_summary(path: Path, history: list[dict], cfg, final: dict, baseline: 
         "gait": cfg.env.gait,
         "schedule": cfg.env.schedule,
         "friction_range": cfg.env.friction_range,
+        "contact": asdict(default_contact()),  # the worlds' contact model ($WLOCOMOTION_CONTACT or the default)
         "iterations": last["iteration"],
         "env_steps": last["env_steps"],
         "wall_s": last["wall_s"],

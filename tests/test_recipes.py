@@ -61,6 +61,7 @@ def test_ppo_teacher_then_play(tmp_path):
         assert (run / name).is_file(), name
     summary = json.loads((run / "summary.json").read_text())
     assert summary["eval"]["baseline_zero_action"]["mean_speed"] < 0.5  # standing still
+    assert summary["contact"]["cone"] == "pyramidal"  # the contact model the worlds ran (the default preset)
     # --resume reloads the saved tree: the env count, the network sizes and the env override of the first run
     resumed = ppo_teacher.main(["--algo.iterations", "3", "--run-dir", str(tmp_path), "--resume"])
     assert (resumed / "ppo" / "scalars" / "reward.csv").read_text().count("\n") == 3
