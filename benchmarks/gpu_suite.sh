@@ -9,7 +9,7 @@
 # 2. recipes/ppo_teacher.py --device cuda (TF32, its default) from empty Warp and inductor caches of its own
 #    (seconds to the tracking target in OUT/ppo_fast/summary.json; the cold wall time in OUT/ppo_fast.log);
 # 3. bench_train.py TD3 (eager, fast, fast_masked_reset), 4. bench_env.py at 4096 worlds,
-# 5. the teacher recipe with --no-tf32 (float32 products),
+# 5. the teacher recipe with --no-tf32 (float32 products), then the CUDA-only tests,
 # 6. recipes/td3_slope.py --device cuda for TD3_MINUTES (default 0: skipped) and eval_spotdog.py on it.
 # Steps other than 2 share one kernel cache. Runs detached too (setsid nohup ... &).
 set -u
@@ -45,6 +45,10 @@ stamp bench_env $?
 python recipes/ppo_teacher.py --device cuda --no-tf32 --algo.iterations 200 --eval.interval 10 \
     --run-dir "$out/ppo_fast_fp32" > "$out/ppo_fast_fp32.log" 2>&1
 stamp ppo_fast_fp32 $?
+# the tests that only run on CUDA (graph replay against eager, the masked reset); no doc plugin there
+WLOCOMOTION_TEST_DEVICE=cuda python -m pytest -o addopts="" -q -p no:cacheprovider tests/test_trot_env.py \
+    tests/test_masked_reset.py tests/test_exploration_resets.py > "$out/cuda_tests.log" 2>&1
+stamp cuda_tests $?
 
 if awk -v m="$td3_min" 'BEGIN { exit !(m + 0 > 0) }'; then
     python recipes/td3_slope.py --device cuda --algo.time-limit-min "$td3_min" --run-dir "$out/td3_mix" \

@@ -387,7 +387,7 @@ def test_named_tasks_from_python():
 
     assert {t.recipe for t in list_tasks()} == {"ppo_teacher", "distill_student", "td3_slope"}
     mix = task_config("SpotDog-Slopes-0-5-9", preset="cuda")
-    assert mix.env.slope_deg == (0.0, 5.0, 9.0) and mix.run.num_envs == 1024 and mix.algo.total_steps == 20_000_000
+    assert mix.env.slope_deg == (0.0, 5.0, 9.0) and mix.run.num_envs == 1024 and mix.algo.total_steps == 5_000_000
     assert mix.env.friction_range == (0.5, 1.25) and mix.algo.batch_size == 1024
     table2 = task_config("SpotDog-Slope-9-Table2", preset="cuda")  # the thesis' Table 2 on either preset
     assert (table2.algo.gamma, table2.algo.batch_size, table2.algo.updates_per_step) == (0.9995, 256, 1.0)

@@ -222,8 +222,8 @@ def slope(preset: str, *, slope_deg: float | tuple[float, ...] = 9.0, table2: bo
 
     ``cpu``: 16 envs, no randomisation, TD3Config's defaults, 100k transitions, ~6-10 min. ``cuda``: 1024
     worlds with friction U(0.5, 1.25) per reset, added base mass U(−1, 1) kg and motor strength U(0.9, 1.1)
-    per world and ±1° observation noise; batches of 1024 × 8 transitions, mini-batch 1024, 1/64 update per
-    transition (128 updates, 4 recorded chunks of 32, per batch), 20 M transitions, γ 0.99, OU exploration
+    per world and ±1° observation noise; batches of 1024 × 8 transitions, mini-batch 1024, 1/8 update per
+    transition (1024 updates, 32 recorded chunks of 32, per batch), 5 M transitions, γ 0.99, OU exploration
     0.3, no random warm-up, an evaluation every 50 batches (where and why this departs from Table 2:
     docs/results/spotdog.md, "Training settings"). ``table2``: the thesis' Table 2 and one update per
     transition, 150k transitions (its 100–150 episodes of 20 s), on either preset's worlds.
@@ -236,10 +236,10 @@ def slope(preset: str, *, slope_deg: float | tuple[float, ...] = 9.0, table2: bo
         return SlopeConfig(run=SlopeRun(num_envs=16), env=env, algo=algo)
     if preset == "cuda":
         algo = TD3Config(
-            total_steps=20_000_000,
+            total_steps=5_000_000,
             steps_per_env=8,
             batch_size=1024,
-            updates_per_step=1 / 64,
+            updates_per_step=1 / 8,  # every transition enters ~128 mini-batches; at 1/64 (16) a run did not learn
             buffer_size=2_000_000,
             gamma=0.99,
             exploration="ou",

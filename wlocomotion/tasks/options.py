@@ -124,8 +124,8 @@ class TeacherRun(TrainRun):
     tf32: bool = True
     """TF32 matrix products on CUDA (``torch.backends.cuda.matmul.allow_tf32``: float32 storage, 10-bit
     mantissa products; JAX's default on NVIDIA GPUs). On by default here: the PPO update is bound by float32
-    matrix products, and the teacher reaches its tracking target at the same iteration as with float32
-    products (docs/performance.md). ``--no-tf32`` for float32 products. No effect on the CPU."""
+    matrix products, and the teacher reaches its tracking target no later than with float32 products
+    (docs/performance.md). ``--no-tf32`` for float32 products. No effect on the CPU."""
 
 
 @dataclass
