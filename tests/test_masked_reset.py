@@ -15,8 +15,9 @@ def _make(kind: str):
     return SpotDogSlopeEnv(4, device=DEVICE, seed=5, slope_deg=5.0, friction_range=(0.4, 1.0))
 
 
-def _stepped_twins(kind: str, steps: int = 5):
-    """Two envs of the same seed after the same ``steps`` steps, with the root of the next step of each."""
+def _stepped_twins(kind: str, steps: int = 5, outputs: list | None = None):
+    """Two envs of the same seed after the same ``steps`` steps, with the root of the next step of each (and,
+    in ``outputs``, each one's last step output, as the step's static buffers would hold it)."""
     envs, roots = [], []
     for _ in range(2):
         env = _make(kind)
@@ -28,6 +29,8 @@ def _stepped_twins(kind: str, steps: int = 5):
             td = step_mdp(stepped, exclude_action=False)
         envs.append(env)
         roots.append(td)
+        if outputs is not None:
+            outputs.append({k: v.clone() for k, v in stepped["next"].items()})
     return envs, roots
 
 
@@ -72,6 +75,25 @@ def test_masked_reset_without_done_rows_changes_nothing(kind):
         assert torch.equal(now, then)
     for key in root.keys(include_nested=True, leaves_only=True):
         assert torch.equal(out[key], root[key]), key
+
+
+@pytest.mark.parametrize("kind", ["gait_trot", "spotdog"])
+def test_the_recorded_reset_s_static_buffers_give_the_same_root_and_states(kind):
+    """What the two CUDA graphs of the masked reset run, run eagerly: the same result as TorchRL's reset."""
+    outputs = []
+    (a, b), (ta, tb) = _stepped_twins(kind, outputs=outputs)
+    done = torch.tensor([False, True, True, False], device=DEVICE)[:, None]
+    for td, out in zip((ta, tb), outputs):  # rows 1 and 2 ended their episode (terminated) on this step
+        td.set("done", done.clone()).set("terminated", done.clone())
+        out.update(done=done.clone(), terminated=done.clone())
+    out_a = a.maybe_reset(ta)
+    b.masked_reset, b._post_out = True, outputs[1]  # the step's static outputs, as the step graphs leave them
+    b._reset_out = {k: torch.empty_like(v) for k, v in b._post_out.items() if k != "reward"}
+    out_b = b._static_masked_reset(tb, done[:, 0], lambda: b._reset_before_solver(b._reset_mask), b._reset_after_solver)
+    for key in b._reset_out:
+        assert torch.equal(out_a[key], out_b[key]), key
+    for sa, sb in zip(_state(a), _state(b)):
+        assert torch.equal(sa, sb)
 
 
 def test_torchrl_reset_is_the_default():

@@ -46,8 +46,8 @@ def test_gpu_preset_ranges_mixture_and_update_rate_and_the_thesis_preset():
     assert GPU.env.obs_noise_deg == 1.0 and GPU.env.slope_deg == (0.0, 5.0, 9.0)
     cfg = GPU.algo
     per_batch = GPU.run.num_envs * cfg.steps_per_env * cfg.updates_per_step  # updates after each collected batch
-    assert per_batch == 128 and per_batch % cfg.updates_per_graph == 0 and cfg.fast_update
-    assert cfg.total_steps * cfg.updates_per_step == 312_500
+    assert per_batch == 1024 and per_batch % cfg.updates_per_graph == 0 and cfg.fast_update
+    assert cfg.total_steps * cfg.updates_per_step == 625_000
     table2_task = task_config("SpotDog-Slope-9-Table2")
     thesis = table2_task.algo  # Table 2, one update per transition
     table2 = (256, 0.9995, 0.005, 0.2, 0.1, 2, (600, 400), (600, 400), 1e-4, 1_000_000, 1.0)

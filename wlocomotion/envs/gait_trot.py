@@ -165,6 +165,8 @@ class GaitTrotEnv(TrotEnv):
         self._noise_scale = torch.tensor(_NOISE_SCALE, device=dev) * cfg.obs_noise
         self._cmd_uniform = torch.zeros(n, 6, device=dev)  # this step's random numbers (see _draw_random)
         self._noise_uniform = torch.zeros(n, self.observation_sizes["policy"], device=dev)
+        self._u_command = torch.zeros(n, 6, device=dev)  # a reset's numbers (see _draw_reset_random)
+        self._u_friction = torch.zeros(n, device=dev)
         if cfg.friction_range is not None:
             lo, hi = cfg.friction_range
             if not 0.0 <= lo <= hi:
@@ -231,14 +233,27 @@ class GaitTrotEnv(TrotEnv):
         self._push_history()
         return super()._post_physics()
 
-    def _on_reset(self, mask: torch.Tensor) -> None:
-        self.command_sampler.resample(mask)
-        self.clock.reset(mask)
-        self._prev_contact.masked_fill_(mask[:, None], True)  # a reset robot stands: no touchdown at step 1
+    def _draw_reset_random(self) -> None:
+        cfg, dev = self.cfg, self.device
+        self.world.reset_uniforms(cfg.reset_joint_noise, cfg.reset_yaw_range, out=self._u_world)
+        torch.rand(self._u_command.shape, generator=self._cmd_generator, device=dev, out=self._u_command)
+        if cfg.friction_range is not None:
+            torch.rand(self.num_envs, generator=self._friction_generator, device=dev, out=self._u_friction)
+
+    def _reset_world(self, mask: torch.Tensor) -> None:
+        super()._reset_world(mask)
         if self.cfg.friction_range is not None:
             lo, hi = self.cfg.friction_range
-            u = torch.rand(self.num_envs, generator=self._friction_generator, device=self.device)
-            self.world.set_friction(torch.where(mask, lo + (hi - lo) * u, self.world.friction), check=False)
+            self.world.write_friction(torch.where(mask, lo + (hi - lo) * self._u_friction, self.world.friction))
+
+    def _after_world_reset(self) -> None:
+        if self.cfg.friction_range is not None:
+            self.world.notify_friction()
+
+    def _on_reset(self, mask: torch.Tensor) -> None:
+        self.command_sampler.resample(mask, self._u_command)
+        self.clock.reset(mask)
+        self._prev_contact.masked_fill_(mask[:, None], True)  # a reset robot stands: no touchdown at step 1
         self._push_history(rows=mask)
 
     def _step_state(self) -> list[torch.Tensor]:

@@ -48,10 +48,11 @@ class LocomotionEnv(EnvBase):
     masked_reset: bool = False
     """How :meth:`maybe_reset` (called by ``step_and_maybe_reset``, so by TorchRL's collectors) resets the rows
     that are done. False: TorchRL's ``EnvBase.maybe_reset``, which reads ``done.any()`` back to the host and
-    resets only when it is true. True: a masked reset on every step, which never reads ``done`` back. Both give
-    the same states and observations; the masked reset draws the reset's random numbers on every step, so its
-    random streams differ. On an H200 at 4096 ``GaitTrotEnv`` robots the masked reset is the slower of the two
-    (docs/performance.md): an eager reset on every step costs more host time than the read it saves."""
+    resets only when it is true. True: a masked reset on every step, which never reads ``done`` back (on CUDA
+    recorded as CUDA graphs). Both give the same states and observations; the masked reset draws the reset's
+    random numbers on every step, so its random streams differ. Measured eager on an H200 at 4096
+    ``GaitTrotEnv`` robots, the masked reset was the slower of the two (docs/performance.md): a reset on every
+    step cost more host time than the read it saves; the recorded one is not measured yet."""
 
     def __init__(
         self,
@@ -81,6 +82,10 @@ class LocomotionEnv(EnvBase):
         self._pre_graph = self._post_graph = None
         self._not_init = torch.zeros(n, 1, dtype=torch.bool, device=self.device)  # "is_init" of a stepped row
         self._reset_obs_fn = None  # _observations as the resets call it (compiled on CUDA, see _reset_observations)
+        self._reset_mask = torch.zeros(n, dtype=torch.bool, device=self.device)  # the rows a recorded reset resets
+        # the world's reset randomisation of this reset (joint offsets, yaw), drawn by _draw_reset_random
+        self._u_world = (torch.zeros_like(world.init_joint_pos), torch.zeros(n, device=self.device))
+        self._reset_graphs = self._reset_out = None  # the recorded masked reset (see _capture_reset_graphs)
         self._make_specs(observation_sizes)
 
     def _make_specs(self, observation_sizes: dict[str, int]) -> None:
@@ -124,8 +129,21 @@ class LocomotionEnv(EnvBase):
         """Fill the static buffers of this step's random numbers (runs outside the CUDA graphs, so
         that every replay gets fresh numbers from the env's own generators)."""
 
+    def _draw_reset_random(self) -> None:
+        """Draw the random numbers of a reset (for every row; the reset uses the masked ones) into static
+        buffers that :meth:`_reset_world` and :meth:`_on_reset` read. Runs outside any recorded graph."""
+
+    def _reset_world(self, mask: torch.Tensor) -> None:
+        """Write the initial world state of the rows in ``mask`` ``(N,)`` (torch ops only, with the numbers of
+        :meth:`_draw_reset_random`); the world's solver reset (``launch_reset``) runs after it."""
+        self.world.write_reset_state(mask)
+
+    def _after_world_reset(self) -> None:
+        """Solver work of a reset after the world's reset graph (e.g. ``notify_friction``); runs eagerly."""
+
     def _on_reset(self, mask: torch.Tensor) -> None:
-        """Reset per-env state of the subclass (commands, clocks) for the rows in ``mask`` ``(N,)``."""
+        """Reset per-env state of the subclass (commands, clocks) for the rows in ``mask`` ``(N,)``, after the
+        world's reset (torch ops only, with the numbers of :meth:`_draw_reset_random`)."""
 
     def _step_state(self) -> list[torch.Tensor]:
         """Tensors that one step updates in place (subclasses add theirs, e.g. clocks and commands).
@@ -206,6 +224,8 @@ class LocomotionEnv(EnvBase):
         with torch.no_grad():  # as inside TorchRL's collectors, where the first step would have recorded them
             self._capture_step_graphs()
             self._reset_observations()  # compiles the resets' observations too (pure: nothing advances)
+            if self.masked_reset and self._reset_graphs is None:
+                self._capture_reset_graphs()
         torch.cuda.synchronize(self.device)
         return time.perf_counter() - t0
 
@@ -260,10 +280,27 @@ class LocomotionEnv(EnvBase):
 
     def _reset_rows(self, mask: torch.Tensor) -> None:
         """Reset the world, the counters and the subclass state of the rows in ``mask`` ``(N,)`` (no host sync)."""
+        self._draw_reset_random()
+        self._reset_before_solver(mask)
+        self.world.launch_reset()
+        self._after_world_reset()
+        self._on_reset(mask)
+
+    def _reset_before_solver(self, mask: torch.Tensor) -> None:
         self._reset_world(mask)
         self.episode_step.masked_fill_(mask, 0)
         self.last_action.masked_fill_(mask[:, None], 0.0)
+
+    def _reset_after_solver(self) -> None:
+        """What a recorded masked reset runs after the solver's: the subclass reset and the merged root."""
+        mask = self._reset_mask
         self._on_reset(mask)
+        for key, fresh in self._reset_observations().items():
+            rows = mask.reshape(-1, *([1] * (fresh.ndim - 1)))
+            self._reset_out[key].copy_(torch.where(rows, fresh, self._post_out[key]))
+        for key in ("done", "terminated", "truncated"):
+            self._reset_out[key].zero_()
+        self._reset_out["is_init"].copy_(mask[:, None])
 
     def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Reset the rows whose ``"done"`` is set in ``tensordict`` (the root of the next step, from ``step_mdp``).
@@ -271,17 +308,66 @@ class LocomotionEnv(EnvBase):
         With :attr:`masked_reset` the reset is masked and runs on every step: ``EnvBase.maybe_reset`` reads
         ``done.any()`` to the host first, which makes the host wait for the GPU to finish each step before it
         can queue the next one. The rows that are not done keep their state bit for bit and their entries of
-        ``tensordict``.
+        ``tensordict``. On CUDA with CUDA graphs, its torch work replays as two graphs around the world's
+        solver reset (:meth:`_capture_reset_graphs`); ``tensordict`` must then be the root of this env's last
+        step, whose values the graphs read from the step's static outputs.
         """
         if not self.masked_reset:
             return super().maybe_reset(tensordict)
         mask = tensordict.get("done").reshape(self.num_envs)
+        if self.use_cuda_graph and self._post_out is not None and self._reset_graphs is None:
+            self._capture_reset_graphs()
+        if self._reset_graphs:  # recorded: the root is this env's last step's output (its static buffers)
+            before, after = self._reset_graphs
+            return self._static_masked_reset(tensordict, mask, before.replay, after.replay)
         self._reset_rows(mask)
         for key, fresh in self._reset_output(mask).items():
             old = tensordict.get(key, None)
             rows = mask.reshape(-1, *([1] * (fresh.ndim - 1)))
             tensordict.set(key, fresh if old is None else torch.where(rows, fresh, old))
         return tensordict
+
+    def _static_masked_reset(self, tensordict: TensorDictBase, mask: torch.Tensor, before, after) -> TensorDictBase:
+        """The recorded masked reset: ``before()`` and ``after()`` replay (or run) :meth:`_reset_before_solver`
+        on :attr:`_reset_mask` and :meth:`_reset_after_solver`, which write the root into static buffers."""
+        self._reset_mask.copy_(mask)
+        self._draw_reset_random()
+        before()
+        self.world.launch_reset()
+        self._after_world_reset()
+        after()
+        for key, value in self._reset_out.items():
+            tensordict.set(key, value.clone())  # the graphs' outputs are static buffers
+        return tensordict
+
+    def _capture_reset_graphs(self) -> None:
+        """Record the torch work of a masked reset as two CUDA graphs, before and after the world's solver
+        reset (CUDA only, after the step's graphs: the merged root reads their static outputs).
+
+        The warm-up runs them with no row masked, which leaves every state as it is.
+        """
+        before, after = self._reset_before_solver, self._reset_after_solver
+        self._reset_mask.zero_()
+        self._reset_out = {k: torch.empty_like(v) for k, v in self._post_out.items() if k != "reward"}
+        try:
+            side = torch.cuda.Stream(self.device)
+            side.wait_stream(torch.cuda.current_stream(self.device))
+            with torch.cuda.stream(side):
+                for _ in range(2):
+                    before(self._reset_mask)
+                    after()
+            torch.cuda.current_stream(self.device).wait_stream(side)
+            graphs = torch.cuda.CUDAGraph(), torch.cuda.CUDAGraph()
+            with torch.cuda.graph(graphs[0]):
+                before(self._reset_mask)
+            with torch.cuda.graph(graphs[1]):
+                after()
+            self._reset_graphs = graphs
+        except Exception as e:  # a reset hook that cannot be recorded: the masked reset runs eagerly
+            warnings.warn(
+                f"recording the masked reset failed ({type(e).__name__}: {e}); it runs eagerly", RuntimeWarning, 2
+            )
+            self._reset_graphs = ()
 
     def randomize_episode_steps(self, generator: torch.Generator | None = None) -> None:
         """Spread the episode clocks: set every robot's ``episode_step`` to a uniform integer in
@@ -297,9 +383,6 @@ class LocomotionEnv(EnvBase):
         self.episode_step.copy_(
             torch.randint(0, self.max_episode_steps, (self.num_envs,), device=self.device, generator=generator)
         )
-
-    def _reset_world(self, mask: torch.Tensor) -> None:
-        self.world.reset(mask)
 
     def _reset_observations(self) -> dict[str, torch.Tensor]:
         """:meth:`_observations` for the resets: compiled with ``torch.compile`` on CUDA (with CUDA graphs and

@@ -232,6 +232,7 @@ class SpotDogSlopeEnv(LocomotionEnv):
         self._attitude_seen = self.attitude.clone()
         """``(N, 3, 3)`` the attitudes as measured (with their noise), the observation's history."""
         self._random = torch.Generator(device=dev).manual_seed(int(seed) + 17)
+        self._u_friction = torch.zeros(n, device=dev)  # a reset's U(0, 1) numbers (see _draw_reset_random)
         self.resample_dynamics()
 
     # ------------------------------------------------------------------ hooks
@@ -262,14 +263,25 @@ class SpotDogSlopeEnv(LocomotionEnv):
         self.clamped_fraction.copy_(clamped.float().mean())
         self.world.write_targets(joints)
 
+    def _draw_reset_random(self) -> None:
+        if self.cfg.friction_range is not None:
+            torch.rand(self.num_envs, generator=self._random, device=self.device, out=self._u_friction)
+        self.world.reset_uniforms(self.cfg.reset_joint_noise, out=self._u_world)
+        self._draw_random()  # the first measurement of a fresh episode has its own noise too
+
     def _reset_world(self, mask: torch.Tensor) -> None:
         if self.cfg.friction_range is not None:
-            mu = self._uniform(self.cfg.friction_range, self.num_envs)
-            self.world.set_friction(torch.where(mask, mu, self.world.friction), check=False)
-        self.world.reset(mask, joint_pos_noise=self.cfg.reset_joint_noise, base_quat=self._start_quat)
+            lo, hi = self.cfg.friction_range
+            self.world.write_friction(torch.where(mask, lo + (hi - lo) * self._u_friction, self.world.friction))
+        self.world.write_reset_state(
+            mask, joint_pos_noise=self.cfg.reset_joint_noise, u_joint=self._u_world[0], base_quat=self._start_quat
+        )
+
+    def _after_world_reset(self) -> None:
+        if self.cfg.friction_range is not None:
+            self.world.notify_friction()
 
     def _on_reset(self, mask: torch.Tensor) -> None:
-        self._draw_random()  # the first measurement of a fresh episode has its own noise too
         self.phase.masked_fill_(mask, 0.0)
         now = self._euler()
         self.attitude.copy_(torch.where(mask[:, None, None], now[:, None, :].expand(-1, 3, -1), self.attitude))

@@ -196,17 +196,25 @@ class TrotEnv(LocomotionEnv):
         self._cmd_high = torch.tensor([cfg.command_ranges[k][1] for k in ("vx", "vy", "wz")], device=dev)
         self.commands = torch.zeros(self.num_envs, 3, device=dev)
         """``(N, 3)`` velocity command (v_x, v_y [m/s], ω_z [rad/s]) in the heading frame."""
+        self._u_command = torch.zeros(self.num_envs, 3, device=dev)  # a reset's U(0, 1) numbers for the command
 
     # ------------------------------------------------------------------ hooks
     def _apply_action(self, action: torch.Tensor) -> None:
         self.world.write_targets(self.world.default_joint_pos + self.cfg.action_scale * action)
 
+    def _draw_reset_random(self) -> None:
+        self.world.reset_uniforms(self.cfg.reset_joint_noise, self.cfg.reset_yaw_range, out=self._u_world)
+        torch.rand(self._u_command.shape, generator=self._cmd_generator, device=self.device, out=self._u_command)
+
     def _reset_world(self, mask: torch.Tensor) -> None:
-        self.world.reset(mask, joint_pos_noise=self.cfg.reset_joint_noise, yaw_range=self.cfg.reset_yaw_range)
+        u_joint, u_yaw = self._u_world
+        cfg = self.cfg
+        self.world.write_reset_state(
+            mask, joint_pos_noise=cfg.reset_joint_noise, u_joint=u_joint, yaw_range=cfg.reset_yaw_range, u_yaw=u_yaw
+        )
 
     def _on_reset(self, mask: torch.Tensor) -> None:
-        u = torch.rand(self.num_envs, 3, generator=self._cmd_generator, device=self.device)
-        sample = self._cmd_low + u * (self._cmd_high - self._cmd_low)
+        sample = self._cmd_low + self._u_command * (self._cmd_high - self._cmd_low)
         self.commands.copy_(torch.where(mask[:, None], sample, self.commands))
 
     def _rng_seeded(self, seed: int) -> None:

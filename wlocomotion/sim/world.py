@@ -396,16 +396,69 @@ class BatchedWorld(StateViews):
             raise ValueError(f"mask must be a bool tensor of shape ({n},), got {getattr(mask, 'shape', mask)!r}")
         if mask.device != dev:
             raise ValueError(f"mask is on {mask.device}, the world is on {dev}")
+        u_joint, u_yaw = self.reset_uniforms(joint_pos_noise, yaw_range)
+        self.write_reset_state(
+            mask,
+            joint_pos=joint_pos,
+            joint_vel=joint_vel,
+            base_pos=base_pos,
+            base_quat=base_quat,
+            base_vel=base_vel,
+            joint_pos_noise=joint_pos_noise,
+            u_joint=u_joint,
+            yaw_range=yaw_range,
+            u_yaw=u_yaw,
+        )
+        self.launch_reset()
+
+    def reset_uniforms(
+        self, joint_pos_noise: float = 0.0, yaw_range: float = 0.0, *, out: tuple | None = None
+    ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """The U(0, 1) numbers :meth:`reset` draws from the world's generator for its randomisation: ``(N,
+        num_joints)`` for the joint offsets and ``(N,)`` for the yaw, each None where its range is 0.
+
+        ``out``: a pair of tensors of those shapes to draw into (static buffers of a recorded reset).
+        """
+        n, dev, g = self.num_worlds, self.device, self._generator
+        shapes = ((n, self.init_joint_pos.shape[1]) if joint_pos_noise else None, (n,) if yaw_range else None)
+        drawn = []
+        for i, shape in enumerate(shapes):
+            if shape is None:
+                drawn.append(None)
+            elif out is not None:
+                drawn.append(torch.rand(shape, generator=g, device=dev, out=out[i]))
+            else:
+                drawn.append(torch.rand(shape, generator=g, device=dev))
+        return drawn[0], drawn[1]
+
+    def write_reset_state(
+        self,
+        mask: torch.Tensor,
+        *,
+        joint_pos: torch.Tensor | None = None,
+        joint_vel: torch.Tensor | None = None,
+        base_pos: torch.Tensor | None = None,
+        base_quat: torch.Tensor | None = None,
+        base_vel: torch.Tensor | None = None,
+        joint_pos_noise: float = 0.0,
+        u_joint: torch.Tensor | None = None,
+        yaw_range: float = 0.0,
+        u_yaw: torch.Tensor | None = None,
+    ) -> None:
+        """The torch half of :meth:`reset`: write the initial state of the ``mask`` rows, randomised with the
+        pre-drawn ``u_joint``/``u_yaw`` (:meth:`reset_uniforms`). Torch ops only, no host read, no random
+        draw: it can be recorded in a CUDA graph. :meth:`launch_reset` then runs the solver's reset."""
+        n, dev = self.num_worlds, self.device
         q = torch.zeros(n, self._coords, device=dev)
         qd = torch.zeros(n, self._dofs, device=dev)
         jp = self.init_joint_pos if joint_pos is None else joint_pos
         if joint_pos_noise:
-            jp = jp + (torch.rand(jp.shape, generator=self._generator, device=dev) * 2 - 1) * joint_pos_noise
+            jp = jp + (u_joint * 2 - 1) * joint_pos_noise
         q[:, self._q_idx] = torch.clamp(jp, self._joint_lower, self._joint_upper)
         q[:, self._passive_idx] = self._passive_pos  # closed-loop legs start closed (standing pose)
         quat = self.init_base_quat if base_quat is None else base_quat
         if yaw_range:
-            yaw = (torch.rand(n, generator=self._generator, device=dev) * 2 - 1) * yaw_range
+            yaw = (u_yaw * 2 - 1) * yaw_range
             zq = torch.stack([torch.zeros_like(yaw), torch.zeros_like(yaw), torch.sin(yaw / 2), torch.cos(yaw / 2)], -1)
             quat = quat_mul(self.ground_quat, quat_mul(zq, quat_mul(_quat_conj(self.ground_quat), quat)))
         q[:, 0:3] = self.init_base_pos if base_pos is None else base_pos
@@ -419,6 +472,9 @@ class BatchedWorld(StateViews):
         self._joint_qd.copy_(torch.where(m, qd, self._joint_qd))
         self._foot_force.masked_fill_(mask[:, None, None], 0.0)
         self._reset_mask_t.copy_(mask)
+
+    def launch_reset(self) -> None:
+        """The Warp half of :meth:`reset`: replay the captured masked solver reset and forward kinematics."""
         wp.capture_launch(self._reset_graph, stream=self._wp_stream)
 
     def set_friction(self, mu: torch.Tensor, *, check: bool = True) -> None:
@@ -439,10 +495,19 @@ class BatchedWorld(StateViews):
             raise ValueError(f"mu must have shape ({self.num_worlds},), got {tuple(mu.shape)}")
         if check and not bool(torch.isfinite(mu).all() and (mu >= 0).all()):
             raise ValueError(f"mu must be finite and >= 0, got {mu.tolist()}")
+        self.write_friction(mu)
+        self.notify_friction()
+
+    def write_friction(self, mu: torch.Tensor) -> None:
+        """The torch half of :meth:`set_friction` (unchecked ``(N,)`` values; recordable in a CUDA graph);
+        :meth:`notify_friction` then hands the new values to the solver."""
         table = wp.to_torch(self.model.shape_material_mu)
         table[self._foot_shapes] = mu[:, None]
         table[self._ground_shapes] = mu
         self.friction.copy_(mu)
+
+    def notify_friction(self) -> None:
+        """The solver half of :meth:`set_friction`: refresh its contact properties from the material table."""
         with self._scope():
             self.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES)
 
