@@ -34,6 +34,11 @@ def _stepped_twins(kind: str, steps: int = 5, outputs: list | None = None):
     return envs, roots
 
 
+def _close(x: torch.Tensor, y: torch.Tensor) -> bool:
+    """Equal flags and counters; floats within 1e-6 (compiled and eager kernels may round differently)."""
+    return torch.allclose(x, y, rtol=0, atol=1e-6) if x.is_floating_point() else torch.equal(x, y)
+
+
 def _state(env) -> list[torch.Tensor]:
     w = env.world
     return [w.base_pos, w.base_quat, w.joint_pos, w.joint_vel, w.friction, env.episode_step, env.last_action]
@@ -94,6 +99,27 @@ def test_the_recorded_reset_s_static_buffers_give_the_same_root_and_states(kind)
         assert torch.equal(out_a[key], out_b[key]), key
     for sa, sb in zip(_state(a), _state(b)):
         assert torch.equal(sa, sb)
+
+
+@pytest.mark.skipif(not DEVICE.startswith("cuda"), reason="the recorded reset needs a GPU")
+@pytest.mark.parametrize("kind", ["gait_trot", "spotdog"])
+def test_the_recorded_reset_equals_torchrl_reset_on_cuda(kind):
+    (a, b), (ta, tb) = _stepped_twins(kind)
+    b.masked_reset = True
+    gen = torch.Generator(device=DEVICE).manual_seed(1)
+    for done in ([True, False, True, False], [False, False, False, True]):  # the second call replays the graphs
+        done = torch.tensor(done, device=DEVICE)[:, None]
+        for td in (ta, tb):
+            td.set("done", done.clone()).set("truncated", done.clone())
+        out_a, out_b = a.maybe_reset(ta), b.maybe_reset(tb)
+        assert b._reset_graphs  # recorded, not the eager fallback
+        for key in b._reset_out:
+            assert _close(out_a[key], out_b[key]), key
+        for sa, sb in zip(_state(a), _state(b)):
+            assert _close(sa, sb)
+        action = (torch.rand(a.action_spec.shape, generator=gen, device=DEVICE) * 2 - 1) * a.action_clip * 0.3
+        ta = step_mdp(a.step(out_a.set("action", action)), exclude_action=False)
+        tb = step_mdp(b.step(out_b.set("action", action.clone())), exclude_action=False)
 
 
 def test_torchrl_reset_is_the_default():
