@@ -84,7 +84,15 @@ def test_masked_reset_without_done_rows_changes_nothing(kind):
 
 @pytest.mark.parametrize("kind", ["gait_trot", "spotdog"])
 def test_the_recorded_reset_s_static_buffers_give_the_same_root_and_states(kind):
-    """What the two CUDA graphs of the masked reset run, run eagerly: the same result as TorchRL's reset."""
+    """What the CUDA graphs of the masked reset run (their warm-up included), run eagerly: the same result as
+    TorchRL's reset."""
+
+    def record_eagerly(*fns):  # LocomotionEnv._record without CUDA: the warm-up rounds, then the functions
+        for _ in range(2):
+            for fn in fns:
+                fn()
+        return fns
+
     outputs = []
     (a, b), (ta, tb) = _stepped_twins(kind, outputs=outputs)
     done = torch.tensor([False, True, True, False], device=DEVICE)[:, None]
@@ -92,9 +100,10 @@ def test_the_recorded_reset_s_static_buffers_give_the_same_root_and_states(kind)
         td.set("done", done.clone()).set("terminated", done.clone())
         out.update(done=done.clone(), terminated=done.clone())
     out_a = a.maybe_reset(ta)
-    b.masked_reset, b._post_out = True, outputs[1]  # the step's static outputs, as the step graphs leave them
-    b._reset_out = {k: torch.empty_like(v) for k, v in b._post_out.items() if k != "reward"}
-    out_b = b._static_masked_reset(tb, done[:, 0], lambda: b._reset_before_solver(b._reset_mask), b._reset_after_solver)
+    # b as on CUDA: the step's static outputs as the step graphs leave them, graphs "recorded" eagerly
+    b.masked_reset, b.use_cuda_graph, b._post_out, b._record = True, True, outputs[1], record_eagerly
+    out_b = b.maybe_reset(tb)
+    assert b._reset_graphs and set(b._reset_out) == set(outputs[1]) - {"reward"}
     for key in b._reset_out:
         assert torch.equal(out_a[key], out_b[key]), key
     for sa, sb in zip(_state(a), _state(b)):

@@ -318,8 +318,7 @@ class LocomotionEnv(EnvBase):
         if self.use_cuda_graph and self._post_out is not None and self._reset_graphs is None:
             self._capture_reset_graphs()
         if self._reset_graphs:  # recorded: the root is this env's last step's output (its static buffers)
-            before, after = self._reset_graphs
-            return self._static_masked_reset(tensordict, mask, before.replay, after.replay)
+            return self._static_masked_reset(tensordict, mask, *self._reset_graphs)
         self._reset_rows(mask)
         for key, fresh in self._reset_output(mask).items():
             old = tensordict.get(key, None)
@@ -346,28 +345,33 @@ class LocomotionEnv(EnvBase):
 
         The warm-up runs them with no row masked, which leaves every state as it is.
         """
-        before, after = self._reset_before_solver, self._reset_after_solver
         self._reset_mask.zero_()
         self._reset_out = {k: torch.empty_like(v) for k, v in self._post_out.items() if k != "reward"}
         try:
-            side = torch.cuda.Stream(self.device)
-            side.wait_stream(torch.cuda.current_stream(self.device))
-            with torch.cuda.stream(side):
-                for _ in range(2):
-                    before(self._reset_mask)
-                    after()
-            torch.cuda.current_stream(self.device).wait_stream(side)
-            graphs = torch.cuda.CUDAGraph(), torch.cuda.CUDAGraph()
-            with torch.cuda.graph(graphs[0]):
-                before(self._reset_mask)
-            with torch.cuda.graph(graphs[1]):
-                after()
-            self._reset_graphs = graphs
+            self._reset_graphs = self._record(
+                lambda: self._reset_before_solver(self._reset_mask), self._reset_after_solver
+            )
         except Exception as e:  # a reset hook that cannot be recorded: the masked reset runs eagerly
             warnings.warn(
                 f"recording the masked reset failed ({type(e).__name__}: {e}); it runs eagerly", RuntimeWarning, 2
             )
             self._reset_graphs = ()
+
+    def _record(self, *fns) -> tuple:
+        """Record each of ``fns`` (in order, after two warm-up rounds on a side stream, as ``torch.cuda.graph``
+        requires) as a CUDA graph; returns their ``replay`` methods."""
+        side = torch.cuda.Stream(self.device)
+        side.wait_stream(torch.cuda.current_stream(self.device))
+        with torch.cuda.stream(side):
+            for _ in range(2):
+                for fn in fns:
+                    fn()
+        torch.cuda.current_stream(self.device).wait_stream(side)
+        graphs = [torch.cuda.CUDAGraph() for _ in fns]
+        for graph, fn in zip(graphs, fns):
+            with torch.cuda.graph(graph):
+                fn()
+        return tuple(graph.replay for graph in graphs)
 
     def randomize_episode_steps(self, generator: torch.Generator | None = None) -> None:
         """Spread the episode clocks: set every robot's ``episode_step`` to a uniform integer in
