@@ -75,7 +75,8 @@ def test_no_sim_mode_times_the_updates_on_batches_of_the_envs_shapes(tmp_path):
     for r in rows:
         batch, collect_ms, update_ms, sps, updates = (float(c.replace(",", "")) for c in r[2:7])
         assert collect_ms == 0 and update_ms > 0
-        assert sps == pytest.approx(batch / (update_ms / 1e3), rel=0.01)  # the update's ceiling on the loop
+        # the update's ceiling on the loop (the table rounds env-steps/s to an integer)
+        assert sps == pytest.approx(batch / (update_ms / 1e3), rel=0.01, abs=0.5)
         assert (batch, updates) == ((32, 20) if r[0].strip() == "ppo" else (16, 4))
     assert "synthetic batches (no simulator)" in out.read_text()
 
