@@ -501,7 +501,9 @@ class BatchedWorld(StateViews):
     def write_friction(self, mu: torch.Tensor) -> None:
         """The torch half of :meth:`set_friction` (unchecked ``(N,)`` values; recordable in a CUDA graph);
         :meth:`notify_friction` then hands the new values to the solver."""
-        table = wp.to_torch(self.model.shape_material_mu)
+        if getattr(self, "_mu_table", None) is None:  # made once, outside any recorded graph (the first call)
+            self._mu_table = wp.to_torch(self.model.shape_material_mu)
+        table = self._mu_table
         table[self._foot_shapes] = mu[:, None]
         table[self._ground_shapes] = mu
         self.friction.copy_(mu)
