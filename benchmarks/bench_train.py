@@ -18,7 +18,8 @@ per-mini-batch loop with host reads, one ``ReplayBuffer.sample`` per TD3 update)
 torch work recorded uncompiled (``compile_step=False``); ``fast`` is the default (device-side updates, CUDA graphs
 on CUDA); ``fast_masked_reset`` is the fast path with the env's masked reset on every step
 (``LocomotionEnv.masked_reset``) instead of TorchRL's ``maybe_reset``, which reads ``done.any()`` back to the host
-every step; ``fast_tf32`` is the fast path with TF32 matrix products (the teacher recipe's default on CUDA). ``--profile`` adds a
+every step; ``fast_tf32`` is the fast path with TF32 matrix products (the teacher recipe's default on CUDA), and
+``fast_masked_reset_tf32`` both. ``--profile`` adds a
 ``torch.profiler`` summary of the fast path's iterations (and its host time by region: TorchRL's labels
 ``Collector.policy``, ``EnvBase.step``, ... and ``bench.collect``/``bench.update``).
 
@@ -50,7 +51,7 @@ from pathlib import Path
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-PATHS = ("eager", "fast", "fast_masked_reset", "fast_tf32")
+PATHS = ("eager", "fast", "fast_masked_reset", "fast_tf32", "fast_masked_reset_tf32")
 
 SYNTHETIC = {
     "ppo": ({"policy": 57, "privileged": 22}, 12, 4.0),
@@ -251,7 +252,8 @@ def main(argv=None) -> None:
         default=["eager", "fast"],
         choices=PATHS,
         help="fast_tf32: the fast path with TF32 matrix products (CUDA; float32 storage, 10-bit mantissa products); "
-        "fast_masked_reset: the fast path with the env's masked reset on every step instead of TorchRL's maybe_reset",
+        "fast_masked_reset: the fast path with the env's masked reset on every step instead of TorchRL's maybe_reset; "
+        "fast_masked_reset_tf32: both",
     )
     p.add_argument("--num-envs", type=int, default=None, help="PPO envs (default: 4096 on CUDA, 64 on CPU)")
     p.add_argument("--steps-per-env", type=int, default=24, help="PPO steps per env per iteration (Table 3: 24)")
@@ -292,7 +294,7 @@ def main(argv=None) -> None:
     for algo in args.algos:
         fn, steps = (bench_ppo, args.steps_per_env) if algo == "ppo" else (bench_td3, args.td3_steps_per_env)
         for path in args.paths:
-            if algo == "td3" and path == "fast_tf32":  # TD3's small networks are launch-bound, not FLOP-bound
+            if algo == "td3" and path.endswith("_tf32"):  # TD3's small networks are launch-bound, not FLOP-bound
                 continue
             if args.no_sim:
                 env = SpecEnv(algo, n_ppo if algo == "ppo" else n_td3, args.device)
@@ -303,11 +305,11 @@ def main(argv=None) -> None:
                     else SpotDogSlopeEnv(n_td3, device=args.device, seed=0, slope_deg=9.0)
                 )
                 env.compile_step = path != "eager"  # the eager path is the code before: env step uncompiled too
-                env.masked_reset = path == "fast_masked_reset"
+                env.masked_reset = path.startswith("fast_masked_reset")
             if cuda:
                 torch.cuda.reset_peak_memory_stats(dev)
             prof = _profiler(dev) if args.profile and path == "fast" else None
-            torch.backends.cuda.matmul.allow_tf32 = path == "fast_tf32"
+            torch.backends.cuda.matmul.allow_tf32 = path.endswith("_tf32")
             try:
                 rows.append(_row(algo, path, fn(env, path, steps, args.warmup, args.iterations, prof)))
             except Exception:  # report the failure and go on with the other paths

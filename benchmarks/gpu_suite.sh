@@ -5,7 +5,7 @@
 #
 #   bash benchmarks/gpu_suite.sh OUT [TD3_MINUTES]
 #
-# 1. bench_train.py PPO (eager, fast, fast_masked_reset, fast_tf32, with the profiler);
+# 1. bench_train.py PPO (eager, fast, fast_masked_reset, fast_tf32, fast_masked_reset_tf32, with the profiler);
 # 2. recipes/ppo_teacher.py --device cuda (TF32, its default) from empty Warp and inductor caches of its own
 #    (seconds to the tracking target in OUT/ppo_fast/summary.json; the cold wall time in OUT/ppo_fast.log);
 # 3. bench_train.py TD3 (eager, fast, fast_masked_reset), 4. bench_env.py at 4096 worlds,
@@ -27,8 +27,8 @@ stamp() { echo "$(date +%s) $1 rc=$2" >> "$out/stamps.txt"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$out/gpu.txt" 2>&1
 stamp start 0
 
-python benchmarks/bench_train.py --device cuda --algos ppo --profile --paths eager fast fast_masked_reset fast_tf32 \
-    --iterations 3 --warmup 1 --out "$out/bench_train_ppo.md" > "$out/bench_train_ppo.log" 2>&1
+python benchmarks/bench_train.py --device cuda --algos ppo --profile \
+    --paths eager fast fast_masked_reset fast_tf32 fast_masked_reset_tf32 --iterations 3 --warmup 1 --out "$out/bench_train_ppo.md" > "$out/bench_train_ppo.log" 2>&1
 stamp bench_train_ppo $?
 
 t0=$(date +%s)
