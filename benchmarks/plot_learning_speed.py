@@ -83,6 +83,12 @@ def plot(histories: dict[str, list[dict]], out: Path, target_error: float = 0.1)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)
+    if out.suffix == ".png":  # a 256-colour palette: no visible loss for line plots, a third of the file
+        from PIL import Image
+
+        with Image.open(out) as image:
+            palette = image.convert("RGB").quantize(256)
+        palette.save(out, optimize=True)
     return out
 
 

@@ -64,8 +64,7 @@ def test_results_stay_small_and_hold_no_optimiser_state():
 
     results = ROOT / "docs" / "results"
     total = sum(p.stat().st_size for p in results.rglob("*") if p.is_file())
-    # 17: the teachers of both contact models are kept until the elliptic student replaces the pyramidal pair
-    assert total <= 17 * 1024**2, f"docs/results holds {total / 1024**2:.1f} MiB (limit 17)"
+    assert total <= 15 * 1024**2, f"docs/results holds {total / 1024**2:.1f} MiB (limit 15)"
     checkpoints = sorted(results.rglob("checkpoint.pt"))
     assert checkpoints  # the teacher's networks (critic of the student's fine-tuning, --init-from)
     for path in checkpoints:
