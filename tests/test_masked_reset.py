@@ -87,11 +87,11 @@ def test_the_recorded_reset_s_static_buffers_give_the_same_root_and_states(kind)
     """What the CUDA graphs of the masked reset run (their warm-up included), run eagerly: the same result as
     TorchRL's reset."""
 
-    def record_eagerly(*fns):  # LocomotionEnv._record without CUDA: the warm-up rounds, then the functions
+    def record_eagerly(fns, warm_up=None):  # LocomotionEnv._record without CUDA: the warm-up, then the functions
         for _ in range(2):
             for fn in fns:
                 fn()
-        return fns
+        return tuple(fns), [None] * len(fns)
 
     outputs = []
     (a, b), (ta, tb) = _stepped_twins(kind, outputs=outputs)

@@ -79,7 +79,7 @@ class LocomotionEnv(EnvBase):
         self._clean_action = torch.zeros(n, action_dim, device=self.device)
         self.use_cuda_graph = bool(use_cuda_graph) and self.device.type == "cuda"
         """Replay the per-step torch work as CUDA graphs (CUDA only; see ``_capture_step_graphs``)."""
-        self._pre_graph = self._post_graph = None
+        self._step_replays = None  # replays of the recorded step (see _capture_step_graphs)
         self._not_init = torch.zeros(n, 1, dtype=torch.bool, device=self.device)  # "is_init" of a stepped row
         self._reset_obs_fn = None  # _observations as the resets call it (compiled on CUDA, see _reset_observations)
         self._reset_mask = torch.zeros(n, dtype=torch.bool, device=self.device)  # the rows a recorded reset resets
@@ -185,30 +185,24 @@ class LocomotionEnv(EnvBase):
         Each env step is then three graph launches (pre, Warp physics, post) instead of a few hundred
         small kernel launches; the state it reads lives in static buffers updated in place.
         """
-        pre, post = self._pre_physics, self._post_physics
-        if self.compile_step:
-            pre, post = torch.compile(pre, dynamic=False), torch.compile(post, dynamic=False)
-        side = torch.cuda.Stream(self.device)
-        side.wait_stream(torch.cuda.current_stream(self.device))
-        with torch.cuda.stream(side):  # warm-up (and compilation), as torch.cuda.graph requires
-            try:
-                self._without_advancing(lambda: self._warm_up(pre, post))
-            except Exception as e:  # torch.compile needs Triton on CUDA: record the eager kernels instead
-                if not self.compile_step:
-                    raise
-                warnings.warn(
-                    f"torch.compile of the env step failed ({type(e).__name__}: {e}); recording the eager kernels",
-                    RuntimeWarning,
-                    stacklevel=2,
-                )
-                pre, post = self._pre_physics, self._post_physics
-                self._without_advancing(lambda: self._warm_up(pre, post))
-        torch.cuda.current_stream(self.device).wait_stream(side)
-        self._pre_graph, self._post_graph = torch.cuda.CUDAGraph(), torch.cuda.CUDAGraph()
-        with torch.cuda.graph(self._pre_graph):
-            pre()
-        with torch.cuda.graph(self._post_graph):
-            self._post_out = post()
+        eager = (self._pre_physics, self._post_physics)
+
+        def record(pre, post):
+            return self._record((pre, post), lambda: self._without_advancing(lambda: self._warm_up(pre, post)))
+
+        first = tuple(torch.compile(f, dynamic=False) for f in eager) if self.compile_step else eager
+        try:
+            replays, outs = record(*first)
+        except Exception as e:  # torch.compile needs Triton on CUDA: record the eager kernels instead
+            if not self.compile_step:
+                raise
+            warnings.warn(
+                f"torch.compile of the env step failed ({type(e).__name__}: {e}); recording the eager kernels",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            replays, outs = record(*eager)
+        self._step_replays, self._post_out = replays, outs[1]
 
     def prepare_step(self) -> float:
         """Compile and record the step's CUDA graphs now instead of in the first :meth:`step`; returns the seconds
@@ -218,7 +212,7 @@ class LocomotionEnv(EnvBase):
         world is built, the step's ``torch.compile`` is a one-time cost (seconds, more with a cold kernel
         cache), not training time. The env's state does not advance.
         """
-        if not self.use_cuda_graph or self._pre_graph is not None:
+        if not self.use_cuda_graph or self._step_replays is not None:
             return 0.0
         t0 = time.perf_counter()
         with torch.no_grad():  # as inside TorchRL's collectors, where the first step would have recorded them
@@ -254,11 +248,12 @@ class LocomotionEnv(EnvBase):
         self._action_in.copy_(action)
         self._draw_random()
         if self.use_cuda_graph:
-            if self._pre_graph is None:
+            if self._step_replays is None:
                 self._capture_step_graphs()
-            self._pre_graph.replay()
+            pre, post = self._step_replays
+            pre()
             self.world.simulate()
-            self._post_graph.replay()
+            post()
             out = self._post_out
         else:
             self._pre_physics()
@@ -348,8 +343,8 @@ class LocomotionEnv(EnvBase):
         self._reset_mask.zero_()
         self._reset_out = {k: torch.empty_like(v) for k, v in self._post_out.items() if k != "reward"}
         try:
-            self._reset_graphs = self._record(
-                lambda: self._reset_before_solver(self._reset_mask), self._reset_after_solver
+            self._reset_graphs, _ = self._record(
+                (lambda: self._reset_before_solver(self._reset_mask), self._reset_after_solver)
             )
         except Exception as e:  # a reset hook that cannot be recorded: the masked reset runs eagerly
             warnings.warn(
@@ -357,21 +352,27 @@ class LocomotionEnv(EnvBase):
             )
             self._reset_graphs = ()
 
-    def _record(self, *fns) -> tuple:
-        """Record each of ``fns`` (in order, after two warm-up rounds on a side stream, as ``torch.cuda.graph``
-        requires) as a CUDA graph; returns their ``replay`` methods."""
+    def _record(self, fns, warm_up=None) -> tuple[tuple, list]:
+        """Record each of ``fns`` as a CUDA graph, in order, after ``warm_up()`` (default: two rounds of them)
+        on a side stream, as ``torch.cuda.graph`` requires; returns their replay methods and what each
+        returned while it was recorded (its static outputs)."""
         side = torch.cuda.Stream(self.device)
         side.wait_stream(torch.cuda.current_stream(self.device))
         with torch.cuda.stream(side):
-            for _ in range(2):
-                for fn in fns:
-                    fn()
+            if warm_up is not None:
+                warm_up()
+            else:
+                for _ in range(2):
+                    for fn in fns:
+                        fn()
         torch.cuda.current_stream(self.device).wait_stream(side)
-        graphs = [torch.cuda.CUDAGraph() for _ in fns]
-        for graph, fn in zip(graphs, fns):
+        replays, outs = [], []
+        for fn in fns:
+            graph = torch.cuda.CUDAGraph()
             with torch.cuda.graph(graph):
-                fn()
-        return tuple(graph.replay for graph in graphs)
+                outs.append(fn())
+            replays.append(graph.replay)
+        return tuple(replays), outs
 
     def randomize_episode_steps(self, generator: torch.Generator | None = None) -> None:
         """Spread the episode clocks: set every robot's ``episode_step`` to a uniform integer in
