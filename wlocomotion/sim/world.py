@@ -419,17 +419,12 @@ class BatchedWorld(StateViews):
 
         ``out``: a pair of tensors of those shapes to draw into (static buffers of a recorded reset).
         """
-        n, dev, g = self.num_worlds, self.device, self._generator
-        shapes = ((n, self.init_joint_pos.shape[1]) if joint_pos_noise else None, (n,) if yaw_range else None)
-        drawn = []
-        for i, shape in enumerate(shapes):
-            if shape is None:
-                drawn.append(None)
-            elif out is not None:
-                drawn.append(torch.rand(shape, generator=g, device=dev, out=out[i]))
-            else:
-                drawn.append(torch.rand(shape, generator=g, device=dev))
-        return drawn[0], drawn[1]
+        joint, yaw = (None, None) if out is None else out
+        kw = {"generator": self._generator, "device": self.device}
+        n = self.num_worlds
+        u_joint = torch.rand(self.init_joint_pos.shape, out=joint, **kw) if joint_pos_noise else None
+        u_yaw = torch.rand((n,), out=yaw, **kw) if yaw_range else None
+        return u_joint, u_yaw
 
     def write_reset_state(
         self,
@@ -477,15 +472,13 @@ class BatchedWorld(StateViews):
         """The Warp half of :meth:`reset`: replay the captured masked solver reset and forward kinematics."""
         wp.capture_launch(self._reset_graph, stream=self._wp_stream)
 
-    def set_friction(self, mu: torch.Tensor, *, check: bool = True) -> None:
+    def set_friction(self, mu: torch.Tensor) -> None:
         """Set each world's foot and ground friction coefficient (sliding, MuJoCo ``friction[0]``).
 
         Both the feet and the world's own ground get ``mu`` (MuJoCo uses the max of the two geoms).
 
         Args:
             mu: ``(N,)`` friction coefficients, finite and ≥ 0.
-            check: Check the values (a read back to the host); the envs' resets pass False for values they
-                draw from a range checked when the env was built.
 
         Raises:
             ValueError: On a wrong shape or a negative/non-finite entry.
@@ -493,7 +486,7 @@ class BatchedWorld(StateViews):
         mu = torch.as_tensor(mu, dtype=torch.float32, device=self.device)
         if tuple(mu.shape) != (self.num_worlds,):
             raise ValueError(f"mu must have shape ({self.num_worlds},), got {tuple(mu.shape)}")
-        if check and not bool(torch.isfinite(mu).all() and (mu >= 0).all()):
+        if not bool(torch.isfinite(mu).all() and (mu >= 0).all()):
             raise ValueError(f"mu must be finite and >= 0, got {mu.tolist()}")
         self.write_friction(mu)
         self.notify_friction()
