@@ -22,6 +22,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ..sim import BatchedWorld
+from ..utils.capture import gc_paused
 
 __all__ = ["LocomotionEnv", "prepare_env_step"]
 
@@ -367,11 +368,12 @@ class LocomotionEnv(EnvBase):
                         fn()
         torch.cuda.current_stream(self.device).wait_stream(side)
         replays, outs = [], []
-        for fn in fns:
-            graph = torch.cuda.CUDAGraph()
-            with torch.cuda.graph(graph):
-                outs.append(fn())
-            replays.append(graph.replay)
+        with gc_paused():
+            for fn in fns:
+                graph = torch.cuda.CUDAGraph()
+                with torch.cuda.graph(graph):
+                    outs.append(fn())
+                replays.append(graph.replay)
         return tuple(replays), outs
 
     def randomize_episode_steps(self, generator: torch.Generator | None = None) -> None:

@@ -19,6 +19,7 @@ import warp as wp
 from newton.sensors import SensorContact
 
 from ..robots import RobotSpec
+from ..utils.capture import gc_paused
 from .contact import ContactModel, contact_model, default_contact
 from .kinematics import quat_mul, quat_rotate
 from .sensors import CONTACT_FORCE_THRESHOLD, StateViews
@@ -300,7 +301,7 @@ class BatchedWorld(StateViews):
             scope = wp.ScopedStream(wp.Stream(self._wp_device))
         else:
             scope = wp.ScopedDevice(self._wp_device)
-        with scope:
+        with scope, gc_paused():
             with wp.ScopedCapture() as cap:
                 self._simulate()
             self._step_graph = cap.graph

@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import CudaGraphModule
 from torchrl.objectives import ClipPPOLoss
+
+from ..utils.capture import GCSafeCudaGraphModule
 
 __all__ = ["GraphSafeClipPPOLoss", "PPOUpdate", "adapt_learning_rate", "analytic_kl"]
 
@@ -103,7 +104,7 @@ class PPOUpdate:
         self.actor_in_keys = list(actor.module[0].in_keys)
         self.captured = bool(capture) and lr.device.type == "cuda"
         """Whether calls replay a CUDA graph (the first call runs eagerly, the second records)."""
-        self._fn = CudaGraphModule(self._run, warmup=2, device=lr.device) if self.captured else self._run
+        self._fn = GCSafeCudaGraphModule(self._run, warmup=2, device=lr.device) if self.captured else self._run
 
     def permutations(self, n: int, device) -> torch.Tensor:
         """``(epochs, n)`` one ``torch.randperm(n)`` per epoch, drawn in the eager loop's order."""

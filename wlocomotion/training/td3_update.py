@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import CudaGraphModule
+
+from ..utils.capture import GCSafeCudaGraphModule
 
 __all__ = ["TD3Update", "uniform_indices"]
 
@@ -68,7 +69,7 @@ class TD3Update:
         self.actor_params = [p for g in optim_actor.param_groups for p in g["params"]]
         self.captured = bool(capture) and storage.device is not None and storage.device.type == "cuda"
         """Whether calls replay a CUDA graph (the first call runs eagerly, the second records)."""
-        self._fn = CudaGraphModule(self._run, warmup=2, device=storage.device) if self.captured else self._run
+        self._fn = GCSafeCudaGraphModule(self._run, warmup=2, device=storage.device) if self.captured else self._run
 
     def __call__(self, size: torch.Tensor, count: int | None = None, start: int = 0) -> TensorDictBase:
         """Run ``count`` updates (default ``chunk``) sampling from the first ``size`` (0-dim device tensor)

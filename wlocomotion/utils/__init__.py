@@ -1,1 +1,2 @@
-"""Helpers shared by several layers (no simulator, no TorchRL): :mod:`.distributed` (data-parallel collectives)."""
+"""Helpers shared by several layers (no simulator, no TorchRL): :mod:`.distributed` (data-parallel collectives),
+:mod:`.capture` (no garbage collection while a CUDA graph records)."""
