@@ -61,12 +61,13 @@ def main(argv=None) -> Path:
     teacher = teacher.to(run.device)
     keys = [o["key"] for o in meta["observation"]]
     env = build_env(cfg.env, n, device=run.device, seed=seed)
+    env.masked_reset = run.masked_reset
     friction = tuple(cfg.env.friction_range or (cfg.env.friction, cfg.env.friction))
 
     # (1) the terrain estimator
     estimator = TerrainEstimator()
     summary: dict = {"task": run.task, "preset": run.preset, "teacher": str(run.teacher), "num_envs": n}
-    summary["device"] = run.device
+    summary["device"], summary["masked_reset"] = run.device, run.masked_reset
     est_state = None if run.estimator is None else torch.load(run.estimator, map_location="cpu")
     if est_state is not None:
         estimator.load_state_dict(est_state)

@@ -51,6 +51,7 @@ def main(argv=None) -> Path:
     from wlocomotion.training.logging import plot_history
 
     env = build_env(cfg.env, run.num_envs, device=run.device, seed=algo.seed + 7919 * rank)  # a seed stream per rank
+    env.masked_reset = run.masked_reset
     trainer = PPOTrainer(env, algo, run.run_dir, logger=run.logger)
     if rank == 0:
         save_config(cfg, run.run_dir)
@@ -154,6 +155,7 @@ def _write_summary(path: Path, history: list[dict], cfg, final: dict, baseline: 
         "gait": cfg.env.gait,
         "schedule": cfg.env.schedule,
         "friction_range": cfg.env.friction_range,
+        "masked_reset": cfg.run.masked_reset,
         "contact": asdict(default_contact()),  # the worlds' contact model ($WLOCOMOTION_CONTACT or the default)
         "iterations": last["iteration"],
         "env_steps": last["env_steps"],

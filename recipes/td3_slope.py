@@ -61,6 +61,7 @@ def main(argv=None) -> Path:
         run.device, rank, world = init_from_env(run.device)
         print(f"rank {rank} of {world} on {run.device}")
     env = build_env(cfg.env, run.num_envs, device=run.device, seed=algo.seed + 7919 * rank)
+    env.masked_reset = run.masked_reset
     n_eval = max(min(run.num_envs, 16), len(slopes))
     nominal = dict(reset_joint_noise=0.0, friction_range=None, added_mass_range=None, motor_strength_range=None)
     # evaluations: nominal dynamics, the training's sensor noise
@@ -106,6 +107,7 @@ def main(argv=None) -> Path:
         "slope_deg": slopes[0] if len(slopes) == 1 else slopes,
         "device": run.device,
         "num_envs": run.num_envs,
+        "masked_reset": run.masked_reset,
         "env_steps": trainer.env_steps,
         "updates": trainer.updates,
         "episodes": len(trainer.episodes),

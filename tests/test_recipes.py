@@ -54,6 +54,7 @@ def test_ppo_teacher_then_play(tmp_path):
             "32",
             "--env.obs-noise",
             "0.5",
+            "--masked-reset",
             *small,
         ]
     )
@@ -62,6 +63,7 @@ def test_ppo_teacher_then_play(tmp_path):
     summary = json.loads((run / "summary.json").read_text())
     assert summary["eval"]["baseline_zero_action"]["mean_speed"] < 0.5  # standing still
     assert summary["contact"]["cone"] == "pyramidal"  # the contact model the worlds ran (the default preset)
+    assert summary["masked_reset"] is True
     # --resume reloads the saved tree: the env count, the network sizes and the env override of the first run
     resumed = ppo_teacher.main(["--algo.iterations", "3", "--run-dir", str(tmp_path), "--resume"])
     assert (resumed / "ppo" / "scalars" / "reward.csv").read_text().count("\n") == 3
@@ -361,12 +363,13 @@ def test_distill_student_recipe(tmp_path):
             str(run),
             "--ppo.iterations",
             "2",
+            "--masked-reset",
             "--run-dir",
             str(tmp_path / "tuned"),
         ]
     )
     tuned_summary = json.loads((tuned / "summary.json").read_text())
-    assert tuned_summary["init_student"] == str(run)
+    assert tuned_summary["init_student"] == str(run) and tuned_summary["masked_reset"] is True
     assert tuned_summary["finetune"]["iterations"] == 2 and tuned_summary["finetune"]["env_steps"] == 2 * 2 * 24
     assert tuned_summary["finetune"]["critic_from"].endswith("trot_teacher/checkpoint.pt")
     assert (tuned / "finetune_curves.png").is_file() and (

@@ -95,6 +95,11 @@ class TrainRun(RunOptions):
     tf32: bool = False
     """TF32 matrix products on CUDA (``torch.backends.cuda.matmul.allow_tf32``: float32 storage, 10-bit
     mantissa products); the PPO update is bound by float32 matrix products, which TF32 runs on tensor cores."""
+    masked_reset: bool = False
+    """Reset the envs that are done with the env's masked reset on every step (``LocomotionEnv.masked_reset``:
+    recorded as CUDA graphs on CUDA) instead of TorchRL's ``maybe_reset``, whose ``done.any()`` makes the
+    host wait for the GPU on every step. The same resets (tests/test_masked_reset.py); on CUDA it collects
+    PPO's batches in a third of the time (docs/performance.md)."""
 
     def check(self) -> None:
         if self.init_from is not None:
@@ -169,6 +174,11 @@ class StudentRun(RunOptions):
     e.g. to adapt it to a new teacher (skips step 1)."""
     estimator_only: bool = False
     """Stop after step 1 (train and test the estimator; with ``--env.friction-range 1 1``, the paper's data)."""
+    masked_reset: bool = False
+    """Reset the envs that are done with the env's masked reset on every step (``LocomotionEnv.masked_reset``:
+    recorded as CUDA graphs on CUDA) instead of TorchRL's ``maybe_reset``, whose ``done.any()`` makes the
+    host wait for the GPU on every step. The same resets (tests/test_masked_reset.py); on CUDA it collects
+    PPO's batches in a third of the time (docs/performance.md)."""
     critic: Path | None = None
     """``checkpoint.pt`` whose critic starts the PPO fine-tuning (default: the teacher's, when the teacher
     folder has one), e.g. ``<earlier run>/finetune/checkpoint.pt`` to continue a fine-tuning."""
