@@ -19,9 +19,9 @@ torch work recorded uncompiled (``compile_step=False``); ``fast`` is the default
 on CUDA); ``fast_masked_reset`` is the fast path with the env's masked reset on every step
 (``LocomotionEnv.masked_reset``) instead of TorchRL's ``maybe_reset``, which reads ``done.any()`` back to the host
 every step; ``fast_tf32`` is the fast path with TF32 matrix products (the teacher recipe's default on CUDA), and
-``fast_masked_reset_tf32`` both. ``--profile`` adds a
-``torch.profiler`` summary of the fast path's iterations (and its host time by region: TorchRL's labels
-``Collector.policy``, ``EnvBase.step``, ... and ``bench.collect``/``bench.update``).
+``fast_masked_reset_tf32`` both. ``--profile [PATH]`` adds a
+``torch.profiler`` summary of that path's timed iterations (``fast`` when no path is given; its host time by
+region too: TorchRL's labels ``Collector.policy``, ``EnvBase.step``, ... and ``bench.collect``/``bench.update``).
 
 ``--no-sim`` times the updates alone: the batches are random observations of the envs' shapes
 (:data:`SYNTHETIC`) with the policy's own actions, made on the device, so neither Warp nor Newton is
@@ -261,7 +261,14 @@ def main(argv=None) -> None:
     p.add_argument("--td3-steps-per-env", type=int, default=8)
     p.add_argument("--warmup", type=int, default=3, help="untimed iterations first (compile, graph capture)")
     p.add_argument("--iterations", type=int, default=10, help="timed iterations per path (the median is reported)")
-    p.add_argument("--profile", action="store_true", help="print a torch.profiler summary of the fast path")
+    p.add_argument(
+        "--profile",
+        nargs="?",
+        const="fast",
+        default=None,
+        choices=PATHS,
+        help="print a torch.profiler summary of this path's timed iterations (default when given alone: fast)",
+    )
     p.add_argument("--out", type=Path, default=None, help="also write the markdown table (and profile) here")
     p.add_argument(
         "--no-sim",
@@ -273,6 +280,8 @@ def main(argv=None) -> None:
         value = getattr(args, name)
         if value is not None and value <= 0:
             p.error(f"--{name.replace('_', '-')} must be positive, got {value}")
+    if args.profile is not None and args.profile not in args.paths:
+        p.error(f"--profile {args.profile}: not one of --paths {' '.join(args.paths)}")
     if args.warmup < 1:
         p.error(f"--warmup must be >= 1 (the first iterations record the CUDA graphs), got {args.warmup}")
 
@@ -308,7 +317,7 @@ def main(argv=None) -> None:
                 env.masked_reset = path.startswith("fast_masked_reset")
             if cuda:
                 torch.cuda.reset_peak_memory_stats(dev)
-            prof = _profiler(dev) if args.profile and path == "fast" else None
+            prof = _profiler(dev) if path == args.profile else None
             torch.backends.cuda.matmul.allow_tf32 = path.endswith("_tf32")
             try:
                 rows.append(_row(algo, path, fn(env, path, steps, args.warmup, args.iterations, prof)))
@@ -328,12 +337,12 @@ def main(argv=None) -> None:
             if prof is not None:
                 key = "self_cuda_time_total" if cuda else "self_cpu_time_total"
                 profiles.append(
-                    f"### {algo} fast path: torch.profiler, {args.iterations} iterations\n\n```\n"
+                    f"### {algo} {path}: torch.profiler, {args.iterations} iterations\n\n```\n"
                     f"{prof.key_averages().table(sort_by=key, row_limit=25)}\n```"
                 )
                 # where the host's time goes: the labelled regions and the calls that wait for the GPU
                 profiles.append(
-                    f"### {algo} fast path: host time (CPU total with children), {args.iterations} iterations"
+                    f"### {algo} {path}: host time (CPU total with children), {args.iterations} iterations"
                     f"\n\n```\n{prof.key_averages().table(sort_by='cpu_time_total', row_limit=40)}\n```"
                 )
     settings = ("update only, synthetic batches (no simulator); " if args.no_sim else "") + (

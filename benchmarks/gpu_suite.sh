@@ -5,13 +5,16 @@
 #
 #   bash benchmarks/gpu_suite.sh OUT [TD3_MINUTES]
 #
-# 1. bench_train.py PPO (eager, fast, fast_masked_reset, fast_tf32, fast_masked_reset_tf32, with the profiler);
-# 2. recipes/ppo_teacher.py --device cuda (TF32, its default) from empty Warp and inductor caches of its own
-#    (seconds to the tracking target in OUT/ppo_fast/summary.json; the cold wall time in OUT/ppo_fast.log);
-# 3. bench_train.py TD3 (eager, fast, fast_masked_reset), 4. bench_env.py at 4096 worlds,
-# 5. the teacher recipe with --no-tf32 (float32 products), then the CUDA-only tests,
+# 1. the CUDA-only tests (graph replay against eager, the recorded masked reset), first: the recipes'
+#    --masked-reset waits on them;
+# 2. bench_train.py PPO (fast, fast_masked_reset, fast_tf32, fast_masked_reset_tf32), then the same with the
+#    profiler on fast_masked_reset_tf32 (a separate call: the profiler slows the path it profiles);
+# 3. recipes/ppo_teacher.py --device cuda (TF32, its default) from empty Warp and inductor caches of its own
+#    (seconds to the tracking target in OUT/ppo_fast/summary.json; the cold wall time in OUT/ppo_fast.log),
+#    then the same with --masked-reset (OUT/ppo_masked_reset);
+# 4. bench_train.py TD3 (eager, fast, fast_masked_reset), 5. bench_env.py at 4096 worlds,
 # 6. recipes/td3_slope.py --device cuda for TD3_MINUTES (default 0: skipped) and eval_spotdog.py on it.
-# Steps other than 2 share one kernel cache. Runs detached too (setsid nohup ... &).
+# Every step but the first teacher run shares one kernel cache. Runs detached too (setsid nohup ... &).
 set -u
 out=${1:?usage: gpu_suite.sh OUT [TD3_MINUTES]}
 td3_min=${2:-0}
@@ -27,28 +30,33 @@ stamp() { echo "$(date +%s) $1 rc=$2" >> "$out/stamps.txt"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$out/gpu.txt" 2>&1
 stamp start 0
 
-python benchmarks/bench_train.py --device cuda --algos ppo --profile \
-    --paths eager fast fast_masked_reset fast_tf32 fast_masked_reset_tf32 --iterations 3 --warmup 1 --out "$out/bench_train_ppo.md" > "$out/bench_train_ppo.log" 2>&1
+# the tests that only run on CUDA; no doc plugin there
+WLOCOMOTION_TEST_DEVICE=cuda python -m pytest -o addopts="" -q -p no:cacheprovider tests/test_trot_env.py \
+    tests/test_masked_reset.py tests/test_exploration_resets.py tests/test_capture_gc.py > "$out/cuda_tests.log" 2>&1
+stamp cuda_tests $?
+
+python benchmarks/bench_train.py --device cuda --algos ppo --paths fast fast_masked_reset fast_tf32 \
+    fast_masked_reset_tf32 --iterations 10 --warmup 2 --out "$out/bench_train_ppo.md" > "$out/bench_train_ppo.log" 2>&1
 stamp bench_train_ppo $?
+python benchmarks/bench_train.py --device cuda --algos ppo --paths fast_masked_reset_tf32 \
+    --profile fast_masked_reset_tf32 --iterations 5 --warmup 2 --out "$out/bench_train_ppo_profile.md" \
+    > "$out/bench_train_ppo_profile.log" 2>&1
+stamp bench_train_ppo_profile $?
 
 t0=$(date +%s)
 WARP_CACHE_PATH="${cache}_cold/warp" TORCHINDUCTOR_CACHE_DIR="${cache}_cold/inductor" \
     python recipes/ppo_teacher.py --device cuda --algo.iterations 200 --eval.interval 10 --run-dir "$out/ppo_fast" \
     > "$out/ppo_fast.log" 2>&1
 rc=$?; echo "cold_wall_s $(( $(date +%s) - t0 ))" >> "$out/ppo_fast.log"; stamp ppo_fast $rc
+python recipes/ppo_teacher.py --device cuda --masked-reset --algo.iterations 200 --eval.interval 10 \
+    --run-dir "$out/ppo_masked_reset" > "$out/ppo_masked_reset.log" 2>&1
+stamp ppo_masked_reset $?
 
 python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast fast_masked_reset \
     --out "$out/bench_train_td3.md" > "$out/bench_train_td3.log" 2>&1
 stamp bench_train_td3 $?
 python benchmarks/bench_env.py --device cuda --num-worlds 4096 --out "$out/bench_env.md" > "$out/bench_env.log" 2>&1
 stamp bench_env $?
-python recipes/ppo_teacher.py --device cuda --no-tf32 --algo.iterations 200 --eval.interval 10 \
-    --run-dir "$out/ppo_fast_fp32" > "$out/ppo_fast_fp32.log" 2>&1
-stamp ppo_fast_fp32 $?
-# the tests that only run on CUDA (graph replay against eager, the masked reset); no doc plugin there
-WLOCOMOTION_TEST_DEVICE=cuda python -m pytest -o addopts="" -q -p no:cacheprovider tests/test_trot_env.py \
-    tests/test_masked_reset.py tests/test_exploration_resets.py > "$out/cuda_tests.log" 2>&1
-stamp cuda_tests $?
 
 if awk -v m="$td3_min" 'BEGIN { exit !(m + 0 > 0) }'; then
     python recipes/td3_slope.py --device cuda --algo.time-limit-min "$td3_min" --run-dir "$out/td3_mix" \
