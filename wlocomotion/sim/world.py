@@ -301,7 +301,9 @@ class BatchedWorld(StateViews):
             scope = wp.ScopedStream(wp.Stream(self._wp_device))
         else:
             scope = wp.ScopedDevice(self._wp_device)
-        with scope, gc_paused():
+        # CUDA: the garbage goes before the capture (a finalized old graph breaks it); the CPU skips the
+        # collection (about half a world build's time) and only keeps the collector off during the capture
+        with scope, gc_paused(collect=self._wp_stream is not None):
             with wp.ScopedCapture() as cap:
                 self._simulate()
             self._step_graph = cap.graph
