@@ -19,7 +19,8 @@ torch work recorded uncompiled (``compile_step=False``); ``fast`` is the default
 on CUDA); ``fast_masked_reset`` is the fast path with the env's masked reset on every step
 (``LocomotionEnv.masked_reset``) instead of TorchRL's ``maybe_reset``, which reads ``done.any()`` back to the host
 every step; ``fast_tf32`` is the fast path with TF32 matrix products (the teacher recipe's default on CUDA), and
-``fast_masked_reset_tf32`` both. ``--profile [PATH]`` adds a
+``fast_masked_reset_tf32`` both; ``fast_masked_reset_tf32_compiled`` adds PPO's compiled mini-batch loss
+(``PPOConfig.compile_update``). ``--profile [PATH]`` adds a
 ``torch.profiler`` summary of that path's timed iterations (``fast`` when no path is given; its host time by
 region too: TorchRL's labels ``Collector.policy``, ``EnvBase.step``, ... and ``bench.collect``/``bench.update``).
 
@@ -51,7 +52,7 @@ from pathlib import Path
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-PATHS = ("eager", "fast", "fast_masked_reset", "fast_tf32", "fast_masked_reset_tf32")
+PATHS = ("eager", "fast", "fast_masked_reset", "fast_tf32", "fast_masked_reset_tf32", "fast_masked_reset_tf32_compiled")
 
 SYNTHETIC = {
     "ppo": ({"policy": 57, "privileged": 22}, 12, 4.0),
@@ -151,7 +152,12 @@ def _time_loop(trainer, collector, update, warmup: int, iterations: int, profile
 def bench_ppo(env, path: str, steps_per_env: int, warmup: int, iterations: int, profile=None) -> dict:
     from wlocomotion.training import PPOConfig, PPOTrainer
 
-    cfg = PPOConfig(steps_per_env=steps_per_env, fast_update=path != "eager", save_interval=10**9)
+    cfg = PPOConfig(
+        steps_per_env=steps_per_env,
+        fast_update=path != "eager",
+        compile_update=path.endswith("_compiled"),
+        save_interval=10**9,
+    )
     trainer = PPOTrainer(env, cfg, Path(tempfile.mkdtemp(prefix="bench_ppo_")))
     synthetic = isinstance(env, SpecEnv)
     collector = SyntheticBatches(env, steps_per_env, trainer.actor) if synthetic else trainer.make_collector()
@@ -253,7 +259,7 @@ def main(argv=None) -> None:
         choices=PATHS,
         help="fast_tf32: the fast path with TF32 matrix products (CUDA; float32 storage, 10-bit mantissa products); "
         "fast_masked_reset: the fast path with the env's masked reset on every step instead of TorchRL's maybe_reset; "
-        "fast_masked_reset_tf32: both",
+        "fast_masked_reset_tf32: both; fast_masked_reset_tf32_compiled: and PPO's mini-batch loss torch.compile'd",
     )
     p.add_argument("--num-envs", type=int, default=None, help="PPO envs (default: 4096 on CUDA, 64 on CPU)")
     p.add_argument("--steps-per-env", type=int, default=24, help="PPO steps per env per iteration (Table 3: 24)")
@@ -303,7 +309,7 @@ def main(argv=None) -> None:
     for algo in args.algos:
         fn, steps = (bench_ppo, args.steps_per_env) if algo == "ppo" else (bench_td3, args.td3_steps_per_env)
         for path in args.paths:
-            if algo == "td3" and path.endswith("_tf32"):  # TD3's small networks are launch-bound, not FLOP-bound
+            if algo == "td3" and "_tf32" in path:  # TD3's small networks are launch-bound, not FLOP-bound
                 continue
             if args.no_sim:
                 env = SpecEnv(algo, n_ppo if algo == "ppo" else n_td3, args.device)
@@ -318,7 +324,7 @@ def main(argv=None) -> None:
             if cuda:
                 torch.cuda.reset_peak_memory_stats(dev)
             prof = _profiler(dev) if path == args.profile else None
-            torch.backends.cuda.matmul.allow_tf32 = path.endswith("_tf32")
+            torch.backends.cuda.matmul.allow_tf32 = "_tf32" in path
             try:
                 rows.append(_row(algo, path, fn(env, path, steps, args.warmup, args.iterations, prof)))
             except Exception:  # report the failure and go on with the other paths

@@ -7,7 +7,7 @@
 #
 # 1. the CUDA-only tests (graph replay against eager, the recorded masked reset), first: the recipes'
 #    --masked-reset waits on them;
-# 2. bench_train.py PPO (fast, fast_masked_reset, fast_tf32, fast_masked_reset_tf32), then the same with the
+# 2. bench_train.py PPO (fast, fast_masked_reset, fast_tf32, fast_masked_reset_tf32 and _compiled), then with the
 #    profiler on fast_masked_reset_tf32 (a separate call: the profiler slows the path it profiles);
 # 3. recipes/ppo_teacher.py --device cuda (TF32, its default) from empty Warp and inductor caches of its own
 #    (seconds to the tracking target in OUT/ppo_fast/summary.json; the cold wall time in OUT/ppo_fast.log),
@@ -36,7 +36,8 @@ WLOCOMOTION_TEST_DEVICE=cuda python -m pytest -o addopts="" -q -p no:cacheprovid
 stamp cuda_tests $?
 
 python benchmarks/bench_train.py --device cuda --algos ppo --paths fast fast_masked_reset fast_tf32 \
-    fast_masked_reset_tf32 --iterations 10 --warmup 2 --out "$out/bench_train_ppo.md" > "$out/bench_train_ppo.log" 2>&1
+    fast_masked_reset_tf32 fast_masked_reset_tf32_compiled --iterations 10 --warmup 2 --out "$out/bench_train_ppo.md" \
+    > "$out/bench_train_ppo.log" 2>&1
 stamp bench_train_ppo $?
 python benchmarks/bench_train.py --device cuda --algos ppo --paths fast_masked_reset_tf32 \
     --profile fast_masked_reset_tf32 --iterations 5 --warmup 2 --out "$out/bench_train_ppo_profile.md" \

@@ -101,6 +101,31 @@ def test_fast_ppo_update_equals_the_eager_update(trot_env, tmp_path, critic_warm
         assert fast.lr != 1e-3
 
 
+def test_the_compiled_mini_batch_loss_gives_the_same_update(trot_env, tmp_path):
+    """``compile_update``: the loss and KL through ``torch.compile`` (its backward too), the same parameters,
+    learning rates and metrics as the uncompiled fast update after 2 iterations × 20 mini-batch steps."""
+    plain, compiled = (
+        PPOTrainer(trot_env, PPOConfig(compile_update=c, **SMALL), tmp_path / str(c)) for c in (False, True)
+    )
+    collector = plain.make_collector()
+    batches = iter(collector)
+    for it in range(2):
+        batch = next(batches)
+        torch.manual_seed(it)
+        m_plain = plain._update(batch.clone())
+        torch.manual_seed(it)
+        m_compiled = compiled._update(batch.clone())
+        assert compiled.lr == plain.lr
+        diff = max(
+            float((p - q).detach().abs().max()) for p, q in zip(plain.loss.parameters(), compiled.loss.parameters())
+        )
+        assert diff < ATOL, (it, diff)
+        for k in ("loss_objective", "loss_critic", "kl", "clip_fraction", "entropy"):
+            assert m_compiled[k] == pytest.approx(m_plain[k], rel=1e-4, abs=1e-6), k
+    collector.shutdown()
+    assert compiled._updates[False].compiled and not plain._updates[False].compiled
+
+
 def test_the_recorded_functions_read_nothing_back_to_the_host(trot_env, tmp_path):
     from torchrl.objectives import ClipPPOLoss
 

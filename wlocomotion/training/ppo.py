@@ -97,6 +97,10 @@ class PPOConfig:
     cuda_graphs: bool = True
     """With ``fast_update`` on CUDA: record the update and the collector's policy forward as CUDA graphs
     (tensordict's ``CudaGraphModule``) and replay them. Ignored on the CPU and in data-parallel runs."""
+    compile_update: bool = False
+    """With ``fast_update``: ``torch.compile`` each mini-batch's loss and KL (and with them their backward),
+    which fuses their elementwise kernels before the update is recorded; the first iteration of each
+    update kind (critic warm-up, full) compiles (tens of seconds, less with a warm inductor cache)."""
     seed: int = 0
     """Seed of torch and of the env."""
 
@@ -296,6 +300,7 @@ class PPOTrainer(Checkpointing):
                 all_reduce_grads=ddp.all_reduce_grads if distributed else None,
                 all_reduce_mean=ddp.mean_tensor if distributed else None,
                 capture=self.captured,
+                compile=cfg.compile_update,
             )
         update = self._updates[critic_only]
         with torch.no_grad():

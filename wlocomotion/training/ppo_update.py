@@ -20,6 +20,7 @@ from ..utils.capture import GCSafeCudaGraphModule
 __all__ = ["GraphSafeClipPPOLoss", "PPOUpdate", "adapt_learning_rate", "analytic_kl"]
 
 METRICS = ("loss_objective", "loss_critic", "loss_entropy", "kl", "kl_approx", "clip_fraction", "entropy")
+_KL = METRICS.index("kl")
 """Per-mini-batch scalars averaged over an iteration (``kl`` is the analytic KL of the rate rule)."""
 
 LR_MIN, LR_MAX, LR_FACTOR = 1e-5, 1e-2, 1.5
@@ -78,6 +79,8 @@ class PPOUpdate:
         all_reduce_grads: Optional ``f(params)`` averaging gradients over data-parallel ranks.
         all_reduce_mean: Optional ``f(tensor) -> tensor`` averaging a tensor over ranks (the KL).
         capture: Record the function as a CUDA graph (CUDA only).
+        compile: Run each mini-batch's loss and KL (and so their backward) through ``torch.compile``, which
+            fuses their elementwise kernels; the first calls compile (before the graph is recorded).
     """
 
     def __init__(
@@ -95,6 +98,7 @@ class PPOUpdate:
         all_reduce_grads=None,
         all_reduce_mean=None,
         capture: bool = True,
+        compile: bool = False,
     ):
         self.loss, self.actor, self.optim, self.lr = loss, actor, optim, lr
         self.epochs, self.num_minibatches = int(epochs), int(num_minibatches)
@@ -104,6 +108,9 @@ class PPOUpdate:
         self.actor_in_keys = list(actor.module[0].in_keys)
         self.captured = bool(capture) and lr.device.type == "cuda"
         """Whether calls replay a CUDA graph (the first call runs eagerly, the second records)."""
+        self.compiled = bool(compile)
+        """Whether the mini-batch forward (:meth:`_losses`) runs ``torch.compile``'d (its backward too)."""
+        self._forward = torch.compile(self._losses, dynamic=False) if self.compiled else self._losses
         self._fn = GCSafeCudaGraphModule(self._run, warmup=2, device=lr.device) if self.captured else self._run
 
     def permutations(self, n: int, device) -> torch.Tensor:
@@ -123,6 +130,19 @@ class PPOUpdate:
                 "(--cuda-graphs false) to use the uncaptured fast path"
             ) from e
 
+    def _losses(self, sample: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The mini-batch's loss to minimise, the analytic KL (0-dim) and the other :data:`METRICS` (in
+        their order, without ``kl``): the forward part of a gradient step, compiled with ``compile``."""
+        out = self.loss(sample)
+        with torch.no_grad():
+            kl = analytic_kl(self.actor, sample, self.actor_in_keys)
+        if self.critic_only:
+            total = out["loss_critic"]
+        else:
+            total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+        values = torch.stack([out[k].detach().float().reshape(()) for k in METRICS if k != "kl"])
+        return total, kl, values
+
     def _run(self, flat: TensorDictBase, perms: torch.Tensor) -> TensorDictBase:
         n = flat.shape[0]
         mb = n // self.num_minibatches
@@ -130,15 +150,9 @@ class PPOUpdate:
         for e in range(self.epochs):
             for i in range(self.num_minibatches):
                 sample = flat[perms[e, i * mb : (i + 1) * mb]]
-                out = self.loss(sample)
-                with torch.no_grad():
-                    kl = analytic_kl(self.actor, sample, self.actor_in_keys)
-                    if self.all_reduce_mean is not None:
-                        kl = self.all_reduce_mean(kl)  # one learning rate on every rank
-                if self.critic_only:
-                    total = out["loss_critic"]
-                else:
-                    total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                total, kl, values = self._forward(sample)
+                if self.all_reduce_mean is not None:
+                    kl = self.all_reduce_mean(kl)  # one learning rate on every rank
                 self.optim.zero_grad(set_to_none=True)
                 total.backward()
                 if self.all_reduce_grads is not None:
@@ -149,9 +163,7 @@ class PPOUpdate:
                     adapt_learning_rate(self.lr, kl, self.desired_kl)
                 for group in self.optim.param_groups:
                     group["lr"].copy_(self.lr)
-                values = torch.stack(
-                    [kl.float() if k == "kl" else out[k].detach().float().reshape(()) for k in METRICS]
-                )
+                values = torch.cat([values[:_KL], kl.float().reshape(1), values[_KL:]])  # METRICS' order
                 sums = values if sums is None else sums + values
         mean = sums / (self.epochs * self.num_minibatches)
         return TensorDict({k: mean[j] for j, k in enumerate(METRICS)}, batch_size=[])
