@@ -77,6 +77,28 @@ def test_low_friction_slides_down_the_slope(slope9):
     assert (hgt > 0.2).all()
 
 
+def test_a_friction_change_mid_run_reaches_the_solver_each_time(slope9):
+    """``set_friction`` replays a captured graph of the solver's shape-property refresh: each new value
+    reaches MuJoCo's geoms, and a change after the robots have stood (contacts cached) changes the sliding."""
+    shapes = slope9.solver.mjc_geom_to_newton_shape.numpy()
+    feet_and_ground = set(slope9._foot_shapes.flatten().tolist()) | set(slope9._ground_shapes.tolist())
+    for mu in ((0.7, 0.2), (1.0, 1.0)):
+        slope9.set_friction(torch.tensor(mu, device=DEVICE))
+        friction = slope9.solver.mjw_model.geom_friction.numpy()
+        for world in range(2):
+            got = [float(friction[world, g, 0]) for g, s in enumerate(shapes[world]) if int(s) in feet_and_ground]
+            assert got and got == pytest.approx([mu[world]] * len(got)), (mu, world, got)
+    slope9.reset()
+    for _ in range(30):  # stand on the incline at mu = 1: the contacts are made
+        slope9.step(hold(slope9))
+    slope9.set_friction(torch.tensor([0.05, 1.0], device=DEVICE))
+    p0 = slope9.base_pos.clone()
+    for _ in range(100):
+        slope9.step(hold(slope9))
+    d = torch.linalg.vector_norm(slope9.base_pos - p0, dim=-1)
+    assert d[0] > 10 * d[1] and d[0] > 0.3, d
+
+
 def test_friction_is_per_world_and_validated(slope9):
     with pytest.raises(ValueError, match="shape"):
         slope9.set_friction(torch.ones(3, device=DEVICE))

@@ -292,6 +292,7 @@ class BatchedWorld(StateViews):
             saved.assign(self.state_0)
             self._simulate()  # warm-up: compiles kernels and allocates lazy solver buffers
             self._reset_kernels()
+            self._notify_shape_properties()
             self.state_0.assign(saved)
             self.state_1.assign(saved)
         # CUDA cannot capture on torch's legacy default stream: record on a private stream, replay
@@ -310,6 +311,9 @@ class BatchedWorld(StateViews):
             with wp.ScopedCapture() as cap:
                 self._reset_kernels()
             self._reset_graph = cap.graph
+            with wp.ScopedCapture() as cap:
+                self._notify_shape_properties()
+            self._friction_graph = cap.graph
         self._bad_t.zero_()
         self._foot_force.zero_()
 
@@ -505,9 +509,18 @@ class BatchedWorld(StateViews):
         self.friction.copy_(mu)
 
     def notify_friction(self) -> None:
-        """The solver half of :meth:`set_friction`: refresh its contact properties from the material table."""
-        with self._scope():
-            self.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES)
+        """The solver half of :meth:`set_friction`: refresh its contact properties from the material table
+        (a captured graph of ``SolverMuJoCo.notify_model_changed(SHAPE_PROPERTIES)``, no host sync)."""
+        graph = getattr(self, "_friction_graph", None)
+        if graph is None:  # during construction, before the graphs are captured
+            with self._scope():
+                self._notify_shape_properties()
+        else:
+            wp.capture_launch(graph, stream=self._wp_stream)
+
+    def _notify_shape_properties(self) -> None:
+        # Newton skips its host-side mesh-scale check while capturing: the worlds never resize a mesh
+        self.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES)
 
     def set_added_base_mass(self, mass: torch.Tensor) -> None:
         """Add ``mass`` [kg] to each world's base body (a payload; negative removes mass).
