@@ -510,7 +510,8 @@ class BatchedWorld(StateViews):
 
     def notify_friction(self) -> None:
         """The solver half of :meth:`set_friction`: refresh its contact properties from the material table
-        (a captured graph of ``SolverMuJoCo.notify_model_changed(SHAPE_PROPERTIES)``, no host sync)."""
+        (a captured graph of ``SolverMuJoCo.notify_model_changed(SHAPE_PROPERTIES)``: one launch instead of the
+        eager call's Python and kernel launches, which a reset that draws friction would pay on every step)."""
         graph = getattr(self, "_friction_graph", None)
         if graph is None:  # during construction, before the graphs are captured
             with self._scope():
