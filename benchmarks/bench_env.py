@@ -10,7 +10,11 @@ world = ``substeps`` physics steps) of:
 * ``env``        ``TrotEnv.step``, what users call (the wrapper adds key checks and the "next" nesting);
 * ``env_eager``  (CUDA) ``TrotEnv.step`` with ``compile_step=False``: the env's torch work recorded as
                  its eager kernels instead of ``torch.compile``'s fused ones (the path before compiling);
-* ``collector``  a torchrl ``Collector`` with a zero-action policy over ``TrotEnv`` (incl. partial resets).
+* ``collector``  a torchrl ``Collector`` with a zero-action policy over ``TrotEnv`` (incl. partial resets);
+* ``reset``      ``TrotEnv.step_and_maybe_reset``: the step and TorchRL's ``maybe_reset`` (a host read of
+                 ``done`` every step), what a collector runs per step;
+* ``masked``     the same with ``masked_reset`` (a masked reset on every step, no host read; recorded as CUDA
+                 graphs on CUDA), and ``collector_masked`` the ``Collector`` over that env.
 
 All robots stand on flat ground with zero action (the reference setting of docs/design.md).
 
@@ -91,12 +95,26 @@ def bench(num_worlds: int, device: str, steps: int, repeats: int = REPEATS) -> d
     def eager_step():
         holder["eager"] = eager.step(holder["eager"])["next"].set("action", zero)
 
+    masked = TrotEnv(num_worlds, device=device, seed=0, episode_length_s=1e6)
+    masked.masked_reset = True
+    holder["masked"] = masked.reset().set("action", zero)
+
+    def with_reset(e, key):
+        def step():
+            _, root = e.step_and_maybe_reset(holder[key])
+            holder[key] = root.set("action", zero)
+
+        return step
+
     policy = TensorDictModule(lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device), ["policy"], ["action"])
     frames = num_worlds * max(steps // 4, 1)
-    collector = Collector(
-        env, policy, frames_per_batch=frames, total_frames=-1, env_device=dev, policy_device=dev, trust_policy=True
-    )
-    batches = iter(collector)
+    collectors = [
+        Collector(
+            e, policy, frames_per_batch=frames, total_frames=-1, env_device=dev, policy_device=dev, trust_policy=True
+        )
+        for e in (env, masked)
+    ]
+    batches, masked_batches = (iter(c) for c in collectors)
     layers = {
         "raw": (lambda: wp.capture_launch(graph), steps, num_worlds),
         "world": (lambda: world.step(targets), steps, num_worlds),
@@ -105,6 +123,9 @@ def bench(num_worlds: int, device: str, steps: int, repeats: int = REPEATS) -> d
         "env": (env_step, steps, num_worlds),
         **({"env_eager": (eager_step, steps, num_worlds)} if eager is not None else {}),
         "collector": (lambda: next(batches), 1, frames),
+        "reset": (with_reset(env, "td"), steps, num_worlds),
+        "masked": (with_reset(masked, "masked"), steps, num_worlds),
+        "collector_masked": (lambda: next(masked_batches), 1, frames),
     }
     out = {"worlds": num_worlds, **{k: 0.0 for k in layers}}
     for fn, n, _ in layers.values():  # warm-up
@@ -118,36 +139,52 @@ def bench(num_worlds: int, device: str, steps: int, repeats: int = REPEATS) -> d
                 fn()
             _sync(dev)
             out[k] = max(out[k], per * n / (time.perf_counter() - t0))
-    collector.shutdown()
+    for c in collectors:
+        c.shutdown()
     return out
 
 
+COLUMNS = {
+    "raw": "raw Newton",
+    "world": "BatchedWorld.step",
+    "env_inner": "TrotEnv._step",
+    "env": "TrotEnv.step",
+    "env_eager": "TrotEnv.step uncompiled",
+    "collector": "Collector",
+    "reset": "step + TorchRL reset",
+    "masked": "step + masked reset",
+    "collector_masked": "Collector, masked reset",
+}
+RATIOS = {
+    "world": "world/raw",
+    "env": "env/raw",
+    "env_eager": "uncompiled/raw",
+    "collector": "collector/raw",
+    "reset": "reset/raw",
+    "masked": "masked/raw",
+    "collector_masked": "collector masked/raw",
+}
+
+
 def table(rows: list[dict], device: str) -> str:
+    """The markdown table of ``rows`` (:func:`bench`'s results): each layer's world-steps/s and its ratio to raw."""
     name = torch.cuda.get_device_name() if device.startswith("cuda") else platform.processor() or platform.machine()
-    eager = "env_eager" in rows[0]
+    rates = [k for k in COLUMNS if k in rows[0]]
+    ratios = [k for k in RATIOS if k in rows[0]]
     lines = [
         f"device: {device} ({name}), torch {torch.__version__}, warp {wp.__version__}; "
         f"world-steps/s (one world-step = one 100 Hz control step = 2 physics steps of 5 ms)",
         "",
-        "| worlds | raw Newton | BatchedWorld.step | TrotEnv._step | TrotEnv.step |"
-        + (" TrotEnv.step uncompiled |" if eager else "")
-        + " Collector | world/raw | env/raw |"
-        + (" uncompiled/raw |" if eager else "")
-        + " collector/raw |",
-        "|---:|---:|---:|---:|---:|"
-        + ("---:|" if eager else "")
-        + "---:|---:|---:|"
-        + ("---:|" if eager else "")
-        + "---:|",
+        "| worlds | " + " | ".join(COLUMNS[k] for k in rates) + " | " + " | ".join(RATIOS[k] for k in ratios) + " |",
+        "|---:|" + "---:|" * (len(rates) + len(ratios)),
     ]
     for r in rows:
         lines.append(
-            f"| {r['worlds']} | {r['raw']:,.0f} | {r['world']:,.0f} | {r['env_inner']:,.0f} | {r['env']:,.0f} |"
-            + (f" {r['env_eager']:,.0f} |" if eager else "")
-            + f" {r['collector']:,.0f} "
-            f"| {r['world'] / r['raw']:.3f} | {r['env'] / r['raw']:.3f} |"
-            + (f" {r['env_eager'] / r['raw']:.3f} |" if eager else "")
-            + f" {r['collector'] / r['raw']:.3f} |"
+            f"| {r['worlds']} | "
+            + " | ".join(f"{r[k]:,.0f}" for k in rates)
+            + " | "
+            + " | ".join(f"{r[k] / r['raw']:.3f}" for k in ratios)
+            + " |"
         )
     return "\n".join(lines)
 

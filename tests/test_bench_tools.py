@@ -112,3 +112,17 @@ def test_bench_contact_measures_box_slip_and_cost_of_a_variant(tmp_path):
     for cell in (row["fixed"], row["adaptive"]):
         assert cell["slip_path_cm"] >= cell["slip_net_cm"] > 0
     assert f"| {name} | {row['creep_mm']:.3f} |" in out.read_text()
+
+
+def test_bench_env_times_every_layer_and_both_resets(tmp_path):
+    import bench_env
+
+    out = tmp_path / "env.md"
+    bench_env.main(["--num-worlds", "2", "--steps", "4", "--repeats", "1", "--out", str(out)])
+    header, _, row = out.read_text().splitlines()[2:5]
+    for label in ("raw Newton", "step + TorchRL reset", "step + masked reset", "Collector, masked reset", "masked/raw"):
+        assert label in header, label
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[0] == "2" and len(cells) == len(header.strip("|").split("|"))
+    assert all(float(c.replace(",", "")) > 0 for c in cells[1:])  # every layer stepped and was timed
+    assert float(cells[-1]) <= 1.5  # a ratio to raw Newton: no layer does the physics for free
