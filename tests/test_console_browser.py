@@ -179,17 +179,19 @@ def _drive_console(tmp_path):
             # the operator's tab closes: the run goes on, the remaining tab takes the stop button over
             page.close()
             out.wait_for(r"console: operator tab \d+ closed; the robot loop goes on .*tab \d+ now holds", 10)
-            second.get_by_text("This tab is the operator").wait_for(timeout=10_000)
+            # the page's updates wait on a loaded 2-core machine (the read-only tab took 25 s to load there): the
+            # UI waits are generous; the stop's own timing is the drivers' HOLD log, asserted below
+            second.get_by_text("This tab is the operator").wait_for(timeout=60_000)
             assert second.get_by_role("button", name=STOP).is_enabled()
             # the stop button: the controller's safe stop, with its reason on the page
             second.get_by_role("button", name=STOP).click()
             second.wait_for_function(
                 "document.body.innerText.includes('last stop: operator stop (console)')",
                 polling=POLL_MS,
-                timeout=10_000,
+                timeout=60_000,
             )
             second.wait_for_function(
-                "document.body.innerText.includes('STOPPED, LIMP')", polling=POLL_MS, timeout=10_000
+                "document.body.innerText.includes('STOPPED, LIMP')", polling=POLL_MS, timeout=60_000
             )
             second.screenshot(path=str(tmp_path / "console_stopped.png"), timeout=120_000)
             second.close()
