@@ -20,8 +20,8 @@ from ..utils.capture import GCSafeCudaGraphModule
 __all__ = ["GraphSafeClipPPOLoss", "PPOUpdate", "adapt_learning_rate", "analytic_kl"]
 
 METRICS = ("loss_objective", "loss_critic", "loss_entropy", "kl", "kl_approx", "clip_fraction", "entropy")
-_KL = METRICS.index("kl")
 """Per-mini-batch scalars averaged over an iteration (``kl`` is the analytic KL of the rate rule)."""
+_KL = METRICS.index("kl")
 
 LR_MIN, LR_MAX, LR_FACTOR = 1e-5, 1e-2, 1.5
 """Bounds and step factor of the KL-adaptive learning rate (rsl_rl's values)."""
