@@ -106,6 +106,13 @@ def test_friction_is_per_world_and_validated(slope9):
         slope9.set_friction(torch.tensor([-1.0, 1.0], device=DEVICE))
 
 
+def test_reset_names_an_unknown_state_before_it_draws(flat):
+    before = flat._generator.get_state()
+    with pytest.raises(TypeError, match="base_pose"):
+        flat.reset(base_pose=flat.base_pos.clone(), joint_pos_noise=0.1)
+    assert torch.equal(flat._generator.get_state(), before)  # nothing drawn, nothing written
+
+
 def test_masked_reset_touches_only_masked_rows(flat):
     g = torch.Generator().manual_seed(0)
     flat.reset()

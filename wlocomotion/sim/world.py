@@ -25,7 +25,10 @@ from .kinematics import quat_mul, quat_rotate
 from .sensors import CONTACT_FORCE_THRESHOLD, StateViews
 from .terrain import Terrain
 
-__all__ = ["BatchedWorld", "CONTACT_FORCE_THRESHOLD"]
+__all__ = ["BatchedWorld", "CONTACT_FORCE_THRESHOLD", "RESET_STATE"]
+
+RESET_STATE = ("joint_pos", "joint_vel", "base_pos", "base_quat", "base_vel")
+"""The explicit initial values :meth:`BatchedWorld.reset` accepts (keywords, one row per world)."""
 
 
 @wp.kernel
@@ -369,16 +372,7 @@ class BatchedWorld(StateViews):
         self.nonfinite.copy_(self._bad_t)
 
     def reset(
-        self,
-        mask: torch.Tensor | None = None,
-        *,
-        joint_pos: torch.Tensor | None = None,
-        joint_vel: torch.Tensor | None = None,
-        base_pos: torch.Tensor | None = None,
-        base_quat: torch.Tensor | None = None,
-        base_vel: torch.Tensor | None = None,
-        joint_pos_noise: float = 0.0,
-        yaw_range: float = 0.0,
+        self, mask: torch.Tensor | None = None, *, joint_pos_noise: float = 0.0, yaw_range: float = 0.0, **state
     ) -> None:
         """Send the worlds selected by ``mask`` back to their initial state; the others stay bit-identical.
 
@@ -388,13 +382,13 @@ class BatchedWorld(StateViews):
 
         Args:
             mask: ``(N,)`` bool; ``None`` resets every world.
-            joint_pos: ``(N, num_joints)`` joint angles [rad].
-            joint_vel: ``(N, num_joints)`` joint velocities [rad/s] (default zero).
-            base_pos: ``(N, 3)`` base position [m] in the world frame.
-            base_quat: ``(N, 4)`` base orientation (x, y, z, w).
-            base_vel: ``(N, 6)`` base free-joint velocity (linear [m/s], angular [rad/s]) (default zero).
             joint_pos_noise: Half-width of the uniform joint-angle randomisation [rad].
             yaw_range: Half-width of the uniform base-yaw randomisation [rad].
+            **state: Explicit initial values (:data:`RESET_STATE`), passed to :meth:`write_reset_state`:
+                ``joint_pos`` ``(N, num_joints)`` joint angles [rad]; ``joint_vel`` ``(N, num_joints)`` joint
+                velocities [rad/s] (default zero); ``base_pos`` ``(N, 3)`` base position [m] in the world
+                frame; ``base_quat`` ``(N, 4)`` base orientation (x, y, z, w); ``base_vel`` ``(N, 6)`` base
+                free-joint velocity (linear [m/s], angular [rad/s]) (default zero).
         """
         n, dev = self.num_worlds, self.device
         if mask is None:
@@ -403,18 +397,12 @@ class BatchedWorld(StateViews):
             raise ValueError(f"mask must be a bool tensor of shape ({n},), got {getattr(mask, 'shape', mask)!r}")
         if mask.device != dev:
             raise ValueError(f"mask is on {mask.device}, the world is on {dev}")
+        unknown = sorted(set(state) - set(RESET_STATE))
+        if unknown:
+            raise TypeError(f"reset() got unknown state {unknown}; the explicit state is one of {RESET_STATE}")
         u_joint, u_yaw = self.reset_uniforms(joint_pos_noise, yaw_range)
         self.write_reset_state(
-            mask,
-            joint_pos=joint_pos,
-            joint_vel=joint_vel,
-            base_pos=base_pos,
-            base_quat=base_quat,
-            base_vel=base_vel,
-            joint_pos_noise=joint_pos_noise,
-            u_joint=u_joint,
-            yaw_range=yaw_range,
-            u_yaw=u_yaw,
+            mask, joint_pos_noise=joint_pos_noise, u_joint=u_joint, yaw_range=yaw_range, u_yaw=u_yaw, **state
         )
         self.launch_reset()
 
