@@ -166,7 +166,7 @@ class GaitTrotEnv(TrotEnv):
         self._cmd_uniform = torch.zeros(n, 6, device=dev)  # this step's random numbers (see _draw_random)
         self._noise_uniform = torch.zeros(n, self.observation_sizes["policy"], device=dev)
         self._u_command = torch.zeros(n, 6, device=dev)  # a reset's numbers (see _draw_reset_random)
-        self._u_friction = torch.zeros(n, device=dev)
+        self.reset_friction_range = cfg.friction_range
         if cfg.friction_range is not None:
             lo, hi = cfg.friction_range
             if not 0.0 <= lo <= hi:
@@ -242,13 +242,7 @@ class GaitTrotEnv(TrotEnv):
 
     def _reset_world(self, mask: torch.Tensor) -> None:
         super()._reset_world(mask)
-        if self.cfg.friction_range is not None:
-            lo, hi = self.cfg.friction_range
-            self.world.write_friction(torch.where(mask, lo + (hi - lo) * self._u_friction, self.world.friction))
-
-    def _after_world_reset(self) -> None:
-        if self.cfg.friction_range is not None:
-            self.world.notify_friction()
+        self._write_reset_friction(mask)
 
     def _on_reset(self, mask: torch.Tensor) -> None:
         self.command_sampler.resample(mask, self._u_command)

@@ -86,6 +86,10 @@ class LocomotionEnv(EnvBase):
         self._reset_mask = torch.zeros(n, dtype=torch.bool, device=self.device)  # the rows a recorded reset resets
         # the world's reset randomisation of this reset (joint offsets, yaw), drawn by _draw_reset_random
         self._u_world = (torch.zeros_like(world.init_joint_pos), torch.zeros(n, device=self.device))
+        self.reset_friction_range: tuple[float, float] | None = None
+        """Friction drawn U(low, high) for each reset row (set by subclasses that randomise it), from
+        ``_u_friction`` ``(N,)``, which their :meth:`_draw_reset_random` fills; None: friction stays."""
+        self._u_friction = torch.zeros(n, device=self.device)
         self._reset_graphs = self._reset_out = None  # the recorded masked reset (see _capture_reset_graphs)
         self._make_specs(observation_sizes)
 
@@ -139,8 +143,17 @@ class LocomotionEnv(EnvBase):
         :meth:`_draw_reset_random`); the world's solver reset (``launch_reset``) runs after it."""
         self.world.write_reset_state(mask)
 
+    def _write_reset_friction(self, mask: torch.Tensor) -> None:
+        """With :attr:`reset_friction_range`: write the friction of the ``mask`` rows (the others keep theirs)."""
+        if self.reset_friction_range is not None:
+            lo, hi = self.reset_friction_range
+            self.world.write_friction(torch.where(mask, lo + (hi - lo) * self._u_friction, self.world.friction))
+
     def _after_world_reset(self) -> None:
-        """Solver work of a reset after the world's reset graph (e.g. ``notify_friction``); runs eagerly."""
+        """Solver work of a reset after the world's reset graph, outside the recorded graphs: the solver's
+        refresh of the friction written by :meth:`_write_reset_friction`."""
+        if self.reset_friction_range is not None:
+            self.world.notify_friction()
 
     def _on_reset(self, mask: torch.Tensor) -> None:
         """Reset per-env state of the subclass (commands, clocks) for the rows in ``mask`` ``(N,)``, after the
@@ -292,8 +305,7 @@ class LocomotionEnv(EnvBase):
         mask = self._reset_mask
         self._on_reset(mask)
         for key, fresh in self._reset_observations().items():
-            rows = mask.reshape(-1, *([1] * (fresh.ndim - 1)))
-            self._reset_out[key].copy_(torch.where(rows, fresh, self._post_out[key]))
+            self._reset_out[key].copy_(_rows_where(mask, fresh, self._post_out[key]))
         for key in ("done", "terminated", "truncated"):
             self._reset_out[key].zero_()
         self._reset_out["is_init"].copy_(mask[:, None])
@@ -318,8 +330,7 @@ class LocomotionEnv(EnvBase):
         self._reset_rows(mask)
         for key, fresh in self._reset_output(mask).items():
             old = tensordict.get(key, None)
-            rows = mask.reshape(-1, *([1] * (fresh.ndim - 1)))
-            tensordict.set(key, fresh if old is None else torch.where(rows, fresh, old))
+            tensordict.set(key, fresh if old is None else _rows_where(mask, fresh, old))
         return tensordict
 
     def _static_masked_reset(self, tensordict: TensorDictBase, mask: torch.Tensor, before, after) -> TensorDictBase:
@@ -426,6 +437,11 @@ class LocomotionEnv(EnvBase):
 
     def _rng_seeded(self, seed: int) -> None:
         """Subclass hook called after :meth:`set_seed` reseeds the world's generator."""
+
+
+def _rows_where(mask: torch.Tensor, fresh: torch.Tensor, old: torch.Tensor) -> torch.Tensor:
+    """``fresh`` in the rows of ``mask`` ``(N,)``, ``old`` in the others (tensors of shape ``(N, ...)``)."""
+    return torch.where(mask.reshape(-1, *([1] * (fresh.ndim - 1))), fresh, old)
 
 
 def prepare_env_step(env) -> float:

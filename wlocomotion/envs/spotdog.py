@@ -232,7 +232,7 @@ class SpotDogSlopeEnv(LocomotionEnv):
         self._attitude_seen = self.attitude.clone()
         """``(N, 3, 3)`` the attitudes as measured (with their noise), the observation's history."""
         self._random = torch.Generator(device=dev).manual_seed(int(seed) + 17)
-        self._u_friction = torch.zeros(n, device=dev)  # a reset's U(0, 1) numbers (see _draw_reset_random)
+        self.reset_friction_range = cfg.friction_range
         self.resample_dynamics()
 
     # ------------------------------------------------------------------ hooks
@@ -270,16 +270,10 @@ class SpotDogSlopeEnv(LocomotionEnv):
         self._draw_random()  # the first measurement of a fresh episode has its own noise too
 
     def _reset_world(self, mask: torch.Tensor) -> None:
-        if self.cfg.friction_range is not None:
-            lo, hi = self.cfg.friction_range
-            self.world.write_friction(torch.where(mask, lo + (hi - lo) * self._u_friction, self.world.friction))
+        self._write_reset_friction(mask)
         self.world.write_reset_state(
             mask, joint_pos_noise=self.cfg.reset_joint_noise, u_joint=self._u_world[0], base_quat=self._start_quat
         )
-
-    def _after_world_reset(self) -> None:
-        if self.cfg.friction_range is not None:
-            self.world.notify_friction()
 
     def _on_reset(self, mask: torch.Tensor) -> None:
         self.phase.masked_fill_(mask, 0.0)
