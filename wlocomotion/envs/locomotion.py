@@ -51,9 +51,9 @@ class LocomotionEnv(EnvBase):
     that are done. False: TorchRL's ``EnvBase.maybe_reset``, which reads ``done.any()`` back to the host and
     resets only when it is true. True: a masked reset on every step, which never reads ``done`` back (on CUDA
     recorded as CUDA graphs). Both give the same states and observations; the masked reset draws the reset's
-    random numbers on every step, so its random streams differ. Measured eager on an H200 at 4096
-    ``GaitTrotEnv`` robots, the masked reset was the slower of the two (docs/performance.md): a reset on every
-    step cost more host time than the read it saves; the recorded one is not measured yet."""
+    random numbers on every step, so its random streams differ. In PPO at 4096 ``GaitTrotEnv`` robots on an
+    H100 the recorded masked reset collected a batch in a third of the time of TorchRL's reset; run eagerly it
+    is the slower one (docs/performance.md)."""
 
     def __init__(
         self,
