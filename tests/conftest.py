@@ -8,6 +8,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # headless offscreen rendering (recip
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
 
 import pytest  # noqa: E402
+import torch  # noqa: E402
 import warp as wp  # noqa: E402
 
 wp.config.log_level = wp.LOG_WARNING  # Warp 1.19: quiet does nothing, this silences the module loads
@@ -15,6 +16,16 @@ wp.config.log_level = wp.LOG_WARNING  # Warp 1.19: quiet does nothing, this sile
 
 DEVICE = os.environ.get("WLOCOMOTION_TEST_DEVICE", "cpu")
 """Device the physics tests run on (``WLOCOMOTION_TEST_DEVICE=cuda pytest`` on a GPU machine)."""
+
+
+def same(a, b) -> bool:
+    """Two twin runs (same seed, same actions) agree: bit for bit on the CPU. MuJoCo-Warp's CUDA kernels
+    accumulate contact terms with atomics, so on a GPU twins agree only to float rounding, which the
+    contacts amplify (H100: up to 7e-5 rad/s of joint velocity after 5 steps); its deterministic mode
+    does not compile with Warp 1.19."""
+    if a.device.type == "cpu" or not a.is_floating_point():
+        return torch.equal(a, b)
+    return torch.allclose(a, b, atol=1e-3, rtol=1e-3)
 
 
 @pytest.fixture(scope="session")

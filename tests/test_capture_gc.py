@@ -1,6 +1,7 @@
 """``gc_paused``: garbage made before a CUDA-graph capture is collected before it, none is collected during it
 (a finalizer that destroys an old graph inside a capture breaks the capture), and the collector comes back."""
 
+import contextlib
 import gc
 import weakref
 
@@ -54,3 +55,26 @@ def test_the_module_passes_through_without_cuda():
         module = GCSafeCudaGraphModule(lambda x: calls.append(x) or x * 2, warmup=2)
     assert [module(i) for i in range(4)] == [0, 2, 4, 6]
     assert calls == [0, 1, 2, 3] and gc.isenabled()
+
+
+def test_only_the_recording_call_collects(monkeypatch):
+    """A collection costs tens of ms in a process that holds a simulator and compiled kernels: it must happen
+    once, before the capture, and never on the replays (or, without CUDA, on the pass-through calls)."""
+    collections, gc_on = [], []
+    monkeypatch.setattr(gc, "collect", lambda *args: collections.append(args) or 0)
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    x = torch.zeros(3, device=device)
+
+    def step(x):
+        gc_on.append(gc.isenabled())
+        return x + 1
+
+    with pytest.warns(UserWarning, match="without CUDA") if device == "cpu" else contextlib.nullcontext():
+        module = GCSafeCudaGraphModule(step, warmup=2, device=device)
+    outs = [module(x + i) for i in range(6)]
+    assert [out.tolist() for out in outs] == [[i + 1.0] * 3 for i in range(6)]
+    if device == "cpu":
+        assert collections == [] and gc_on == [True] * 6
+    else:  # one eager warm-up call, then the recording call (one eager run, one captured), then replays
+        assert len(collections) == 1 and gc_on == [True, False, False]
+    assert gc.isenabled()

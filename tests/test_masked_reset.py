@@ -3,7 +3,7 @@ states and root tensordicts as TorchRL's ``EnvBase.maybe_reset``, and leaves row
 
 import pytest
 import torch
-from conftest import DEVICE
+from conftest import DEVICE, same
 from torchrl.envs.utils import step_mdp
 
 from wlocomotion.envs import GaitTrotEnv, SpotDogSlopeEnv
@@ -34,17 +34,6 @@ def _stepped_twins(kind: str, steps: int = 5, outputs: list | None = None):
     return envs, roots
 
 
-def _close(x: torch.Tensor, y: torch.Tensor) -> bool:
-    """Equal flags and counters; floats to float32 rounding (on CUDA the step's and the reset's observations
-    are different ``torch.compile`` kernels, which may round differently)."""
-    return torch.allclose(x, y, rtol=1e-5, atol=1e-6) if x.is_floating_point() else torch.equal(x, y)
-
-
-# TorchRL's reset recomputes every row's observations, the masked one keeps the step's for the rows that are
-# not done: the same eager kernels on the CPU (bit for bit), different compiled ones on CUDA
-_same = torch.equal if DEVICE == "cpu" else _close
-
-
 def _state(env) -> list[torch.Tensor]:
     w = env.world
     return [w.base_pos, w.base_quat, w.joint_pos, w.joint_vel, w.friction, env.episode_step, env.last_action]
@@ -64,9 +53,9 @@ def test_masked_reset_equals_torchrl_partial_reset(kind):
     for key in out_a.keys(include_nested=True, leaves_only=True):
         if key in ("_reset", "action"):  # TorchRL's reset also zeroes the reset rows' action: the policy's to write
             continue
-        assert _same(out_a[key], out_b[key]), key
+        assert same(out_a[key], out_b[key]), key
     for sa, sb in zip(_state(a), _state(b)):
-        assert _same(sa, sb)
+        assert same(sa, sb)
     assert out_b["is_init"][:, 0].tolist() == [True, False, True, False]
     assert not out_b["done"].any() and not out_b["truncated"].any() and not out_b["terminated"].any()
     assert b.episode_step.tolist()[0] == 0 and b.episode_step.tolist()[1] == 5
@@ -111,9 +100,9 @@ def test_the_recorded_reset_s_static_buffers_give_the_same_root_and_states(kind)
     out_b = b.maybe_reset(tb)
     assert b._reset_graphs and set(b._reset_out) == set(outputs[1]) - {"reward"}
     for key in b._reset_out:
-        assert _same(out_a[key], out_b[key]), key
+        assert same(out_a[key], out_b[key]), key
     for sa, sb in zip(_state(a), _state(b)):
-        assert _same(sa, sb)
+        assert same(sa, sb)
 
 
 @pytest.mark.skipif(not DEVICE.startswith("cuda"), reason="the recorded reset needs a GPU")
@@ -129,9 +118,9 @@ def test_the_recorded_reset_equals_torchrl_reset_on_cuda(kind):
         out_a, out_b = a.maybe_reset(ta), b.maybe_reset(tb)
         assert b._reset_graphs  # recorded, not the eager fallback
         for key in b._reset_out:
-            assert _close(out_a[key], out_b[key]), key
+            assert same(out_a[key], out_b[key]), key
         for sa, sb in zip(_state(a), _state(b)):
-            assert _close(sa, sb)
+            assert same(sa, sb)
         action = (torch.rand(a.action_spec.shape, generator=gen, device=DEVICE) * 2 - 1) * a.action_clip * 0.3
         ta = step_mdp(a.step(out_a.set("action", action)), exclude_action=False)
         tb = step_mdp(b.step(out_b.set("action", action.clone())), exclude_action=False)

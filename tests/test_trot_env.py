@@ -2,18 +2,12 @@
 
 import pytest
 import torch
-from conftest import DEVICE
+from conftest import DEVICE, same
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs.utils import check_env_specs
 
 from wlocomotion.envs import TrotEnv
-
-
-def same(a, b):
-    """Bit-identical on CPU. MuJoCo-Warp's CUDA kernels accumulate contact terms with atomics, so two
-    GPU runs agree only to float rounding (its deterministic mode does not compile with Warp 1.19)."""
-    return torch.equal(a, b) if a.device.type == "cpu" else torch.allclose(a, b, atol=1e-3, rtol=1e-3)
 
 
 @pytest.fixture(scope="module")

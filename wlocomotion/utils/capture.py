@@ -34,14 +34,15 @@ def gc_paused(collect: bool = True):
 
 class GCSafeCudaGraphModule(CudaGraphModule):
     """tensordict's ``CudaGraphModule`` with the collector paused (:func:`gc_paused`) during the call that
-    records the graph (the one after ``warmup`` eager calls); the other calls are tensordict's own."""
+    records the graph (the one after ``warmup - 1`` eager calls, on CUDA only); the other calls are
+    tensordict's own, so a replay never pays for a collection."""
 
     def __init__(self, module, warmup: int = 2, **kwargs):
         super().__init__(module, warmup=warmup, **kwargs)
-        self._records_on_call = warmup
+        self._records_on_call = warmup - 1  # tensordict records when its counter reaches warmup - 1
 
     def __call__(self, *args, **kwargs):
-        if self.counter == self._records_on_call:
+        if self._has_cuda and self.counter == self._records_on_call:
             with gc_paused():
                 return super().__call__(*args, **kwargs)
         return super().__call__(*args, **kwargs)
