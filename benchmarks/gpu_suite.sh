@@ -5,13 +5,14 @@
 #
 #   bash benchmarks/gpu_suite.sh OUT [TD3_MINUTES]
 #
-# 1. the CUDA-only tests (graph replay against eager, the recorded masked reset), first: the recipes'
-#    --masked-reset waits on them;
+# 1. the CUDA-only tests (graph replay against eager, the recorded masked reset, the collector paused only
+#    while a graph records), first;
 # 2. bench_train.py PPO (fast, fast_masked_reset, fast_tf32, fast_masked_reset_tf32 and _compiled), then with the
 #    profiler on fast_masked_reset_tf32 (a separate call: the profiler slows the path it profiles);
 # 3. recipes/ppo_teacher.py --device cuda (TF32, its default) from empty Warp and inductor caches of its own
 #    (seconds to the tracking target in OUT/ppo_fast/summary.json; the cold wall time in OUT/ppo_fast.log),
-#    then the same with --masked-reset (OUT/ppo_masked_reset);
+#    then the same with TorchRL's reset (--no-masked-reset, OUT/ppo_torchrl_reset) and with the compiled
+#    mini-batch loss (--algo.compile-update, OUT/ppo_compiled);
 # 4. bench_train.py TD3 (eager, fast, fast_masked_reset), 5. bench_env.py at 4096 worlds,
 # 6. recipes/td3_slope.py --device cuda for TD3_MINUTES (default 0: skipped) and eval_spotdog.py on it.
 # Every step but the first teacher run shares one kernel cache. Runs detached too (setsid nohup ... &).
@@ -49,9 +50,12 @@ WARP_CACHE_PATH="${cache}_cold/warp" TORCHINDUCTOR_CACHE_DIR="${cache}_cold/indu
     python recipes/ppo_teacher.py --device cuda --algo.iterations 200 --eval.interval 10 --run-dir "$out/ppo_fast" \
     > "$out/ppo_fast.log" 2>&1
 rc=$?; echo "cold_wall_s $(( $(date +%s) - t0 ))" >> "$out/ppo_fast.log"; stamp ppo_fast $rc
-python recipes/ppo_teacher.py --device cuda --masked-reset --algo.iterations 200 --eval.interval 10 \
-    --run-dir "$out/ppo_masked_reset" > "$out/ppo_masked_reset.log" 2>&1
-stamp ppo_masked_reset $?
+python recipes/ppo_teacher.py --device cuda --no-masked-reset --algo.iterations 200 --eval.interval 10 \
+    --run-dir "$out/ppo_torchrl_reset" > "$out/ppo_torchrl_reset.log" 2>&1
+stamp ppo_torchrl_reset $?
+python recipes/ppo_teacher.py --device cuda --algo.compile-update --algo.iterations 200 --eval.interval 10 \
+    --run-dir "$out/ppo_compiled" > "$out/ppo_compiled.log" 2>&1
+stamp ppo_compiled $?
 
 python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast fast_masked_reset \
     --out "$out/bench_train_td3.md" > "$out/bench_train_td3.log" 2>&1

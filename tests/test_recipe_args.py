@@ -347,6 +347,8 @@ def test_presets_and_overrides_reach_the_env(tmp_path):
     assert (cpu.run.num_envs, cpu.algo.iterations, cpu.algo.actor_hidden) == (64, 450, (256, 128, 64))
     assert (cuda.run.num_envs, cuda.algo.iterations, cuda.algo.actor_hidden) == (4096, 1500, (512, 256, 128))
     assert cpu.env.commands.ranges["vx"] == (0.0, 1.5) and cuda.env.commands.ranges["vx"] == (-1.0, 2.0)
+    assert (cpu.run.masked_reset, cuda.run.masked_reset) == (False, True)  # no host wait to save on the CPU
+    assert _tree(TeacherRun, ["--preset", "cuda", "--no-masked-reset"], tmp_path).run.masked_reset is False
     tree = _tree(
         TeacherRun,
         ["--env.obs-noise", "0.5", "--env.commands.ranges.vx", "0.2", "0.4", "--algo.actor-hidden", "8"],
@@ -388,7 +390,9 @@ def test_named_tasks_from_python():
     assert {t.recipe for t in list_tasks()} == {"ppo_teacher", "distill_student", "td3_slope"}
     mix = task_config("SpotDog-Slopes-0-5-9", preset="cuda")
     assert mix.env.slope_deg == (0.0, 5.0, 9.0) and mix.run.num_envs == 1024 and mix.algo.total_steps == 5_000_000
-    assert mix.env.friction_range == (0.5, 1.25) and mix.algo.batch_size == 1024
+    assert mix.env.friction_range == (0.5, 1.25) and mix.algo.batch_size == 1024 and mix.run.masked_reset
+    assert task_config("Trot12-Student-Friction", preset="cuda").run.masked_reset
+    assert not task_config("Trot12-Student-Friction", preset="cpu").run.masked_reset
     table2 = task_config("SpotDog-Slope-9-Table2", preset="cuda")  # the thesis' Table 2 on either preset
     assert (table2.algo.gamma, table2.algo.batch_size, table2.algo.updates_per_step) == (0.9995, 256, 1.0)
     assert table2.env.friction_range is None and table2.env.obs_noise_deg == 0.0

@@ -183,10 +183,10 @@ def _gait_env(vx, vy, wz, **fields) -> GaitTrotEnvConfig:
 def teacher(preset: str, *, friction_range: tuple[float, float] | None = None) -> TeacherConfig:
     """The PPO teacher. ``cpu``: 64 envs, forward commands only (v_x in [0, 1.5]), 450 iterations of a
     smaller network, ~7-10 min on 2 cores (docs/results/ppo_teacher_cpu.md); ``cuda``: Table 3's 4096 envs
-    and 1500 iterations, the full command ranges, an evaluation every 25 iterations."""
+    and 1500 iterations, the full command ranges, an evaluation every 25 iterations, the masked reset."""
     if preset == "cuda":
         return TeacherConfig(
-            run=TeacherRun(num_envs=4096),
+            run=TeacherRun(num_envs=4096, masked_reset=True),
             env=_gait_env((-1.0, 2.0), (-0.5, 0.5), (-1.0, 1.0), friction_range=friction_range),
             algo=PPOConfig(iterations=1500),
             eval=TrackingEval(interval=25, num_envs=64),
@@ -222,7 +222,7 @@ def slope(preset: str, *, slope_deg: float | tuple[float, ...] = 9.0, table2: bo
 
     ``cpu``: 16 envs, no randomisation, TD3Config's defaults, 100k transitions, ~6-10 min. ``cuda``: 1024
     worlds with friction U(0.5, 1.25) per reset, added base mass U(−1, 1) kg and motor strength U(0.9, 1.1)
-    per world and ±1° observation noise; batches of 1024 × 8 transitions, mini-batch 1024, 1/8 update per
+    per world and ±1° observation noise, the masked reset; batches of 1024 × 8 transitions, mini-batch 1024, 1/8 update per
     transition (1024 updates, 32 recorded chunks of 32, per batch), 5 M transitions, γ 0.99, OU exploration
     0.3, no random warm-up, an evaluation every 50 batches (where and why this departs from Table 2:
     docs/results/spotdog.md, "Training settings"). ``table2``: the thesis' Table 2 and one update per
@@ -248,17 +248,17 @@ def slope(preset: str, *, slope_deg: float | tuple[float, ...] = 9.0, table2: bo
             eval_interval=50,
         )
         env = SpotDogSlopeEnvConfig(terrain=terrain, slope_deg=slope_deg, **_RANDOMISATION)
-        return SlopeConfig(run=SlopeRun(num_envs=1024), env=env, algo=algo)
+        return SlopeConfig(run=SlopeRun(num_envs=1024, masked_reset=True), env=env, algo=algo)
     env = SpotDogSlopeEnvConfig(terrain=terrain, slope_deg=slope_deg)
     return SlopeConfig(run=SlopeRun(num_envs=16), env=env, algo=TD3Config(total_steps=100_000, eval_interval=0))
 
 
 def student(preset: str) -> StudentConfig:
     """Estimator, DAgger and (with ``--ppo.iterations N``) PPO fine-tuning of the student. ``cpu``: 32 envs,
-    8 DAgger rounds of 100 steps, ~3-6 min; ``cuda``: 4096 envs, 20 rounds of 200 steps."""
+    8 DAgger rounds of 100 steps, ~3-6 min; ``cuda``: 4096 envs, 20 rounds of 200 steps, the masked reset."""
     cuda = preset == "cuda"
     return StudentConfig(
-        run=StudentRun(num_envs=4096 if cuda else 32),
+        run=StudentRun(num_envs=4096 if cuda else 32, masked_reset=cuda),
         env=_gait_env((0.5, 1.5), (0.0, 0.0), (0.0, 0.0), friction_range=(0.05, 1.0), history_length=50),
         estimator_data=EstimatorData(steps=1000 if cuda else 300, record_every=10 if cuda else 1),
         estimator=EstimatorTrainConfig(epochs=3),

@@ -99,7 +99,8 @@ class TrainRun(RunOptions):
     """Reset the envs that are done with the env's masked reset on every step (``LocomotionEnv.masked_reset``:
     recorded as CUDA graphs on CUDA) instead of TorchRL's ``maybe_reset``, whose ``done.any()`` makes the
     host wait for the GPU on every step. The same resets (tests/test_masked_reset.py); on CUDA it collects
-    PPO's batches in a third of the time (docs/performance.md)."""
+    PPO's batches in half the time or less (docs/performance.md). On in the ``cuda`` presets; on the CPU,
+    where nothing waits for a device, it is eager work on every step and stays off."""
 
     def check(self) -> None:
         if self.init_from is not None:
@@ -178,7 +179,8 @@ class StudentRun(RunOptions):
     """Reset the envs that are done with the env's masked reset on every step (``LocomotionEnv.masked_reset``:
     recorded as CUDA graphs on CUDA) instead of TorchRL's ``maybe_reset``, whose ``done.any()`` makes the
     host wait for the GPU on every step. The same resets (tests/test_masked_reset.py); on CUDA it collects
-    PPO's batches in a third of the time (docs/performance.md)."""
+    PPO's batches in half the time or less (docs/performance.md). On in the ``cuda`` presets; on the CPU,
+    where nothing waits for a device, it is eager work on every step and stays off."""
     critic: Path | None = None
     """``checkpoint.pt`` whose critic starts the PPO fine-tuning (default: the teacher's, when the teacher
     folder has one), e.g. ``<earlier run>/finetune/checkpoint.pt`` to continue a fine-tuning."""
