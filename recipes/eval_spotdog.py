@@ -3,11 +3,12 @@
 Usage::
 
     # the full protocol (64 envs x 20 s per terrain and grid point, observation noise on, first second excluded;
-    # the default grid: 226 constant actions, 14,464 worlds per terrain)
+    # the default grid: 375 constant actions, step lengths 0.10-0.18 m, 24,000 worlds per terrain)
     python recipes/eval_spotdog.py --device cuda --policies docs/results/models/spotdog_td3_mix \\
         --out docs/results/spotdog_baseline_gpu.md
     # a reduced CPU run: fewer grid points, worlds and seconds (the table header states them)
     python recipes/eval_spotdog.py --num-envs 4 --grid-envs 1 --seconds 10 --step-length 0 0.5 1 \\
+        --step-length-center 0.04 --step-length-half-range 0.06 \\
         --x-shift -1 0 1 --z-shift -1 0 1 --turn -0.1 0 0.1 --out docs/results/spotdog_baseline_cpu.md
 
 For every terrain (``--terrains``: a slope in degrees, ``0`` = flat, or ``hill<deg>``, the hill
@@ -53,8 +54,14 @@ class EvalSpotDogConfig:
     """Half-width of the uniform observation noise [deg] (SpotDogSlopeEnvConfig.obs_noise_deg)."""
     reset_joint_noise: float | None = None
     """Crank-angle randomisation at reset [rad] (default: the env's, 0.05); 0 makes constant actions deterministic."""
-    step_length: tuple[float, ...] = (0.5, 0.75, 1.0)
-    """Grid values of a_l, all legs (step length l = 0.04 + 0.06 a_l m)."""
+    step_length: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
+    """Grid values of a_l, all legs (step length l = l_c + l_h · a_l: 0.10–0.18 m by default)."""
+    step_length_center: float = 0.10
+    """l_c [m] of the grid's trajectory generator (TrajectoryConfig.step_length_center). Default: the ``cuda``
+    TD3 preset's ``LONG_STEPS``, whose range holds the constant steps that score best (0.04 is the generator's
+    default, l ∈ [−0.02, 0.10] m). Each policy walks through the generator saved in its bundle."""
+    step_length_half_range: float = 0.08
+    """l_h [m] of the grid's trajectory generator (TrajectoryConfig.step_length_half_range; its default 0.06)."""
     x_shift: tuple[float, ...] = (-1.0, -0.5, 0.0, 0.5, 1.0)
     """Grid values of a_x, all legs (ellipse centre shift of ±0.03 m along the leg's x)."""
     z_shift: tuple[float, ...] = (-1.0, 0.0, 1.0)
@@ -110,13 +117,14 @@ def main(argv: list[str] | None = None) -> dict:
         prog=Path(__file__).name,
         description=__doc__.splitlines()[0],
         positive=("num_envs", "grid_envs", "max_worlds"),
-        non_negative=("obs_noise_deg", "reset_joint_noise"),
+        non_negative=("obs_noise_deg", "reset_joint_noise", "step_length_half_range"),
     )
     import torch
 
     quiet_warp()
     from wlocomotion.eval.spotdog import constant_action_grid, evaluate_constant_actions, evaluate_policies
     from wlocomotion.export import load_deployment
+    from wlocomotion.gait.trajectory import TrajectoryConfig
 
     actions, points = constant_action_grid(cfg.step_length, cfg.x_shift, cfg.z_shift, cfg.turn)
     zero = next((g for g, p in enumerate(points) if not any(p.values())), None)
@@ -124,7 +132,14 @@ def main(argv: list[str] | None = None) -> dict:
         actions = torch.cat([actions, torch.zeros(1, 12)])
         points.append(dict.fromkeys(points[0], 0.0))
         zero = len(points) - 1
+    grid_trajectory = TrajectoryConfig(
+        step_length_center=cfg.step_length_center, step_length_half_range=cfg.step_length_half_range
+    )
     actors = {path.name: load_deployment(path)[0].actor.to(cfg.device) for path in cfg.policies}
+    trained_with = {}  # the policies by the trajectory generator of their bundle (one env per generator)
+    for path in cfg.policies:
+        saved = json.loads((path / "deploy.json").read_text()).get("trajectory", {})
+        trained_with.setdefault(json.dumps(saved, sort_keys=True), []).append(path.name)
     common = dict(
         seconds=cfg.seconds,
         settle_s=cfg.settle_s,
@@ -141,14 +156,28 @@ def main(argv: list[str] | None = None) -> dict:
             f"{terrain}: {len(points)} constant actions x {grid_envs} worlds, {len(actors)} policies x {cfg.num_envs}"
         )
         grid = evaluate_constant_actions(
-            actions, terrain=terrain, envs_per_action=grid_envs, max_worlds=cfg.max_worlds, **common
+            actions,
+            terrain=terrain,
+            envs_per_action=grid_envs,
+            max_worlds=cfg.max_worlds,
+            trajectory=grid_trajectory,
+            **common,
         )
         best = max(range(len(grid)), key=lambda g: grid[g]["reward_per_step"])
-        learned = evaluate_policies(list(actors.values()), terrain=terrain, envs_per_policy=cfg.num_envs, **common)
+        learned = {}
+        for saved, names in trained_with.items():
+            summaries = evaluate_policies(
+                [actors[n] for n in names],
+                terrain=terrain,
+                envs_per_policy=cfg.num_envs,
+                trajectory=TrajectoryConfig(**json.loads(saved)),
+                **common,
+            )
+            learned.update(zip(names, summaries))
         results["terrains"][terrain] = {
             "best": {"action": points[best], **grid[best]},
             "zero": {"action": points[zero], **grid[zero]},
-            "policies": dict(zip(actors, learned)),
+            "policies": {name: learned[name] for name in actors},
             "grid": [{"action": p, **r} for p, r in zip(points, grid)],
         }
     command = "python recipes/eval_spotdog.py " + " ".join(sys.argv[1:] if argv is None else argv)
@@ -186,8 +215,9 @@ def _table(cfg: EvalSpotDogConfig, results: dict, grid_points: int, grid_envs: i
     lines = [
         f"{cfg.num_envs} envs per policy and {grid_envs} per grid point × {cfg.seconds:g} s per terrain, first "
         f"{cfg.settle_s:g} s excluded, observation noise ±{cfg.obs_noise_deg:g}°, {grid_points} constant actions "
-        f"(a_l {list(cfg.step_length)}, a_x {list(cfg.x_shift)}, a_z {list(cfg.z_shift)}, turn {list(cfg.turn)}), "
-        f"device {cfg.device}.",
+        f"(a_l {list(cfg.step_length)}, a_x {list(cfg.x_shift)}, a_z {list(cfg.z_shift)}, turn {list(cfg.turn)}; "
+        f"step length l = {cfg.step_length_center:g} + {cfg.step_length_half_range:g} a_l m), device {cfg.device}. "
+        "Each policy walks through the trajectory generator of its bundle.",
         "",
         "| terrain | controller | action (a_l, a_x, a_z, turn) | reward / step | speed [m/s] | mean \\|roll\\| [°] "
         "| mean \\|pitch − slope\\| [°] | yaw drift in 10 s [°] | falls | reward − best | speed / best |",

@@ -37,6 +37,7 @@ def test_recipe_finds_a_constant_action_that_beats_the_zero_action_and_tables_a_
     out = tmp_path / "table.md"
     # no reset noise: a constant action is then deterministic, so a direct evaluation must repeat the grid's numbers
     argv = "--terrains 9 --num-envs 1 --seconds 2 --step-length 0 0.5 1 --x-shift 0 --z-shift 0 --turn 0 "
+    argv += "--step-length-center 0.04 --step-length-half-range 0.06 "  # the generator's default, the bundle's
     argv += f"--reset-joint-noise 0 --device {DEVICE} --out {out} "
     argv += f"--policies {ROOT / 'docs/results/models/spotdog_td3_9deg'}"
     results = eval_spotdog.main(argv.split())
@@ -63,7 +64,34 @@ def test_recipe_finds_a_constant_action_that_beats_the_zero_action_and_tables_a_
     table = out.read_text()
     assert "| 9° | best constant action | (1, 0, 0, 0) |" in table and "| 9° | `spotdog_td3_9deg` | policy |" in table
     assert "1 envs per policy and 1 per grid point × 2 s per terrain" in table
+    assert "step length l = 0.04 + 0.06 a_l m" in table
     assert json.loads(out.with_suffix(".json").read_text())["terrains"]["9"]["best"] == best
+
+
+def test_the_grid_walks_through_its_own_generator_and_each_policy_through_its_bundles(tmp_path):
+    """The default grid steps 0.10–0.18 m (``LONG_STEPS``); a policy of the default generator keeps its own."""
+    import eval_spotdog
+
+    from wlocomotion.gait.trajectory import LONG_STEPS, TrajectoryConfig
+
+    bundle = ROOT / "docs/results/models/spotdog_td3_9deg"
+    argv = "--terrains 9 --num-envs 1 --seconds 3 --step-length 0 0.75 --x-shift 0 --z-shift 0 --turn 0 "
+    argv += f"--reset-joint-noise 0 --device {DEVICE} --policies {bundle}"
+    r = eval_spotdog.main(argv.split())["terrains"]["9"]
+    short, long_ = r["grid"]  # l = 0.10 m (the default generator's longest step) and 0.16 m
+    # 10 s in 2 worlds: 0.30 against 0.54 m/s, 4.46 against 5.50 per step
+    assert long_["forward_speed"] > 1.3 * short["forward_speed"] and r["best"]["action"]["step_length"] == 0.75
+    common = dict(terrain="9", envs_per_policy=1, seconds=3.0, device=DEVICE, obs_noise_deg=1.0, reset_joint_noise=0.0)
+    held = torch.tensor([0.75] * 4 + [0.0] * 8, device=DEVICE)
+    direct = evaluate_policies(
+        [lambda obs: held.expand(obs.shape[0], 12)], trajectory=TrajectoryConfig(**LONG_STEPS), **common
+    )
+    assert direct[0]["forward_speed"] == pytest.approx(long_["forward_speed"], rel=1e-5)
+    from wlocomotion.export import load_deployment
+
+    actor = load_deployment(bundle)[0].actor.to(DEVICE)
+    own = evaluate_policies([actor], **common)[0]  # the bundle's generator is the default one
+    assert own["forward_speed"] == pytest.approx(r["policies"]["spotdog_td3_9deg"]["forward_speed"], rel=1e-5)
 
 
 @pytest.mark.parametrize(

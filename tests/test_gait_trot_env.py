@@ -6,6 +6,7 @@ from conftest import DEVICE
 from torchrl.envs.utils import check_env_specs
 
 from wlocomotion.envs import GaitTrotEnv
+from wlocomotion.envs.gait_trot import DEFAULT_REWARD_WEIGHTS
 from wlocomotion.envs.rewards import compose
 
 
@@ -91,3 +92,28 @@ def test_friction_range_is_drawn_per_env_at_reset():
     assert env.world.friction[0] != mu[0] and torch.equal(env.world.friction[1:], mu[1:])
     with pytest.raises(ValueError, match="friction_range"):
         GaitTrotEnv(1, device=DEVICE, friction_range=(0.5, 0.1))
+
+
+def test_the_foot_slip_penalty_is_off_by_default_and_charges_planted_feet_only():
+    """``foot_slip`` (not in the paper) is Σ v_slip² over the planted feet; weight 0 by default, and a
+    config saved without the term runs as with weight 0."""
+    saved = {k: v for k, v in DEFAULT_REWARD_WEIGHTS.items() if k != "foot_slip"}
+    old = GaitTrotEnv(2, device=DEVICE, seed=3, reward_weights=saved, friction_range=(0.05, 0.05))
+    slip = GaitTrotEnv(
+        2, device=DEVICE, seed=3, reward_weights={**saved, "foot_slip": 5.0}, friction_range=(0.05, 0.05)
+    )
+    assert DEFAULT_REWARD_WEIGHTS["foot_slip"] == 0.0
+    ta, tb = old.reset(), slip.reset()
+    g = torch.Generator().manual_seed(2)
+    charged = []
+    for _ in range(30):  # on ice the planted feet slide
+        action = (0.5 * torch.randn(2, 12, generator=g)).to(DEVICE)
+        ta, tb = old.step(ta.set("action", action))["next"], slip.step(tb.set("action", action.clone()))["next"]
+        _, aux = old.reward_terms(action)  # the state after the step, which the step's reward saw
+        speed = old.world.foot_slip_speed
+        assert torch.allclose(aux["foot_slip"], (speed**2).sum(-1)) and not speed[~old.world.foot_contact].any()
+        # the same states (the reward does not act on the physics): the penalty scales the reward by exp(-5 Σ v²)
+        assert torch.allclose(tb["reward"][:, 0], ta["reward"][:, 0] * torch.exp(-5.0 * aux["foot_slip"]), rtol=1e-5)
+        charged.append(aux["foot_slip"])
+    charged = torch.stack(charged)
+    assert (charged > 1e-4).any() and (charged >= 0).all()

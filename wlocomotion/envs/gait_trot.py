@@ -35,7 +35,10 @@ Reward: ``r_total = r_task · exp(r_aux)`` (:func:`wlocomotion.envs.rewards.comp
   ``swing_height`` Σ(1 − C)(z_foot − z_target(φ))² with a half-sine swing profile of height h_foot,
   ``foot_placement`` Σ‖p_foot − p_cmd‖ · I(touchdown): the single foot-placement penalty, charged
   only at the first contact of a stance, with the Raibert target p_cmd = nominal foot position +
-  v_cmd · T_stance / 2 in the heading frame (T_stance = 0.5 / f).
+  v_cmd · T_stance / 2 in the heading frame (T_stance = 0.5 / f);
+  ``foot_slip`` Σ_feet I(contact) · v_slip² [m²/s²], the squared slip speed of each planted foot's contact
+  point (``BatchedWorld.foot_slip_speed``, rolling excluded). Not in the paper: weight 0 by default, and a
+  saved config without it runs with 0.
 """
 
 from __future__ import annotations
@@ -71,8 +74,12 @@ DEFAULT_REWARD_WEIGHTS = {
     "torque": 1e-4,
     "swing_height": 10.0,
     "foot_placement": 0.5,
+    "foot_slip": 0.0,
 }
 """Weights of the reward terms (names as logged)."""
+
+_OPTIONAL_WEIGHTS = {"foot_slip": 0.0}
+"""Terms beyond the paper's, off unless weighted: a ``reward_weights`` without them (an older config) gets these."""
 
 _NOISE_SCALE = [0.01] * 12 + [1.5] * 12 + [0.2] * 3 + [0.05] * 3 + [0.0] * 7 + [0.0] * 8 + [0.0] * 12
 """Per-entry noise half-width of ``"policy"`` at ``obs_noise = 1`` (joint pos [rad], joint vel
@@ -151,7 +158,8 @@ class GaitTrotEnv(TrotEnv):
             raise ValueError(f"schedule must be 'smooth' or 'discrete', got {cfg.schedule!r}")
         if cfg.gait not in GAIT_OFFSETS:
             raise ValueError(f"unknown gait {cfg.gait!r}; expected one of {sorted(GAIT_OFFSETS)}")
-        missing = set(DEFAULT_REWARD_WEIGHTS) - set(cfg.reward_weights)
+        self._weights = {**_OPTIONAL_WEIGHTS, **cfg.reward_weights}
+        missing = set(DEFAULT_REWARD_WEIGHTS) - set(self._weights)
         if missing:
             raise ValueError(f"reward_weights lacks {sorted(missing)}")
         leg = 0.213 + 0.213  # thigh + calf of trot12 [m]
@@ -380,13 +388,14 @@ class GaitTrotEnv(TrotEnv):
             "torque": squared_norm(torque),
             "swing_height": ((1 - c) * (foot_z - z_target) ** 2).sum(-1),
             "foot_placement": foot_placement_error(rel_h, target, touched),
+            "foot_slip": (w.foot_slip_speed**2).sum(-1),  # zero for a foot in the air
         }
         return task, aux
 
     def _reward(self, action: torch.Tensor) -> torch.Tensor:
         task, aux = self.reward_terms(action)
         self._prev_contact.copy_(self.world.foot_contact)  # touchdown detection of the next step
-        total, terms = compose(task, aux, self.cfg.reward_weights)
+        total, terms = compose(task, aux, self._weights)
         self._term_sum += torch.stack([terms[k].mean() for k in self._terms])
         self._term_count += 1
         return total

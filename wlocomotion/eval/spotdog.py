@@ -31,6 +31,7 @@ import torch
 from torchrl.envs.utils import step_mdp
 from tqdm import tqdm
 
+from ..gait.trajectory import TrajectoryConfig
 from ..sim import Terrain
 
 __all__ = [
@@ -75,15 +76,19 @@ def make_eval_env(
     seed: int = 0,
     obs_noise_deg: float = 0.0,
     reset_joint_noise: float | None = None,
+    trajectory: TrajectoryConfig | None = None,
 ):
     """A :class:`~wlocomotion.envs.SpotDogSlopeEnv` on the named terrain (:func:`terrain_options`) whose
     episodes outlast a ``seconds``-long rollout (no time-out inside it); nominal dynamics (no domain
-    randomisation). ``reset_joint_noise`` None keeps the env's default."""
+    randomisation). ``reset_joint_noise`` None keeps the env's default; ``trajectory`` None the default
+    trajectory generator (it maps the 12-dim action to foot paths, so a policy needs the one it was trained with)."""
     from ..envs import SpotDogSlopeEnv
 
     options = dict(terrain_options(terrain), obs_noise_deg=obs_noise_deg, episode_length_s=seconds + 1.0)
     if reset_joint_noise is not None:
         options["reset_joint_noise"] = reset_joint_noise
+    if trajectory is not None:
+        options["trajectory"] = trajectory
     env = SpotDogSlopeEnv(num_envs, device=device, seed=seed, **options)
     env.compile_step = False  # on CUDA: record the eager kernels; torch.compile would recompile for every env size
     return env
@@ -216,10 +221,12 @@ def evaluate_constant_actions(
     seed: int = 0,
     obs_noise_deg: float = 0.0,
     reset_joint_noise: float | None = None,
+    trajectory: TrajectoryConfig | None = None,
     max_worlds: int = 8192,
     progress: bool = False,
 ) -> list[dict[str, float]]:
-    """Evaluate every row of ``actions`` ``(G, 12)`` held constant, ``envs_per_action`` worlds each.
+    """Evaluate every row of ``actions`` ``(G, 12)`` held constant, ``envs_per_action`` worlds each, through
+    ``trajectory``'s generator (None: the default one).
 
     The grid points go into batched envs of at most ``max_worlds`` worlds (whole points per env), so a
     grid of G points is ``ceil(G · envs_per_action / max_worlds)`` rollouts.
@@ -246,6 +253,7 @@ def evaluate_constant_actions(
             seed=seed,
             obs_noise_deg=obs_noise_deg,
             reset_joint_noise=reset_joint_noise,
+            trajectory=trajectory,
         )
         held = block.repeat_interleave(envs_per_action, dim=0)
         per_world = rollout_per_world(
@@ -266,9 +274,11 @@ def evaluate_policies(
     seed: int = 0,
     obs_noise_deg: float = 0.0,
     reset_joint_noise: float | None = None,
+    trajectory: TrajectoryConfig | None = None,
     progress: bool = False,
 ) -> list[dict[str, float]]:
     """The summary (the module docstring's metrics) of each actor, all in one env: ``envs_per_policy`` consecutive worlds each.
+    The actors share the env's ``trajectory`` generator (None: the default one): the one they were trained with.
 
     Raises:
         ValueError: On a non-positive ``envs_per_policy``.
@@ -285,6 +295,7 @@ def evaluate_policies(
         seed=seed,
         obs_noise_deg=obs_noise_deg,
         reset_joint_noise=reset_joint_noise,
+        trajectory=trajectory,
     )
 
     def each(obs: torch.Tensor) -> torch.Tensor:  # every actor on its own block of worlds

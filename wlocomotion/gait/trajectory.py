@@ -33,7 +33,7 @@ from torch import nn
 
 from .fivebar import FiveBarGeometry, inverse_kinematics
 
-__all__ = ["TrajectoryConfig", "TrajectoryGenerator", "TROT_PHASE_OFFSETS", "foot_path"]
+__all__ = ["LONG_STEPS", "TrajectoryConfig", "TrajectoryGenerator", "TROT_PHASE_OFFSETS", "foot_path"]
 
 TROT_PHASE_OFFSETS = (0.0, 0.5, 0.5, 0.0)
 """Leg phase offsets [cycles] of the trot, LF RF LH RH (diagonal pairs in phase)."""
@@ -66,6 +66,14 @@ class TrajectoryConfig:
         for name in ("swing_height", "step_length_half_range", "x_shift_max", "z_shift_max"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+
+LONG_STEPS = dict(step_length_center=0.10, step_length_half_range=0.08)
+"""Step lengths l ∈ [0.02, 0.18] m around 0.10 m (the default's longest step): the ``TrajectoryConfig`` fields of
+the ``cuda`` TD3 preset. Constant full-length steps of the default range (a_l = 1, l = 0.10 m) outscore every
+policy trained in it, and longer constant steps (0.12–0.18 m) score higher still, so the default puts the best
+gait on the bound of the action, where a tanh actor cannot hold it; here it is inside. SpotDog's five-bar
+reaches the whole path at a_z ≥ 0 (targets are clamped only for a lowered ellipse, a_z = −1, at long steps)."""
 
 
 def foot_path(

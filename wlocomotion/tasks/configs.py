@@ -18,6 +18,7 @@ import tyro
 
 from ..envs import GaitTrotEnvConfig, SpotDogSlopeEnvConfig
 from ..envs.gait_trot import default_commands
+from ..gait.trajectory import LONG_STEPS, TrajectoryConfig
 from ..training.distill import DistillConfig
 from ..training.estimation import EstimatorTrainConfig
 from ..training.ppo import PPOConfig
@@ -222,8 +223,9 @@ def slope(preset: str, *, slope_deg: float | tuple[float, ...] = 9.0, table2: bo
 
     ``cpu``: 16 envs, no randomisation, TD3Config's defaults, 100k transitions, ~6-10 min. ``cuda``: 1024
     worlds with friction U(0.5, 1.25) per reset, added base mass U(−1, 1) kg and motor strength U(0.9, 1.1)
-    per world and ±1° observation noise, the masked reset; batches of 1024 × 8 transitions, mini-batch 1024, 1/8 update per
-    transition (1024 updates, 32 recorded chunks of 32, per batch), 5 M transitions, γ 0.99, OU exploration
+    per world and ±1° observation noise, the masked reset, step lengths 0.02–0.18 m (``LONG_STEPS``); batches
+    of 1024 × 8 transitions, mini-batch 1024, 1/8 update per transition (1024 updates, 32 recorded chunks of
+    32, per batch), 5 M transitions, γ 0.99, OU exploration
     0.3, no random warm-up, an evaluation every 50 batches (where and why this departs from Table 2:
     docs/results/spotdog.md, "Training settings"). ``table2``: the thesis' Table 2 and one update per
     transition, 150k transitions (its 100–150 episodes of 20 s), on either preset's worlds.
@@ -247,7 +249,8 @@ def slope(preset: str, *, slope_deg: float | tuple[float, ...] = 9.0, table2: bo
             init_random_steps=0,
             eval_interval=50,
         )
-        env = SpotDogSlopeEnvConfig(terrain=terrain, slope_deg=slope_deg, **_RANDOMISATION)
+        trajectory = TrajectoryConfig(**LONG_STEPS)
+        env = SpotDogSlopeEnvConfig(terrain=terrain, slope_deg=slope_deg, trajectory=trajectory, **_RANDOMISATION)
         return SlopeConfig(run=SlopeRun(num_envs=1024, masked_reset=True), env=env, algo=algo)
     env = SpotDogSlopeEnvConfig(terrain=terrain, slope_deg=slope_deg)
     return SlopeConfig(run=SlopeRun(num_envs=16), env=env, algo=TD3Config(total_steps=100_000, eval_interval=0))
