@@ -43,6 +43,8 @@ def plot(histories: dict[str, list[dict]], out: Path, target_error: float = 0.1)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from wlocomotion.utils.figures import save_figure
+
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharey="row")
     for (label, hist), color in zip(histories.items(), ("tab:blue", "tab:orange", "tab:green", "tab:red")):
         hit = time_to_target(hist, target_error)
@@ -80,16 +82,7 @@ def plot(histories: dict[str, list[dict]], out: Path, target_error: float = 0.1)
         f"same learning per iteration, less time per iteration (dotted: tracking target ≤ {target_error} m/s met)"
     )
     fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    if out.suffix == ".png":  # a 256-colour palette: no visible loss for line plots, a third of the file
-        from PIL import Image
-
-        with Image.open(out) as image:
-            palette = image.convert("RGB").quantize(256)
-        palette.save(out, optimize=True)
-    return out
+    return save_figure(fig, out, dpi=110)
 
 
 def main(argv=None) -> None:

@@ -18,8 +18,8 @@ right legs') walks in ``--grid-envs`` worlds of one batched env; the zero action
 generator's nominal gait) is always among them. Each ``--policies`` bundle walks in ``--num-envs``
 worlds. Metrics (:mod:`wlocomotion.eval.spotdog`): eq 26 reward per step, forward speed, mean |roll|
 and |pitch − slope| (true state), yaw drift in 10 s, falls. The best constant action is the one with
-the highest reward per step. Prints the table; ``--out`` writes it (markdown) and every grid point's
-results beside it (``.json``).
+the highest reward per step. Prints the table; ``--out`` writes it (markdown), every grid point's
+results beside it (``.json``) and a plot of reward and yaw drift against the step length (``.png``).
 """
 
 from __future__ import annotations
@@ -187,8 +187,48 @@ def main(argv: list[str] | None = None) -> dict:
         cfg.out.parent.mkdir(parents=True, exist_ok=True)
         cfg.out.write_text(table)
         cfg.out.with_suffix(".json").write_text(json.dumps(results, indent=2, default=str))
-        print(f"wrote {cfg.out} and {cfg.out.with_suffix('.json')}")
+        _plot(cfg, results, cfg.out.with_suffix(".png"))
+        print(f"wrote {cfg.out}, {cfg.out.with_suffix('.json')} and {cfg.out.with_suffix('.png')}")
     return results
+
+
+def _plot(cfg: EvalSpotDogConfig, results: dict, path: Path) -> None:
+    """Reward per step and yaw drift against the step length [m] of the grid points with a_x = a_z = 0, one
+    line per turn, per terrain; each policy as a dashed line at its own value."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from wlocomotion.utils.figures import save_figure
+
+    terrains = list(results["terrains"])
+    fig, axes = plt.subplots(2, len(terrains), figsize=(4.2 * len(terrains), 6.4), squeeze=False, sharex=True)
+    for col, terrain in enumerate(terrains):
+        r = results["terrains"][terrain]
+        flat = [g for g in r["grid"] if g["action"]["x_shift"] == 0 and g["action"]["z_shift"] == 0]
+        for row, key, label in (
+            (0, "reward_per_step", "reward / step (eq 26)"),
+            (1, "yaw_drift_deg", "yaw drift in 10 s [°]"),
+        ):
+            ax = axes[row, col]
+            for turn in sorted({g["action"]["turn"] for g in flat}):
+                points = sorted(
+                    (g for g in flat if g["action"]["turn"] == turn), key=lambda g: g["action"]["step_length"]
+                )
+                length = [
+                    cfg.step_length_center + cfg.step_length_half_range * g["action"]["step_length"] for g in points
+                ]
+                ax.plot(length, [g[key] for g in points], "o-", label=f"constant, turn {turn:+g}")
+            for c, (name, p) in enumerate(r["policies"].items()):
+                ax.axhline(p[key], color=f"C{c + 5}", ls="--", label=name)
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+        axes[0, col].set_title(_label(terrain))
+        axes[1, col].set_xlabel("step length l [m]")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=90)
 
 
 def _label(terrain: str) -> str:

@@ -66,6 +66,7 @@ def test_recipe_finds_a_constant_action_that_beats_the_zero_action_and_tables_a_
     assert "1 envs per policy and 1 per grid point × 2 s per terrain" in table
     assert "step length l = 0.04 + 0.06 a_l m" in table
     assert json.loads(out.with_suffix(".json").read_text())["terrains"]["9"]["best"] == best
+    assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_the_grid_walks_through_its_own_generator_and_each_policy_through_its_bundles(tmp_path):
