@@ -135,11 +135,12 @@ def main(argv: list[str] | None = None) -> dict:
     grid_trajectory = TrajectoryConfig(
         step_length_center=cfg.step_length_center, step_length_half_range=cfg.step_length_half_range
     )
-    actors = {path.name: load_deployment(path)[0].actor.to(cfg.device) for path in cfg.policies}
-    trained_with = {}  # the policies by the trajectory generator of their bundle (one env per generator)
+    actors, trained_with = {}, {}  # trained_with: the policies by their bundle's generator (one env per generator)
     for path in cfg.policies:
-        saved = json.loads((path / "deploy.json").read_text()).get("trajectory", {})
-        trained_with.setdefault(json.dumps(saved, sort_keys=True), []).append(path.name)
+        policy, meta = load_deployment(path)
+        actors[path.name] = policy.actor.to(cfg.device)
+        saved = tuple(sorted(meta.get("trajectory", {}).items()))
+        trained_with.setdefault(saved, []).append(path.name)
     common = dict(
         seconds=cfg.seconds,
         settle_s=cfg.settle_s,
@@ -170,7 +171,7 @@ def main(argv: list[str] | None = None) -> dict:
                 [actors[n] for n in names],
                 terrain=terrain,
                 envs_per_policy=cfg.num_envs,
-                trajectory=TrajectoryConfig(**json.loads(saved)),
+                trajectory=TrajectoryConfig(**dict(saved)),
                 **common,
             )
             learned.update(zip(names, summaries))

@@ -78,8 +78,8 @@ DEFAULT_REWARD_WEIGHTS = {
 }
 """Weights of the reward terms (names as logged)."""
 
-_OPTIONAL_WEIGHTS = {"foot_slip": 0.0}
-"""Terms beyond the paper's, off unless weighted: a ``reward_weights`` without them (an older config) gets these."""
+_OPTIONAL_TERMS = ("foot_slip",)
+"""Terms beyond the paper's, off by default: a ``reward_weights`` without them (an older config) gets their default."""
 
 _NOISE_SCALE = [0.01] * 12 + [1.5] * 12 + [0.2] * 3 + [0.05] * 3 + [0.0] * 7 + [0.0] * 8 + [0.0] * 12
 """Per-entry noise half-width of ``"policy"`` at ``obs_noise = 1`` (joint pos [rad], joint vel
@@ -158,7 +158,7 @@ class GaitTrotEnv(TrotEnv):
             raise ValueError(f"schedule must be 'smooth' or 'discrete', got {cfg.schedule!r}")
         if cfg.gait not in GAIT_OFFSETS:
             raise ValueError(f"unknown gait {cfg.gait!r}; expected one of {sorted(GAIT_OFFSETS)}")
-        self._weights = {**_OPTIONAL_WEIGHTS, **cfg.reward_weights}
+        self._weights = {**{k: DEFAULT_REWARD_WEIGHTS[k] for k in _OPTIONAL_TERMS}, **cfg.reward_weights}
         missing = set(DEFAULT_REWARD_WEIGHTS) - set(self._weights)
         if missing:
             raise ValueError(f"reward_weights lacks {sorted(missing)}")

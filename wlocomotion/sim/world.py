@@ -130,6 +130,7 @@ class BatchedWorld(StateViews):
             wp.stream_from_torch(torch.cuda.current_stream(self.device)) if self.device.type == "cuda" else None
         )
         self._generator = torch.Generator(device=self.device).manual_seed(seed)
+        self._friction_graph = None  # notify_friction runs eagerly until _capture records it
         self._build()
         self._capture()
 
@@ -500,12 +501,11 @@ class BatchedWorld(StateViews):
         """The solver half of :meth:`set_friction`: refresh its contact properties from the material table
         (a captured graph of ``SolverMuJoCo.notify_model_changed(SHAPE_PROPERTIES)``: one launch instead of the
         eager call's Python and kernel launches, which a reset that draws friction would pay on every step)."""
-        graph = getattr(self, "_friction_graph", None)
-        if graph is None:  # during construction, before the graphs are captured
+        if self._friction_graph is None:  # during construction, before the graphs are captured
             with self._scope():
                 self._notify_shape_properties()
         else:
-            wp.capture_launch(graph, stream=self._wp_stream)
+            wp.capture_launch(self._friction_graph, stream=self._wp_stream)
 
     def _notify_shape_properties(self) -> None:
         # Newton skips its host-side mesh-scale check while capturing: the worlds never resize a mesh
