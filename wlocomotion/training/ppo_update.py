@@ -19,9 +19,8 @@ from ..utils.capture import GCSafeCudaGraphModule
 
 __all__ = ["GraphSafeClipPPOLoss", "PPOUpdate", "adapt_learning_rate", "analytic_kl"]
 
-METRICS = ("loss_objective", "loss_critic", "loss_entropy", "kl", "kl_approx", "clip_fraction", "entropy")
-"""Per-mini-batch scalars averaged over an iteration (``kl`` is the analytic KL of the rate rule)."""
-_KL = METRICS.index("kl")
+METRICS = ("loss_objective", "loss_critic", "loss_entropy", "kl_approx", "clip_fraction", "entropy", "kl")
+"""Per-mini-batch scalars averaged over an iteration (``kl``, last, is the analytic KL of the rate rule)."""
 
 LR_MIN, LR_MAX, LR_FACTOR = 1e-5, 1e-2, 1.5
 """Bounds and step factor of the KL-adaptive learning rate (rsl_rl's values)."""
@@ -132,7 +131,7 @@ class PPOUpdate:
 
     def _losses(self, sample: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The mini-batch's loss to minimise, the analytic KL (0-dim) and the other :data:`METRICS` (in
-        their order, without ``kl``): the forward part of a gradient step, compiled with ``compile``."""
+        their order, ``kl`` left out: it is last): the forward part of a gradient step, compiled with ``compile``."""
         out = self.loss(sample)
         with torch.no_grad():
             kl = analytic_kl(self.actor, sample, self.actor_in_keys)
@@ -140,7 +139,7 @@ class PPOUpdate:
             total = out["loss_critic"]
         else:
             total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
-        values = torch.stack([out[k].detach().float().reshape(()) for k in METRICS if k != "kl"])
+        values = torch.stack([out[k].detach().float().reshape(()) for k in METRICS[:-1]])
         return total, kl, values
 
     def _run(self, flat: TensorDictBase, perms: torch.Tensor) -> TensorDictBase:
@@ -163,7 +162,7 @@ class PPOUpdate:
                     adapt_learning_rate(self.lr, kl, self.desired_kl)
                 for group in self.optim.param_groups:
                     group["lr"].copy_(self.lr)
-                values = torch.cat([values[:_KL], kl.float().reshape(1), values[_KL:]])  # METRICS' order
+                values = torch.cat([values, kl.float().reshape(1)])
                 sums = values if sums is None else sums + values
         mean = sums / (self.epochs * self.num_minibatches)
         return TensorDict({k: mean[j] for j, k in enumerate(METRICS)}, batch_size=[])
