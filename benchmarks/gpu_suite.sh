@@ -7,14 +7,15 @@
 #
 # 1. the CUDA-only tests (graph replay against eager, the recorded masked reset, the collector paused only
 #    while a graph records), first;
-# 2. bench_train.py PPO (fast, fast_masked_reset, fast_tf32, fast_masked_reset_tf32 and _compiled), then with the
-#    profiler on fast_masked_reset_tf32 (a separate call: the profiler slows the path it profiles);
-# 3. recipes/ppo_teacher.py --device cuda (TF32, its default) from empty Warp and inductor caches of its own
-#    (seconds to the tracking target in OUT/ppo_fast/summary.json; the cold wall time in OUT/ppo_fast.log),
-#    then the same with TorchRL's reset (--no-masked-reset, OUT/ppo_torchrl_reset) and with the compiled
-#    mini-batch loss (--algo.compile-update, OUT/ppo_compiled);
-# 4. bench_train.py TD3 (eager, fast, fast_masked_reset), 5. bench_env.py at 4096 worlds,
-# 6. recipes/td3_slope.py --device cuda for TD3_MINUTES (default 0: skipped) and eval_spotdog.py on it.
+# 2. bench_train.py PPO: the eager loop (the "before" path) beside fast, fast_masked_reset_tf32 (the cuda
+#    preset) and fast_masked_reset_tf32_compiled; then TD3 (eager, fast, fast_masked_reset); then
+#    bench_env.py at 4096 worlds;
+# 3. recipes/ppo_teacher.py --device cuda (its preset) from empty Warp and inductor caches of its own
+#    (seconds to the tracking target in OUT/ppo_fast/summary.json; the cold wall time in OUT/ppo_fast.log);
+# 4. recipes/td3_slope.py --device cuda for TD3_MINUTES (default 0: skipped) and eval_spotdog.py on it;
+# 5. the variants: bench_train.py with the profiler on fast_masked_reset_tf32 (a separate call: the profiler
+#    slows the path it profiles), the teacher with TorchRL's reset (--no-masked-reset, OUT/ppo_torchrl_reset)
+#    and with the compiled mini-batch loss (--algo.compile-update, OUT/ppo_compiled).
 # Every step but the first teacher run shares one kernel cache. Runs detached too (setsid nohup ... &).
 set -u
 out=${1:?usage: gpu_suite.sh OUT [TD3_MINUTES]}
@@ -36,32 +37,22 @@ WLOCOMOTION_TEST_DEVICE=cuda python -m pytest -o addopts="" -q -p no:cacheprovid
     tests/test_masked_reset.py tests/test_exploration_resets.py tests/test_capture_gc.py > "$out/cuda_tests.log" 2>&1
 stamp cuda_tests $?
 
-python benchmarks/bench_train.py --device cuda --algos ppo --paths fast fast_masked_reset fast_tf32 \
-    fast_masked_reset_tf32 fast_masked_reset_tf32_compiled --iterations 10 --warmup 2 --out "$out/bench_train_ppo.md" \
+python benchmarks/bench_train.py --device cuda --algos ppo --paths eager fast fast_masked_reset_tf32 \
+    fast_masked_reset_tf32_compiled --iterations 10 --warmup 2 --out "$out/bench_train_ppo.md" \
     > "$out/bench_train_ppo.log" 2>&1
 stamp bench_train_ppo $?
-python benchmarks/bench_train.py --device cuda --algos ppo --paths fast_masked_reset_tf32 \
-    --profile fast_masked_reset_tf32 --iterations 5 --warmup 2 --out "$out/bench_train_ppo_profile.md" \
-    > "$out/bench_train_ppo_profile.log" 2>&1
-stamp bench_train_ppo_profile $?
+python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast fast_masked_reset \
+    --out "$out/bench_train_td3.md" > "$out/bench_train_td3.log" 2>&1
+stamp bench_train_td3 $?
+python benchmarks/bench_env.py --device cuda --num-worlds 4096 --out "$out/bench_env.md" > "$out/bench_env.log" 2>&1
+stamp bench_env $?
 
 t0=$(date +%s)
 WARP_CACHE_PATH="${cache}_cold/warp" TORCHINDUCTOR_CACHE_DIR="${cache}_cold/inductor" \
     python recipes/ppo_teacher.py --device cuda --algo.iterations 200 --eval.interval 10 --run-dir "$out/ppo_fast" \
     > "$out/ppo_fast.log" 2>&1
 rc=$?; echo "cold_wall_s $(( $(date +%s) - t0 ))" >> "$out/ppo_fast.log"; stamp ppo_fast $rc
-python recipes/ppo_teacher.py --device cuda --no-masked-reset --algo.iterations 200 --eval.interval 10 \
-    --run-dir "$out/ppo_torchrl_reset" > "$out/ppo_torchrl_reset.log" 2>&1
-stamp ppo_torchrl_reset $?
-python recipes/ppo_teacher.py --device cuda --algo.compile-update --algo.iterations 200 --eval.interval 10 \
-    --run-dir "$out/ppo_compiled" > "$out/ppo_compiled.log" 2>&1
-stamp ppo_compiled $?
-
-python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast fast_masked_reset \
-    --out "$out/bench_train_td3.md" > "$out/bench_train_td3.log" 2>&1
-stamp bench_train_td3 $?
-python benchmarks/bench_env.py --device cuda --num-worlds 4096 --out "$out/bench_env.md" > "$out/bench_env.log" 2>&1
-stamp bench_env $?
+rm -rf "${cache}_cold"  # OUT_kernel_cache stays, for runs after this one
 
 if awk -v m="$td3_min" 'BEGIN { exit !(m + 0 > 0) }'; then
     python recipes/td3_slope.py --device cuda --algo.time-limit-min "$td3_min" --run-dir "$out/td3_mix" \
@@ -71,5 +62,15 @@ if awk -v m="$td3_min" 'BEGIN { exit !(m + 0 > 0) }'; then
         --out "$out/eval_spotdog.md" > "$out/eval_spotdog.log" 2>&1
     stamp eval_spotdog $?
 fi
-rm -rf "${cache}_cold"  # OUT_kernel_cache stays, for runs after this one
+
+python benchmarks/bench_train.py --device cuda --algos ppo --paths fast_masked_reset_tf32 \
+    --profile fast_masked_reset_tf32 --iterations 5 --warmup 2 --out "$out/bench_train_ppo_profile.md" \
+    > "$out/bench_train_ppo_profile.log" 2>&1
+stamp bench_train_ppo_profile $?
+python recipes/ppo_teacher.py --device cuda --no-masked-reset --algo.iterations 200 --eval.interval 10 \
+    --run-dir "$out/ppo_torchrl_reset" > "$out/ppo_torchrl_reset.log" 2>&1
+stamp ppo_torchrl_reset $?
+python recipes/ppo_teacher.py --device cuda --algo.compile-update --algo.iterations 200 --eval.interval 10 \
+    --run-dir "$out/ppo_compiled" > "$out/ppo_compiled.log" 2>&1
+stamp ppo_compiled $?
 touch "$out/done"

@@ -16,7 +16,8 @@ course ``Terrain.hill``), every constant action of the grid (``--step-length``, 
 ``--z-shift`` for all four legs, ``--turn`` added to the left legs' step length and taken from the
 right legs') walks in ``--grid-envs`` worlds of one batched env; the zero action (the trajectory
 generator's nominal gait) is always among them. Each ``--policies`` bundle walks in ``--num-envs``
-worlds. Metrics (:mod:`wlocomotion.eval.spotdog`): eq 26 reward per step, forward speed, mean |roll|
+worlds, and so does each heading-hold baseline (``--heading-gain``: the step length ``--heading-step-length``
+steered by the observed yaw, the feedback a learned policy should at least match). Metrics (:mod:`wlocomotion.eval.spotdog`): eq 26 reward per step, forward speed, mean |roll|
 and |pitch − slope| (true state), yaw drift in 10 s, falls. The best constant action is the one with
 the highest reward per step. Prints the table; ``--out`` writes it (markdown), every grid point's
 results beside it (``.json``) and a plot of reward and yaw drift against the step length (``.png``).
@@ -68,6 +69,11 @@ class EvalSpotDogConfig:
     """Grid values of a_z, all legs (ellipse centre shift of ±0.03 m, vertical)."""
     turn: tuple[float, ...] = (-0.1, -0.05, 0.0, 0.05, 0.1)
     """Grid values of Δ: left legs a_l + Δ, right legs a_l − Δ."""
+    heading_gain: tuple[float, ...] = (3.0, 8.0)
+    """Gains [1/rad] of the heading-hold baselines (``HeadingHold``: a_l at ``--heading-step-length``, Δ =
+    gain · yaw), each a row of the table through the grid's generator; none to leave them out."""
+    heading_step_length: float = 1.0
+    """a_l of the heading-hold baselines before the yaw correction."""
     max_worlds: int = 8192
     """Largest batched env of the grid search (whole grid points per env)."""
     device: str = "cpu"
@@ -92,6 +98,11 @@ class EvalSpotDogConfig:
             values = getattr(self, name)
             if not values or not all(-1.0 <= v <= 1.0 for v in values):
                 raise UsageError(f"--{name.replace('_', '-')} {' '.join(map(str, values))}: need values in [-1, 1]")
+        if not -1.0 <= self.heading_step_length <= 1.0 or any(k < 0 for k in self.heading_gain):
+            raise UsageError(
+                f"--heading-step-length {self.heading_step_length} --heading-gain "
+                f"{' '.join(map(str, self.heading_gain))}: need a step length in [-1, 1] and gains >= 0"
+            )
         for terrain in self.terrains:
             try:
                 terrain_options(terrain)
@@ -122,7 +133,12 @@ def main(argv: list[str] | None = None) -> dict:
     import torch
 
     quiet_warp()
-    from wlocomotion.eval.spotdog import constant_action_grid, evaluate_constant_actions, evaluate_policies
+    from wlocomotion.eval.spotdog import (
+        HeadingHold,
+        constant_action_grid,
+        evaluate_constant_actions,
+        evaluate_policies,
+    )
     from wlocomotion.export import load_deployment
     from wlocomotion.gait.trajectory import TrajectoryConfig
 
@@ -141,6 +157,12 @@ def main(argv: list[str] | None = None) -> dict:
         actors[path.name] = policy.actor.to(cfg.device)
         saved = tuple(sorted(meta.get("trajectory", {}).items()))
         trained_with.setdefault(saved, []).append(path.name)
+    holds = {
+        f"heading hold (a_l {cfg.heading_step_length:g}, gain {k:g}/rad)": HeadingHold(cfg.heading_step_length, k).to(
+            cfg.device
+        )
+        for k in cfg.heading_gain
+    }
     common = dict(
         seconds=cfg.seconds,
         settle_s=cfg.settle_s,
@@ -165,6 +187,9 @@ def main(argv: list[str] | None = None) -> dict:
             **common,
         )
         best = max(range(len(grid)), key=lambda g: grid[g]["reward_per_step"])
+        held = evaluate_policies(
+            list(holds.values()), terrain=terrain, envs_per_policy=cfg.num_envs, trajectory=grid_trajectory, **common
+        )
         learned = {}
         for saved, names in trained_with.items():
             summaries = evaluate_policies(
@@ -178,6 +203,7 @@ def main(argv: list[str] | None = None) -> dict:
         results["terrains"][terrain] = {
             "best": {"action": points[best], **grid[best]},
             "zero": {"action": points[zero], **grid[zero]},
+            "heading_hold": dict(zip(holds, held)),
             "policies": {name: learned[name] for name in actors},
             "grid": [{"action": p, **r} for p, r in zip(points, grid)],
         }
@@ -221,8 +247,8 @@ def _plot(cfg: EvalSpotDogConfig, results: dict, path: Path) -> None:
                     cfg.step_length_center + cfg.step_length_half_range * g["action"]["step_length"] for g in points
                 ]
                 ax.plot(length, [g[key] for g in points], "o-", label=f"constant, turn {turn:+g}")
-            for c, (name, p) in enumerate(r["policies"].items()):
-                ax.axhline(p[key], color=f"C{c + 5}", ls="--", label=name)
+            for c, (name, p) in enumerate({**r["heading_hold"], **r["policies"]}.items()):
+                ax.axhline(p[key], color=f"C{c + 5}", ls="--" if name in r["policies"] else ":", label=name)
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
         axes[0, col].set_title(_label(terrain))
@@ -268,6 +294,7 @@ def _table(cfg: EvalSpotDogConfig, results: dict, grid_points: int, grid_envs: i
         best = r["best"]
         lines.append(_row(terrain, "best constant action", _action(best["action"]), best, None))
         lines.append(_row(terrain, "zero action (nominal gait)", _action(r["zero"]["action"]), r["zero"], best))
+        lines += [_row(terrain, name, "feedback", h, best) for name, h in r["heading_hold"].items()]
         lines += [_row(terrain, f"`{name}`", "policy", p, best) for name, p in r["policies"].items()]
     return "\n".join(lines) + "\n"
 

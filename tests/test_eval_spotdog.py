@@ -9,7 +9,13 @@ import pytest
 import torch
 from conftest import DEVICE
 
-from wlocomotion.eval.spotdog import constant_action_grid, evaluate_policies, group_summaries, terrain_options
+from wlocomotion.eval.spotdog import (
+    HeadingHold,
+    constant_action_grid,
+    evaluate_policies,
+    group_summaries,
+    terrain_options,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "recipes"))
@@ -63,6 +69,7 @@ def test_recipe_finds_a_constant_action_that_beats_the_zero_action_and_tables_a_
     assert policy["falls"] == 0 and 0 < policy["roll_error_deg"] < 10 and policy["forward_speed"] > 0
     table = out.read_text()
     assert "| 9° | best constant action | (1, 0, 0, 0) |" in table and "| 9° | `spotdog_td3_9deg` | policy |" in table
+    assert "| 9° | heading hold (a_l 1, gain 8/rad) | feedback |" in table and len(r["heading_hold"]) == 2
     assert "1 envs per policy and 1 per grid point × 2 s per terrain" in table
     assert "step length l = 0.04 + 0.06 a_l m" in table
     assert json.loads(out.with_suffix(".json").read_text())["terrains"]["9"]["best"] == best
@@ -95,6 +102,32 @@ def test_the_grid_walks_through_its_own_generator_and_each_policy_through_its_bu
     assert own["forward_speed"] == pytest.approx(r["policies"]["spotdog_td3_9deg"]["forward_speed"], rel=1e-5)
 
 
+def test_heading_hold_steers_back_and_holds_a_heading_the_constant_gait_loses():
+    from wlocomotion.gait.trajectory import LONG_STEPS, TrajectoryConfig
+
+    obs = torch.zeros(2, 11)
+    obs[0, 8], obs[1, 8] = 0.1, -1.0  # turned 0.1 rad left; 1 rad right (past the largest correction)
+    action = HeadingHold(step_length=0.5, gain=2.0, max_turn=0.5)(obs)
+    # LF RF LH RH: left legs longer to turn back right; Δ = 0.2, then clipped at 0.5
+    assert action[0, 0:4].tolist() == pytest.approx([0.7, 0.3, 0.7, 0.3])
+    assert action[1, 0:4].tolist() == pytest.approx([0.0, 1.0, 0.0, 1.0]) and action[:, 4:].abs().sum() == 0
+    with pytest.raises(ValueError, match="gain=-1"):
+        HeadingHold(gain=-1.0)
+    held = torch.tensor([1.0] * 4 + [0.0] * 8, device=DEVICE)
+    constant, hold = evaluate_policies(
+        [lambda o: held.expand(o.shape[0], 12), HeadingHold(1.0, 8.0).to(DEVICE)],
+        terrain="5",
+        envs_per_policy=2,
+        seconds=6.0,
+        device=DEVICE,
+        obs_noise_deg=1.0,
+        trajectory=TrajectoryConfig(**LONG_STEPS),
+    )
+    # 4 worlds x 10 s: the constant full step turned 99° in 10 s, the held heading 2°, at 0.46 and 0.62 m/s
+    assert constant["yaw_drift_deg"] > 20 and hold["yaw_drift_deg"] < 0.5 * constant["yaw_drift_deg"]
+    assert hold["reward_per_step"] > constant["reward_per_step"] and hold["falls"] == 0
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
@@ -102,6 +135,7 @@ def test_the_grid_walks_through_its_own_generator_and_each_policy_through_its_bu
         (["--num-envs", "0"], "--num-envs 0: must be > 0"),
         (["--seconds", "1"], "--seconds 1.0: must exceed --settle-s 1.0"),
         (["--turn", "2"], "--turn 2.0: need values in [-1, 1]"),
+        (["--heading-gain", "-1"], "--heading-step-length 1.0 --heading-gain -1.0: need"),
         (["--policies", "no/such/bundle"], "--policies no/such/bundle: no deploy.json"),
         (["--device", "cuda:99"], "--device cuda:99: "),
     ],
