@@ -3,7 +3,7 @@
 # command, in the order that matters most when the machine may be taken away: each step writes its log
 # and results under OUT, and OUT/stamps.txt gets one line per finished step ("<epoch s> <step> rc=<code>").
 #
-#   bash benchmarks/gpu_suite.sh OUT [TD3_MINUTES]
+#   bash benchmarks/gpu_suite.sh OUT [TD3_MINUTES] [VARIANTS]
 #
 # 1. the CUDA-only tests (graph replay against eager, the recorded masked reset, the collector paused only
 #    while a graph records), first;
@@ -12,14 +12,16 @@
 #    bench_env.py at 4096 worlds;
 # 3. recipes/ppo_teacher.py --device cuda (its preset) from empty Warp and inductor caches of its own
 #    (seconds to the tracking target in OUT/ppo_fast/summary.json; the cold wall time in OUT/ppo_fast.log);
-# 4. recipes/td3_slope.py --device cuda for TD3_MINUTES (default 0: skipped) and eval_spotdog.py on it;
-# 5. the variants: bench_train.py with the profiler on fast_masked_reset_tf32 (a separate call: the profiler
+# 4. recipes/td3_slope.py --device cuda for TD3_MINUTES (default 0: skipped) and eval_spotdog.py on it (8 worlds
+#    per constant action, 64 per policy and heading-hold baseline);
+# 5. unless VARIANTS is 0, the variants: bench_train.py with the profiler on fast_masked_reset_tf32 (a separate call: the profiler
 #    slows the path it profiles), the teacher with TorchRL's reset (--no-masked-reset, OUT/ppo_torchrl_reset)
 #    and with the compiled mini-batch loss (--algo.compile-update, OUT/ppo_compiled).
 # Every step but the first teacher run shares one kernel cache. Runs detached too (setsid nohup ... &).
 set -u
 out=${1:?usage: gpu_suite.sh OUT [TD3_MINUTES]}
 td3_min=${2:-0}
+variants=${3:-1}
 mkdir -p "$out"
 out=$(cd "$out" && pwd)  # relative to where it is called from
 cd "$(dirname "$0")/.."
@@ -58,19 +60,21 @@ if awk -v m="$td3_min" 'BEGIN { exit !(m + 0 > 0) }'; then
     python recipes/td3_slope.py --device cuda --algo.time-limit-min "$td3_min" --run-dir "$out/td3_mix" \
         > "$out/td3.log" 2>&1
     stamp td3 $?
-    python recipes/eval_spotdog.py --device cuda --terrains 0 5 9 hill9 --policies "$out/td3_mix" \
+    python recipes/eval_spotdog.py --device cuda --terrains 0 5 9 hill9 --policies "$out/td3_mix" --grid-envs 8 \
         --out "$out/eval_spotdog.md" > "$out/eval_spotdog.log" 2>&1
     stamp eval_spotdog $?
 fi
 
-python benchmarks/bench_train.py --device cuda --algos ppo --paths fast_masked_reset_tf32 \
-    --profile fast_masked_reset_tf32 --iterations 5 --warmup 2 --out "$out/bench_train_ppo_profile.md" \
-    > "$out/bench_train_ppo_profile.log" 2>&1
-stamp bench_train_ppo_profile $?
-python recipes/ppo_teacher.py --device cuda --no-masked-reset --algo.iterations 200 --eval.interval 10 \
-    --run-dir "$out/ppo_torchrl_reset" > "$out/ppo_torchrl_reset.log" 2>&1
-stamp ppo_torchrl_reset $?
-python recipes/ppo_teacher.py --device cuda --algo.compile-update --algo.iterations 200 --eval.interval 10 \
-    --run-dir "$out/ppo_compiled" > "$out/ppo_compiled.log" 2>&1
-stamp ppo_compiled $?
+if [ "$variants" != 0 ]; then
+    python benchmarks/bench_train.py --device cuda --algos ppo --paths fast_masked_reset_tf32 \
+        --profile fast_masked_reset_tf32 --iterations 5 --warmup 2 --out "$out/bench_train_ppo_profile.md" \
+        > "$out/bench_train_ppo_profile.log" 2>&1
+    stamp bench_train_ppo_profile $?
+    python recipes/ppo_teacher.py --device cuda --no-masked-reset --algo.iterations 200 --eval.interval 10 \
+        --run-dir "$out/ppo_torchrl_reset" > "$out/ppo_torchrl_reset.log" 2>&1
+    stamp ppo_torchrl_reset $?
+    python recipes/ppo_teacher.py --device cuda --algo.compile-update --algo.iterations 200 --eval.interval 10 \
+        --run-dir "$out/ppo_compiled" > "$out/ppo_compiled.log" 2>&1
+    stamp ppo_compiled $?
+fi
 touch "$out/done"
