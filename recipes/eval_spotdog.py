@@ -133,14 +133,10 @@ def main(argv: list[str] | None = None) -> dict:
     import torch
 
     quiet_warp()
-    from wlocomotion.eval.spotdog import (
-        HeadingHold,
-        constant_action_grid,
-        evaluate_constant_actions,
-        evaluate_policies,
-    )
+    from wlocomotion.eval.spotdog import constant_action_grid, evaluate_constant_actions, evaluate_policies
     from wlocomotion.export import load_deployment
     from wlocomotion.gait.trajectory import TrajectoryConfig
+    from wlocomotion.modules.heading import HeadingHold
 
     actions, points = constant_action_grid(cfg.step_length, cfg.x_shift, cfg.z_shift, cfg.turn)
     zero = next((g for g, p in enumerate(points) if not any(p.values())), None)

@@ -9,13 +9,8 @@ import pytest
 import torch
 from conftest import DEVICE
 
-from wlocomotion.eval.spotdog import (
-    HeadingHold,
-    constant_action_grid,
-    evaluate_policies,
-    group_summaries,
-    terrain_options,
-)
+from wlocomotion.eval.spotdog import constant_action_grid, evaluate_policies, group_summaries, terrain_options
+from wlocomotion.modules.heading import HeadingHold
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "recipes"))

@@ -259,6 +259,42 @@ def test_td3_actor_starts_at_the_nominal_gait():
     assert near_zero.abs().max() < 0.01 < default.abs().max()
 
 
+def test_a_residual_actor_starts_at_its_prior_learns_a_correction_and_exports_with_it(tmp_path):
+    from wlocomotion.export import export_trajectory_policy, load_deployment
+    from wlocomotion.modules.heading import HeadingHold
+    from wlocomotion.training.td3 import TD3Config, TD3Trainer
+
+    env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
+    cfg = TD3Config(
+        total_steps=64,
+        init_random_steps=16,
+        batch_size=16,
+        actor_hidden=(16,),
+        critic_hidden=(16,),
+        updates_per_step=0.5,
+        prior="heading_hold",
+        prior_step_length=0.9,
+        prior_gain=8.0,
+    )
+    trainer = TD3Trainer(env, cfg, tmp_path)
+    obs = 0.2 * torch.randn(32, 11, device=DEVICE)
+    prior = HeadingHold(0.9, 8.0).to(DEVICE)
+    actor = trainer.policy_module()
+    with torch.no_grad():  # the output layer starts at 1 % of its default scale, bias 0: the prior plus ~0.015
+        assert (actor(obs) - prior(obs)).abs().max() < 0.05
+    trainer.train()
+    with torch.no_grad():
+        moved = (actor(obs) - prior(obs)).abs().max()
+        assert moved > 0 and (actor(obs).abs() <= 1).all()  # a correction, clipped to the action range
+    assert not any(p.requires_grad for p in actor.prior.parameters())
+    export_trajectory_policy(actor, env, tmp_path / "bundle", onnx=False)
+    exported = load_deployment(tmp_path / "bundle")[0].actor
+    with torch.no_grad():
+        assert torch.allclose(exported(obs.cpu()), actor(obs).cpu(), atol=1e-6)
+    with pytest.raises(ValueError, match="prior='pid'"):
+        TD3Trainer(env, TD3Config(prior="pid"), tmp_path / "bad")
+
+
 def test_ou_exploration_is_correlated_over_a_stride(tmp_path):
     from torchrl.collectors import Collector
     from torchrl.envs import InitTracker, TransformedEnv

@@ -18,7 +18,7 @@ Metrics, per world first (:func:`rollout_per_world`), then averaged over a group
 
 The constant-action baseline (:func:`constant_action_grid`, :func:`evaluate_constant_actions`) runs
 every grid point as a block of worlds of one batched env (as many envs as ``max_worlds`` needs), so a
-grid costs one rollout, not one per point. :class:`HeadingHold` is the feedback baseline: a constant
+grid costs one rollout, not one per point. :class:`~wlocomotion.modules.heading.HeadingHold` is the feedback baseline: a constant
 step length plus a proportional correction of the observed yaw, the least a learned policy should reach.
 """
 
@@ -33,6 +33,7 @@ from torchrl.envs.utils import step_mdp
 from tqdm import tqdm
 
 from ..gait.trajectory import TrajectoryConfig
+from ..modules.heading import LEFT_LEGS
 from ..sim import Terrain
 
 __all__ = [
@@ -43,11 +44,7 @@ __all__ = [
     "group_summaries",
     "evaluate_constant_actions",
     "evaluate_policies",
-    "HeadingHold",
 ]
-
-_LEFT = (1.0, -1.0, 1.0, -1.0)  # +1 for the left legs (LF RF LH RH): Δ lengthens them and shortens the right ones
-_YAW_NOW = 8  # the observation entry of the current yaw [rad] (attitude_t-2, attitude_t-1, attitude_t, terrain)
 
 
 def terrain_options(name: str) -> dict:
@@ -127,7 +124,7 @@ def constant_action_grid(
         if not values or not all(isinstance(v, (int, float)) and -1.0 <= v <= 1.0 for v in values):
             raise ValueError(f"{name} = {values!r}: need at least one value, each in [-1, 1]")
     points = [dict(zip(axes, map(float, combo))) for combo in itertools.product(*axes.values())]
-    left = torch.tensor(_LEFT)
+    left = torch.tensor(LEFT_LEGS)
     rows = [
         torch.cat(
             [
@@ -308,35 +305,3 @@ def evaluate_policies(
 
     per_world = rollout_per_world(env, each, seconds=seconds, settle_s=settle_s, progress=progress)
     return group_summaries(per_world, len(actors))
-
-
-class HeadingHold(torch.nn.Module):
-    """A hand-written feedback baseline: every leg's a_l at ``step_length``, steered by the observed yaw.
-
-    ``Δ = clip(gain · yaw, ±max_turn)`` is added to the left legs' a_l and taken from the right legs' (then
-    clipped to [−1, 1]): a heading turned left (yaw > 0) lengthens the left steps, which turns the robot
-    back right. The ellipse shifts stay 0. Observation ``(N, 11)`` (SpotDogSlopeEnv's) → action ``(N, 12)``.
-
-    Args:
-        step_length: a_l of all legs before the correction, in [−1, 1].
-        gain: Δ per radian of yaw [1/rad], ≥ 0.
-        max_turn: Largest |Δ|, in [0, 1].
-
-    Raises:
-        ValueError: On a value outside those ranges.
-    """
-
-    def __init__(self, step_length: float = 1.0, gain: float = 8.0, max_turn: float = 0.5):
-        super().__init__()
-        if not (-1.0 <= step_length <= 1.0 and gain >= 0.0 and 0.0 <= max_turn <= 1.0):
-            raise ValueError(
-                f"HeadingHold(step_length={step_length}, gain={gain}, max_turn={max_turn}): need step_length in "
-                "[-1, 1], gain >= 0, max_turn in [0, 1]"
-            )
-        self.step_length, self.gain, self.max_turn = step_length, gain, max_turn
-        self.register_buffer("left", torch.tensor(_LEFT))
-
-    def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        turn = (self.gain * observation[:, _YAW_NOW]).clamp(-self.max_turn, self.max_turn)
-        lengths = (self.step_length + turn[:, None] * self.left).clamp(-1.0, 1.0)
-        return torch.cat([lengths, lengths.new_zeros(lengths.shape[0], 8)], dim=-1)

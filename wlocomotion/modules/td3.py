@@ -34,6 +34,10 @@ class TanhActor(nn.Module):
             normalisation, part of the exported actor).
         action_dims: The action dimensions the actor controls (empty: all); the others are output as 0,
             the trajectory generator's nominal value (a fixed mask, part of the exported actor).
+        prior: A fixed controller (observation → action in [−1, 1], no parameters trained) that the
+            network corrects: the action is ``clip(prior(obs) + tanh(·) ⊙ mask, −1, 1)``, residual policy
+            learning (Silver et al. 2018; Johannink et al. 2019). With ``output_init`` ≈ 0 the untrained
+            actor is the prior. None: the action is the network's own.
     """
 
     def __init__(
@@ -44,11 +48,13 @@ class TanhActor(nn.Module):
         output_init: float | None = None,
         obs_scale: float = 1.0,
         action_dims: tuple[int, ...] = (),
+        prior: nn.Module | None = None,
     ):
         super().__init__()
         self.obs_scale = float(obs_scale)
         self.register_buffer("action_mask", action_mask(action_dim, action_dims), persistent=False)
         self.mlp = MLP(in_features=obs_dim, out_features=action_dim, num_cells=list(hidden), activation_class=nn.ReLU)
+        self.prior = prior.requires_grad_(False) if prior is not None else None
         if output_init is not None:
             last = [m for m in self.mlp.modules() if isinstance(m, nn.Linear)][-1]
             with torch.no_grad():
@@ -60,7 +66,10 @@ class TanhActor(nn.Module):
         return self.mlp(obs * self.obs_scale) * self.action_mask
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.mlp(obs * self.obs_scale)) * self.action_mask
+        action = torch.tanh(self.mlp(obs * self.obs_scale)) * self.action_mask
+        if self.prior is None:
+            return action
+        return (self.prior(obs) + action).clamp(-1.0, 1.0)
 
 
 def action_mask(action_dim: int, action_dims: tuple[int, ...], name: str = "action_dims") -> torch.Tensor:
@@ -112,9 +121,10 @@ def make_td3_actor(
     output_init: float | None = None,
     obs_scale: float = 1.0,
     action_dims: tuple[int, ...] = (),
+    prior: nn.Module | None = None,
 ) -> TensorDictSequential:
     """The TD3 actor as a TensorDict module reading ``obs_key`` and writing ``"action"`` (see :class:`TanhActor`)."""
-    actor = TanhActor(obs_dim, action_dim, hidden, output_init, obs_scale, action_dims)
+    actor = TanhActor(obs_dim, action_dim, hidden, output_init, obs_scale, action_dims, prior)
     return TensorDictSequential(TensorDictModule(actor, in_keys=[obs_key], out_keys=["action"]))
 
 

@@ -107,7 +107,15 @@ class SlopeConfig:
         "eval.hill_seconds",
     )
     non_negative: ClassVar = ("algo.init_random_steps", "algo.updates_per_step", "algo.eval_interval")
-    network_fields: ClassVar = ("algo.actor_hidden", "algo.critic_hidden", "algo.action_dims", "algo.obs_scale")
+    network_fields: ClassVar = (
+        "algo.actor_hidden",
+        "algo.critic_hidden",
+        "algo.action_dims",
+        "algo.obs_scale",
+        "algo.prior",
+        "algo.prior_step_length",
+        "algo.prior_gain",
+    )
 
     def slopes(self) -> list[float]:
         """The training slopes [deg], one or several."""

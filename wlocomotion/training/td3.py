@@ -37,6 +37,7 @@ from tqdm import tqdm
 
 from ..envs.config_checks import check_fields
 from ..envs.locomotion import prepare_env_step
+from ..modules.heading import HeadingHold
 from ..modules.td3 import action_mask, make_td3_actor, make_td3_critic
 from . import distributed as ddp
 from .checkpoint import Checkpointing
@@ -111,6 +112,16 @@ class TD3Config:
     ≤ 1, or a negative value for PyTorch's default initialisation (the thesis does not say which it
     used). With the default initialisation the untrained actor is a random constant action (some legs
     stepping backwards), which the critic's early, still meaningless gradients then push around."""
+    prior: str = "none"
+    """``"heading_hold"``: the actor learns a correction of :class:`~wlocomotion.modules.heading.HeadingHold`
+    (the step length ``prior_step_length`` steered by the observed yaw with ``prior_gain``), residual
+    policy learning; the exported actor contains the prior. ``"none"``: the actor's action is its own
+    (the thesis). Not in the thesis: the heading hold is the feedback a learned policy should at least
+    match (docs/results/spotdog.md)."""
+    prior_step_length: float = 0.9
+    """a_l of the heading-hold prior, in [−1, 1] (below 1 leaves it room to turn both ways)."""
+    prior_gain: float = 8.0
+    """Gain of the heading-hold prior [1/rad], ≥ 0."""
     obs_scale: float = 10.0
     """Actor and critic multiply the observation by this first (a fixed input normalisation, inside
     the exported actor). SpotDog's observation is angles in radians, ~0.01–0.2; unscaled, next to
@@ -201,6 +212,9 @@ class TD3Trainer(Checkpointing):
         controlled = tuple(int(d) for d in config.action_dims)
         if config.preactivation_penalty < 0:
             raise ValueError(f"preactivation_penalty={config.preactivation_penalty} must be >= 0")
+        if config.prior not in ("none", "heading_hold"):
+            raise ValueError(f"prior={config.prior!r}: must be 'none' or 'heading_hold'")
+        prior = HeadingHold(config.prior_step_length, config.prior_gain) if config.prior == "heading_hold" else None
         self.actor = make_td3_actor(
             obs_dim,
             act_dim,
@@ -208,6 +222,7 @@ class TD3Trainer(Checkpointing):
             output_init=config.actor_output_init if config.actor_output_init >= 0 else None,
             obs_scale=config.obs_scale,
             action_dims=controlled,
+            prior=prior,
         ).to(dev)
         self.critic = make_td3_critic(
             obs_dim, act_dim, config.critic_hidden, obs_scale=config.obs_scale, action_dims=controlled
