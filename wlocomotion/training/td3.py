@@ -26,6 +26,7 @@ import signal
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Literal
 
 import torch
 from tensordict.nn import TensorDictSequential
@@ -112,7 +113,7 @@ class TD3Config:
     ≤ 1, or a negative value for PyTorch's default initialisation (the thesis does not say which it
     used). With the default initialisation the untrained actor is a random constant action (some legs
     stepping backwards), which the critic's early, still meaningless gradients then push around."""
-    prior: str = "none"
+    prior: Literal["none", "heading_hold"] = "none"
     """``"heading_hold"``: the actor learns a correction of :class:`~wlocomotion.modules.heading.HeadingHold`
     (the step length ``prior_step_length`` steered by the observed yaw with ``prior_gain``), residual
     policy learning; the exported actor contains the prior. ``"none"``: the actor's action is its own
