@@ -167,12 +167,18 @@ def bench_ppo(env, path: str, steps_per_env: int, warmup: int, iterations: int, 
     return out
 
 
-def bench_td3(env, path: str, steps_per_env: int, warmup: int, iterations: int, profile=None) -> dict:
+def bench_td3(
+    env, path: str, steps_per_env: int, warmup: int, iterations: int, profile=None, batch_size: int = 256
+) -> dict:
     from wlocomotion.training.td3 import TD3Config, TD3Trainer
 
     frames = env.num_envs * steps_per_env
     cfg = TD3Config(
-        steps_per_env=steps_per_env, init_random_steps=frames, fast_update=path != "eager", save_interval=10**9
+        steps_per_env=steps_per_env,
+        init_random_steps=frames,
+        batch_size=batch_size,
+        fast_update=path != "eager",
+        save_interval=10**9,
     )
     trainer = TD3Trainer(env, cfg, Path(tempfile.mkdtemp(prefix="bench_td3_")))
     counts = []
@@ -265,6 +271,9 @@ def main(argv=None) -> None:
     p.add_argument("--steps-per-env", type=int, default=24, help="PPO steps per env per iteration (Table 3: 24)")
     p.add_argument("--td3-envs", type=int, default=None, help="TD3 envs (default: 256 on CUDA, 16 on CPU)")
     p.add_argument("--td3-steps-per-env", type=int, default=8)
+    p.add_argument(
+        "--td3-batch-size", type=int, default=256, help="TD3 mini-batch (Table 2: 256; the cuda recipe: 1024)"
+    )
     p.add_argument("--warmup", type=int, default=3, help="untimed iterations first (compile, graph capture)")
     p.add_argument("--iterations", type=int, default=10, help="timed iterations per path (the median is reported)")
     p.add_argument(
@@ -282,7 +291,7 @@ def main(argv=None) -> None:
         help="time the updates alone on synthetic batches of the envs' shapes (no Warp/Newton needed)",
     )
     args = p.parse_args(argv)
-    for name in ("num_envs", "td3_envs", "steps_per_env", "td3_steps_per_env", "iterations"):
+    for name in ("num_envs", "td3_envs", "steps_per_env", "td3_steps_per_env", "td3_batch_size", "iterations"):
         value = getattr(args, name)
         if value is not None and value <= 0:
             p.error(f"--{name.replace('_', '-')} must be positive, got {value}")
@@ -326,7 +335,8 @@ def main(argv=None) -> None:
             prof = _profiler(dev) if path == args.profile else None
             torch.backends.cuda.matmul.allow_tf32 = "_tf32" in path
             try:
-                rows.append(_row(algo, path, fn(env, path, steps, args.warmup, args.iterations, prof)))
+                extra = {"batch_size": args.td3_batch_size} if algo == "td3" else {}
+                rows.append(_row(algo, path, fn(env, path, steps, args.warmup, args.iterations, prof, **extra)))
             except Exception:  # report the failure and go on with the other paths
                 traceback.print_exc()
                 print(f"{algo} {path}: FAILED", file=sys.stderr)
@@ -352,7 +362,8 @@ def main(argv=None) -> None:
                     f"\n\n```\n{prof.key_averages().table(sort_by='cpu_time_total', row_limit=40)}\n```"
                 )
     settings = ("update only, synthetic batches (no simulator); " if args.no_sim else "") + (
-        f"PPO {n_ppo} envs × {args.steps_per_env} steps, TD3 {n_td3} envs × {args.td3_steps_per_env} steps; "
+        f"PPO {n_ppo} envs × {args.steps_per_env} steps, TD3 {n_td3} envs × {args.td3_steps_per_env} steps, "
+        f"mini-batch {args.td3_batch_size}; "
         f"median of {args.iterations} iterations after {args.warmup} warm-up"
     )
     text = table(rows, args.device, settings)
