@@ -16,8 +16,9 @@ course ``Terrain.hill``), every constant action of the grid (``--step-length``, 
 ``--z-shift`` for all four legs, ``--turn`` added to the left legs' step length and taken from the
 right legs') walks in ``--grid-envs`` worlds of one batched env; the zero action (the trajectory
 generator's nominal gait) is always among them. Each ``--policies`` bundle walks in ``--num-envs``
-worlds, and so does each heading-hold baseline (``--heading-gain``: the step length ``--heading-step-length``
-steered by the observed yaw, the feedback a learned policy should at least match). Metrics (:mod:`wlocomotion.eval.spotdog`): eq 26 reward per step, forward speed, mean |roll|
+worlds, and so does each heading-hold baseline (``--heading-gain``: the step length
+``--heading-step-length`` steered by the observed yaw, the feedback a learned policy should at least
+match). Metrics (:mod:`wlocomotion.eval.spotdog`): eq 26 reward per step, forward speed, mean |roll|
 and |pitch − slope| (true state), yaw drift in 10 s, falls. The best constant action is the one with
 the highest reward per step. Prints the table; ``--out`` writes it (markdown), every grid point's
 results beside it (``.json``) and a plot of reward and yaw drift against the step length (``.png``).

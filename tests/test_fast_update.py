@@ -253,3 +253,6 @@ def test_trainer_configs_are_checked_before_anything_is_built(trot_env, tmp_path
     with pytest.raises(ValueError, match="batch_size = 0"):
         TD3Trainer(trot_env, TD3Config(batch_size=0), tmp_path / "bad")
     assert not (tmp_path / "bad").exists()
+    with pytest.raises(ValueError, match="reads the observation key 'observation'; the env has \\['policy'"):
+        TD3Trainer(trot_env, TD3Config(), tmp_path / "trot")  # TD3 is SpotDog's: one flat observation
+    assert not (tmp_path / "trot").exists()

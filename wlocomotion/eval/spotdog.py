@@ -18,8 +18,9 @@ Metrics, per world first (:func:`rollout_per_world`), then averaged over a group
 
 The constant-action baseline (:func:`constant_action_grid`, :func:`evaluate_constant_actions`) runs
 every grid point as a block of worlds of one batched env (as many envs as ``max_worlds`` needs), so a
-grid costs one rollout, not one per point. :class:`~wlocomotion.modules.heading.HeadingHold` is the feedback baseline: a constant
-step length plus a proportional correction of the observed yaw, the least a learned policy should reach.
+grid costs one rollout, not one per point. :class:`~wlocomotion.modules.heading.HeadingHold` is the
+feedback baseline: a constant step length plus a proportional correction of the observed yaw, the least a
+learned policy should reach.
 """
 
 from __future__ import annotations

@@ -205,16 +205,24 @@ class TD3Trainer(Checkpointing):
                 "time_limit_min",
             ),
         )
-        self.env, self.cfg, self.run_dir, self.eval_fn = env, config, Path(run_dir), eval_fn
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        torch.manual_seed(config.seed)
+        if "observation" not in env.observation_spec.keys():
+            raise ValueError(
+                f"TD3Trainer reads the observation key 'observation'; the env has {list(env.observation_spec.keys())}"
+            )
         obs_dim, act_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
-        dev = env.device
-        controlled = tuple(int(d) for d in config.action_dims)
         if config.preactivation_penalty < 0:
             raise ValueError(f"preactivation_penalty={config.preactivation_penalty} must be >= 0")
         if config.prior not in ("none", "heading_hold"):
             raise ValueError(f"prior={config.prior!r}: must be 'none' or 'heading_hold'")
+        if config.prior == "heading_hold" and (obs_dim, act_dim) != (11, 12):
+            raise ValueError(
+                f"prior='heading_hold' needs SpotDogSlopeEnv's 11 observations and 12 actions, got {obs_dim}, {act_dim}"
+            )
+        self.env, self.cfg, self.run_dir, self.eval_fn = env, config, Path(run_dir), eval_fn
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(config.seed)
+        dev = env.device
+        controlled = tuple(int(d) for d in config.action_dims)
         prior = HeadingHold(config.prior_step_length, config.prior_gain) if config.prior == "heading_hold" else None
         self.actor = make_td3_actor(
             obs_dim,
