@@ -178,7 +178,12 @@ def test_play_serves_the_viser_viewer(tmp_path):
             time.sleep(0.2)
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=60)
+        try:
+            proc.wait(timeout=60)
+        finally:  # a recipe that ignores Ctrl-C fails the test, and is not left running for the tests after it
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
         reader.join(timeout=10)
     output = "".join(lines)
     assert proc.returncode == 0 and "keeps playing" in output and "stopped" in output, output
