@@ -1,11 +1,17 @@
 """Shared test set-up: one Warp kernel cache for the whole suite, small shared worlds."""
 
 import os
+import signal
 from pathlib import Path
 
 # One kernel cache for every test process and CI run (cold compile ~1 min, cached ~seconds).
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless offscreen rendering (recipes/play.py); before mujoco loads
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
+
+# A suite started in the background of a script (`pytest &`) inherits SIGINT ignored, and so would every
+# process it starts; the tests that stop a recipe or the runtime with Ctrl-C need SIGINT's default.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 import pytest  # noqa: E402
 import torch  # noqa: E402
