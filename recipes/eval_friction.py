@@ -174,6 +174,8 @@ def _write(rows: list[dict], args) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from wlocomotion.utils.figures import save_figure
+
     with open(args.out / "table4.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -228,8 +230,7 @@ def _write(rows: list[dict], args) -> None:
         a.set_xticks(x, labels, fontsize=7, rotation=60, ha="right")
         a.grid(alpha=0.3, axis="y")
     fig.tight_layout()
-    fig.savefig(args.out / "table4.png", dpi=100)
-    plt.close(fig)
+    save_figure(fig, args.out / "table4.png", dpi=100)
 
 
 def _write_slip(rows: list[dict], profiles: list, out: Path) -> None:
@@ -238,6 +239,8 @@ def _write_slip(rows: list[dict], profiles: list, out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import torch
+
+    from wlocomotion.utils.figures import save_figure
 
     lines = [
         "Per stance [cm]: net displacement and path length of the contact point; the path split into "
@@ -265,8 +268,7 @@ def _write_slip(rows: list[dict], profiles: list, out: Path) -> None:
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "slip_profile.png", dpi=100)
-    plt.close(fig)
+    save_figure(fig, out / "slip_profile.png", dpi=100)
 
 
 if __name__ == "__main__":

@@ -249,6 +249,8 @@ def _plot(path: Path, rpy, speed, vx_cmd: float, dt: float) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from wlocomotion.utils.figures import save_figure
+
     t = torch.arange(len(speed)) * dt
     fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     for k, name in enumerate(("roll", "pitch", "yaw")):
@@ -261,8 +263,7 @@ def _plot(path: Path, rpy, speed, vx_cmd: float, dt: float) -> None:
     ax[1].set_xlabel("time [s]")
     ax[1].legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 if __name__ == "__main__":

@@ -100,6 +100,8 @@ def _plot(path: Path, env, heights, vx, fz) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from wlocomotion.utils.figures import save_figure
+
     t = torch.arange(heights.shape[0]) * env.world.control_dt
     fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     ax[0].plot(t, heights[:, 0], label="env 0")
@@ -118,8 +120,7 @@ def _plot(path: Path, env, heights, vx, fz) -> None:
     ax[2].legend(ncol=5)
     fig.suptitle(f"TrotEnv rollout: {env.num_envs} envs on {env.world.terrain.kind} ground")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 if __name__ == "__main__":

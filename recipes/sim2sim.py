@@ -144,6 +144,8 @@ def plot(path: Path, newton_trace: dict, native_trace: dict, vx: float) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from wlocomotion.utils.figures import save_figure
+
     fig, ax = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     for trace, name, style in ((newton_trace, "Newton (MuJoCo-Warp)", "-"), (native_trace, "native MuJoCo", "--")):
         t = trace["t"]
@@ -159,8 +161,7 @@ def plot(path: Path, newton_trace: dict, native_trace: dict, vx: float) -> None:
     ax[0].legend(ncol=3, fontsize=8)
     ax[0].set_title(f"sim-to-sim, v_cmd = {vx:g} m/s")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 def _jsonable(trace: dict, env: int | None = None) -> dict:

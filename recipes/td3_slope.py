@@ -203,6 +203,8 @@ def _write_episodes(run_dir: Path, episodes: list[dict]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from wlocomotion.utils.figures import save_figure
+
     with open(run_dir / "episodes.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["episode", "env_steps", "return", "length"])
@@ -219,8 +221,7 @@ def _write_episodes(run_dir: Path, episodes: list[dict]) -> None:
     for a in ax:
         a.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(run_dir / "rewards.png", dpi=100)
-    plt.close(fig)
+    save_figure(fig, run_dir / "rewards.png", dpi=100)
 
 
 def _hill_trace(actor, run_dir: Path, *, device: str, slope_deg: float, max_seconds: float = 60.0) -> dict:
@@ -233,6 +234,7 @@ def _hill_trace(actor, run_dir: Path, *, device: str, slope_deg: float, max_seco
 
     from wlocomotion.envs import SpotDogSlopeEnv
     from wlocomotion.sim import Terrain
+    from wlocomotion.utils.figures import save_figure
 
     terrain = Terrain.hill(slope_deg=slope_deg)
     env = SpotDogSlopeEnv(1, device=device, terrain=terrain, reset_joint_noise=0.0, episode_length_s=max_seconds)
@@ -266,8 +268,7 @@ def _hill_trace(actor, run_dir: Path, *, device: str, slope_deg: float, max_seco
     ax.grid(alpha=0.3)
     ax.legend(ncol=3, fontsize=8)
     fig.tight_layout()
-    fig.savefig(run_dir / "hill.png", dpi=100)
-    plt.close(fig)
+    save_figure(fig, run_dir / "hill.png", dpi=100)
     return {
         "steps": len(rows),
         "final_x_m": rows[-1][1] if rows else 0.0,

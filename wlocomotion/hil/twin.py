@@ -481,6 +481,8 @@ class DigitalTwin:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
+        from ..utils.figures import save_figure
+
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         summary = self.summary()
@@ -510,8 +512,7 @@ class DigitalTwin:
         )
         fig.tight_layout()
         paths = {"plot": out / f"{prefix}.png", "summary": out / f"{prefix}_summary.json"}
-        fig.savefig(paths["plot"], dpi=90)
-        plt.close(fig)
+        save_figure(fig, paths["plot"], dpi=90)
         paths["summary"].write_text(json.dumps(summary, indent=2) + "\n")
         return paths
 

@@ -98,6 +98,8 @@ def plot_history(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from ..utils.figures import save_figure
+
     keys = [k for k in keys if any(k in h for h in history)]
     fig, axes = plt.subplots(len(keys), 1, figsize=(7, 2.2 * len(keys)), sharex=True, squeeze=False)
     for ax, k in zip(axes[:, 0], keys):
@@ -111,6 +113,5 @@ def plot_history(
             ax.set_yscale("log")
     axes[-1, 0].set_xlabel("env steps")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
     return Path(path)
