@@ -87,6 +87,7 @@ class EvalSpotDogConfig:
     def check(self) -> None:
         """Refuse combinations and values the evaluation cannot run with (UsageError names the flag)."""
         from wlocomotion.eval.spotdog import terrain_options
+        from wlocomotion.modules.heading import HeadingHold
         from wlocomotion.training.run_dir import UsageError, check_output_dir
 
         if not self.seconds > self.settle_s >= 0:
@@ -99,11 +100,13 @@ class EvalSpotDogConfig:
             values = getattr(self, name)
             if not values or not all(-1.0 <= v <= 1.0 for v in values):
                 raise UsageError(f"--{name.replace('_', '-')} {' '.join(map(str, values))}: need values in [-1, 1]")
-        if not -1.0 <= self.heading_step_length <= 1.0 or any(k < 0 for k in self.heading_gain):
-            raise UsageError(
-                f"--heading-step-length {self.heading_step_length} --heading-gain "
-                f"{' '.join(map(str, self.heading_gain))}: need a step length in [-1, 1] and gains >= 0"
-            )
+        for gain in self.heading_gain:
+            try:
+                HeadingHold(self.heading_step_length, gain)
+            except ValueError as e:
+                raise UsageError(
+                    f"--heading-step-length {self.heading_step_length} --heading-gain {gain}: {e}"
+                ) from None
         for terrain in self.terrains:
             try:
                 terrain_options(terrain)

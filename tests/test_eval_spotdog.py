@@ -130,7 +130,10 @@ def test_heading_hold_steers_back_and_holds_a_heading_the_constant_gait_loses():
         (["--num-envs", "0"], "--num-envs 0: must be > 0"),
         (["--seconds", "1"], "--seconds 1.0: must exceed --settle-s 1.0"),
         (["--turn", "2"], "--turn 2.0: need values in [-1, 1]"),
-        (["--heading-gain", "-1"], "--heading-step-length 1.0 --heading-gain -1.0: need"),
+        (
+            ["--heading-gain", "-1"],
+            "--heading-step-length 1.0 --heading-gain -1.0: HeadingHold(step_length=1.0, gain=-1.0",
+        ),
         (["--policies", "no/such/bundle"], "--policies no/such/bundle: no deploy.json"),
         (["--device", "cuda:99"], "--device cuda:99: "),
     ],
