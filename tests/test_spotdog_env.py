@@ -14,6 +14,8 @@ from wlocomotion.sim import Terrain
 from wlocomotion.sim.kinematics import quat_rotate
 
 ROOT = Path(__file__).resolve().parent.parent
+TINY_TD3 = dict(batch_size=16, actor_hidden=(16,), critic_hidden=(16,), updates_per_step=0.5)
+"""Networks and updates of the short TD3 runs: small enough for a few seconds on the CPU."""
 
 
 @pytest.fixture(scope="module")
@@ -163,10 +165,7 @@ def test_tiny_td3_run_and_resume(tmp_path):
         total_steps=96,
         steps_per_env=8,
         init_random_steps=32,
-        batch_size=16,
-        actor_hidden=(16,),
-        critic_hidden=(16,),
-        updates_per_step=0.5,
+        **TINY_TD3,
     )
     a = TD3Trainer(env, cfg, tmp_path)
     a.train()
@@ -192,10 +191,7 @@ def test_resume_restores_the_saved_replay_buffer(tmp_path):
         total_steps=64,
         steps_per_env=8,
         init_random_steps=32,
-        batch_size=16,
-        actor_hidden=(16,),
-        critic_hidden=(16,),
-        updates_per_step=0.5,
+        **TINY_TD3,
         save_replay=True,
     )
     a = TD3Trainer(env, cfg, tmp_path)
@@ -218,10 +214,7 @@ def test_periodic_eval_keeps_the_best_actor(tmp_path):
         total_steps=80,
         steps_per_env=8,
         init_random_steps=16,
-        batch_size=16,
-        actor_hidden=(16,),
-        critic_hidden=(16,),
-        updates_per_step=0.5,
+        **TINY_TD3,
         eval_interval=1,
     )
     scores = iter([(1.0, 0), (3.0, 0), (5.0, 2), (2.0, 0), (2.5, 0)])  # the third has the highest reward but falls
@@ -268,10 +261,7 @@ def test_a_residual_actor_starts_at_its_prior_learns_a_correction_and_exports_wi
     cfg = TD3Config(
         total_steps=64,
         init_random_steps=16,
-        batch_size=16,
-        actor_hidden=(16,),
-        critic_hidden=(16,),
-        updates_per_step=0.5,
+        **TINY_TD3,
         prior="heading_hold",
         prior_step_length=0.9,
         prior_gain=8.0,
