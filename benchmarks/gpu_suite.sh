@@ -3,7 +3,7 @@
 # command, in the order that matters most when the machine may be taken away: each step writes its log
 # and results under OUT, and OUT/stamps.txt gets one line per finished step ("<epoch s> <step> rc=<code>").
 #
-#   bash benchmarks/gpu_suite.sh OUT [TD3_MINUTES] [VARIANTS]
+#   bash benchmarks/gpu_suite.sh OUT [TD3_MINUTES] [VARIANTS] [TESTS]
 #
 # 1. bench_train.py PPO: the eager loop (the "before" path) beside fast, fast_masked_reset_tf32 (the cuda
 #    preset) and fast_masked_reset_tf32_compiled;
@@ -11,8 +11,8 @@
 #    (seconds to the tracking target in OUT/ppo_fast/summary.json; the cold wall time in OUT/ppo_fast.log);
 # 3. bench_env.py at 4096 worlds; bench_train.py TD3 (eager, fast, fast_masked_reset) at Table 2's mini-batch
 #    of 256, then eager and fast_masked_reset at the cuda recipe's 1024 worlds and mini-batch of 1024;
-# 4. the CUDA-only tests (graph replay against eager, the recorded masked reset, the collector paused only
-#    while a graph records);
+# 4. unless TESTS is 0, the CUDA-only tests (graph replay against eager, the recorded masked reset, the collector
+#    paused only while a graph records);
 # 5. recipes/td3_slope.py --device cuda for TD3_MINUTES (default 0: skipped), as it is (OUT/td3_mix) and on the
 #    heading-hold prior (--algo.prior heading_hold, OUT/td3_mix_residual), and eval_spotdog.py on both (8
 #    worlds per constant action, 64 per policy and heading-hold baseline);
@@ -21,9 +21,10 @@
 #    OUT/ppo_torchrl_reset) and with the compiled mini-batch loss (--algo.compile-update, OUT/ppo_compiled).
 # Every step but the first teacher run shares one kernel cache. Runs detached too (setsid nohup ... &).
 set -u
-out=${1:?usage: gpu_suite.sh OUT [TD3_MINUTES] [VARIANTS]}
+out=${1:?usage: gpu_suite.sh OUT [TD3_MINUTES] [VARIANTS] [TESTS]}
 td3_min=${2:-0}
 variants=${3:-1}
+tests=${4:-1}
 mkdir -p "$out"
 out=$(cd "$out" && pwd)  # relative to where it is called from
 cd "$(dirname "$0")/.."
@@ -58,10 +59,11 @@ python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast_ma
     > "$out/bench_train_td3_1024.log" 2>&1
 stamp bench_train_td3_1024 $?
 
-# the tests that only run on CUDA; no doc plugin there
-WLOCOMOTION_TEST_DEVICE=cuda python -m pytest -o addopts="" -q -p no:cacheprovider tests/test_trot_env.py \
-    tests/test_masked_reset.py tests/test_exploration_resets.py tests/test_capture_gc.py > "$out/cuda_tests.log" 2>&1
-stamp cuda_tests $?
+if [ "$tests" != 0 ]; then  # the tests that only run on CUDA; no doc plugin there
+    WLOCOMOTION_TEST_DEVICE=cuda python -m pytest -o addopts="" -q -p no:cacheprovider tests/test_trot_env.py \
+        tests/test_masked_reset.py tests/test_exploration_resets.py tests/test_capture_gc.py > "$out/cuda_tests.log" 2>&1
+    stamp cuda_tests $?
+fi
 
 if awk -v m="$td3_min" 'BEGIN { exit !(m + 0 > 0) }'; then
     python recipes/td3_slope.py --device cuda --algo.time-limit-min "$td3_min" --run-dir "$out/td3_mix" \
