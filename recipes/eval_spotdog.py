@@ -267,6 +267,7 @@ def _action(p: dict) -> str:
 
 
 def _row(terrain: str, name: str, action: str, r: dict, best: dict | None) -> str:
+    falls = f"{r['falls']}, {r['completed']} completed" if "completed" in r else f"{r['falls']}"
     versus = (
         f"{r['reward_per_step'] - best['reward_per_step']:+.3f} | {r['forward_speed'] / best['forward_speed']:.2f}"
         if best is not None and best["forward_speed"] > 0
@@ -274,7 +275,7 @@ def _row(terrain: str, name: str, action: str, r: dict, best: dict | None) -> st
     )
     return (
         f"| {_label(terrain)} | {name} | {action} | {r['reward_per_step']:.3f} | {r['forward_speed']:.3f} | "
-        f"{r['roll_error_deg']:.2f} | {r['pitch_error_deg']:.2f} | {r['yaw_drift_deg']:.1f} | {r['falls']} | {versus} |"
+        f"{r['roll_error_deg']:.2f} | {r['pitch_error_deg']:.2f} | {r['yaw_drift_deg']:.1f} | {falls} | {versus} |"
     )
 
 
@@ -284,7 +285,8 @@ def _table(cfg: EvalSpotDogConfig, results: dict, grid_points: int, grid_envs: i
         f"{cfg.settle_s:g} s excluded, observation noise ±{cfg.obs_noise_deg:g}°, {grid_points} constant actions "
         f"(a_l {list(cfg.step_length)}, a_x {list(cfg.x_shift)}, a_z {list(cfg.z_shift)}, turn {list(cfg.turn)}; "
         f"step length l = {cfg.step_length_center:g} + {cfg.step_length_half_range:g} a_l m), device {cfg.device}. "
-        "Each policy walks through the trajectory generator of its bundle.",
+        "Each policy walks through the trajectory generator of its bundle. On a hill course a world's metrics stop "
+        "where it passes the end of the descent + 0.5 m (completed; the heightfield ends past it).",
         "",
         "| terrain | controller | action (a_l, a_x, a_z, turn) | reward / step | speed [m/s] | mean \\|roll\\| [°] "
         "| mean \\|pitch − slope\\| [°] | yaw drift in 10 s [°] | falls | reward − best | speed / best |",

@@ -238,7 +238,7 @@ def _hill_trace(actor, run_dir: Path, *, device: str, slope_deg: float, max_seco
 
     terrain = Terrain.hill(slope_deg=slope_deg)
     env = SpotDogSlopeEnv(1, device=device, terrain=terrain, reset_joint_noise=0.0, episode_length_s=max_seconds)
-    end = 1.0 + 2 * 2.5 + 2.5 + 0.5  # Terrain.hill defaults: start + 2 ramps + plateau, then 0.5 m of flat
+    end = terrain.course_end_x + 0.5  # the end of the descent, then 0.5 m of flat
     td = env.reset()
     rows, fell = [], False
     with torch.no_grad():

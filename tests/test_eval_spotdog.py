@@ -9,7 +9,13 @@ import pytest
 import torch
 from conftest import DEVICE
 
-from wlocomotion.eval.spotdog import constant_action_grid, evaluate_policies, group_summaries, terrain_options
+from wlocomotion.eval.spotdog import (
+    constant_action_grid,
+    evaluate_policies,
+    group_summaries,
+    rollout_per_world,
+    terrain_options,
+)
 from wlocomotion.modules.heading import HeadingHold
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -30,6 +36,28 @@ def test_grid_axes_turn_and_group_means():
     assert terrain_options("0")["terrain"] == "flat" and terrain_options("hill9")["terrain"].kind == "hill"
     with pytest.raises(ValueError, match="'hill99'"):
         terrain_options("hill99")
+
+
+def test_a_world_past_the_end_of_a_hill_course_has_completed_it_and_stops_counting():
+    """Past its descent the heightfield ends and a walker falls off its edge: that is the course completed, not a fall."""
+    from wlocomotion.envs import SpotDogSlopeEnv
+    from wlocomotion.gait.trajectory import LONG_STEPS, TrajectoryConfig
+    from wlocomotion.sim import Terrain
+
+    assert Terrain.hill(slope_deg=9.0).course_end_x == pytest.approx(1.0 + 2 * 2.5 + 2.5, abs=0.05)
+    assert Terrain.slope(9.0).course_end_x is None
+    short = Terrain.hill(slope_deg=5.0, start=0.2, ramp=0.3, plateau=0.2)  # the descent ends at 1.0 m
+    env = SpotDogSlopeEnv(
+        2, device=DEVICE, terrain=short, trajectory=TrajectoryConfig(**LONG_STEPS), episode_length_s=10.0
+    )
+    long_step = torch.tensor([1.0] * 4 + [0.0] * 8, device=DEVICE)  # ~0.6 m/s: past 1.3 m in about 2.5 s
+    out = rollout_per_world(env, lambda obs: long_step.expand(obs.shape[0], 12), seconds=6.0, settle_s=0.5)
+    assert out["completed"].tolist() == [1.0, 1.0] and out["falls"].tolist() == [0.0, 0.0]
+    # the means cover the walk up to the finish: 0.3-0.8 m/s, as on the slopes, not the fall off the edge
+    assert bool(((out["forward_speed"] > 0.3) & (out["forward_speed"] < 0.8)).all()), out["forward_speed"]
+    assert group_summaries(out, 1)[0]["completed"] == 2
+    flat = SpotDogSlopeEnv(1, device=DEVICE, slope_deg=0.0)
+    assert "completed" not in rollout_per_world(flat, lambda obs: long_step.expand(1, 12), seconds=0.5, settle_s=0.1)
 
 
 def test_recipe_finds_a_constant_action_that_beats_the_zero_action_and_tables_a_policy(tmp_path):

@@ -5,7 +5,7 @@ standing start (the env's reset noise), the first ``settle_s`` excluded from the
 noise as configured. A world that falls restarts standing and goes on; its fall is counted.
 
 Metrics, per world first (:func:`rollout_per_world`), then averaged over a group of worlds
-(:func:`group_summaries`; ``falls`` is summed):
+(:func:`group_summaries`; ``falls`` and ``completed`` are summed):
 
 * ``reward_per_step`` — the env's reward (eq 26) per control step;
 * ``forward_speed`` [m/s] — displacement along the course direction per second;
@@ -14,7 +14,10 @@ Metrics, per world first (:func:`rollout_per_world`), then averaged over a group
   observation;
 * ``yaw_drift_deg`` — the heading change accumulated over the counted steps, scaled to
   ``yaw_window_s`` (10 s): |Σ Δyaw| · 10 s / counted time (a restart after a fall adds no jump);
-* ``falls`` — fall terminations, settling time included.
+* ``falls`` — fall terminations, settling time included;
+* ``completed`` — on a hill course only: 1 for a world that passed the course's end
+  (``Terrain.course_end_x`` + ``finish_margin``). Its metrics stop there, so they are means over its own
+  counted steps, and nothing after that counts as a fall: past the course the heightfield ends.
 
 The constant-action baseline (:func:`constant_action_grid`, :func:`evaluate_constant_actions`) runs
 every grid point as a block of worlds of one batched env (as many envs as ``max_worlds`` needs), so a
@@ -46,6 +49,9 @@ __all__ = [
     "evaluate_constant_actions",
     "evaluate_policies",
 ]
+
+
+_COUNTS = ("falls", "completed")  # summed over a group of worlds; every other metric is averaged
 
 
 def terrain_options(name: str) -> dict:
@@ -147,6 +153,7 @@ def rollout_per_world(
     seconds: float,
     settle_s: float = 1.0,
     yaw_window_s: float = 10.0,
+    finish_margin: float = 0.5,
     progress: bool = False,
 ) -> dict[str, torch.Tensor]:
     """Roll ``actor`` (observation ``(N, 11)`` → action ``(N, 12)``) out in a SpotDogSlopeEnv; each metric ``(N,)``.
@@ -157,6 +164,7 @@ def rollout_per_world(
         seconds: Rollout length [s].
         settle_s: Start-up excluded from every metric but ``falls`` [s].
         yaw_window_s: The time the yaw drift is scaled to [s].
+        finish_margin: On a hill course, how far past the end of its descent a world has completed it [m].
         progress: Show a progress bar over the control steps.
 
     Raises:
@@ -168,24 +176,32 @@ def rollout_per_world(
     steps, settle = round(seconds / dt), round(settle_s / dt)
     n, dev = env.num_envs, env.device
     sums = {k: torch.zeros(n, device=dev) for k in ("reward", "progress", "roll", "pitch", "yaw")}
-    falls = torch.zeros(n, device=dev)
+    falls, count = torch.zeros(n, device=dev), torch.zeros(n, device=dev)
+    end = env.world.terrain.course_end_x
+    finish = None if end is None else end + finish_margin
+    running = torch.ones(n, dtype=torch.bool, device=dev)  # False once a world has completed the course
     td = env.reset()
     yaw_prev = env.attitude[:, 2, 2].clone()
     for i in tqdm(range(steps), desc="rollout", unit="step", disable=not progress, leave=False):
         stepped = env.step(td.set("action", actor(td["observation"])))
-        falls += stepped["next", "terminated"].reshape(n).float()
+        on = running.float()
+        falls += stepped["next", "terminated"].reshape(n).float() * on
         if i >= settle:  # the state after the step, before a fallen world is reset
             e_r, e_p, _, _ = env.errors()
             yaw = env.attitude[:, 2, 2]
-            sums["reward"] += stepped["next", "reward"].reshape(n)
-            sums["progress"] += env.progress
-            sums["roll"] += e_r.abs()
-            sums["pitch"] += e_p.abs()
-            sums["yaw"] += torch.remainder(yaw - yaw_prev + math.pi, 2 * math.pi) - math.pi
+            sums["reward"] += stepped["next", "reward"].reshape(n) * on
+            sums["progress"] += env.progress * on
+            sums["roll"] += e_r.abs() * on
+            sums["pitch"] += e_p.abs() * on
+            sums["yaw"] += (torch.remainder(yaw - yaw_prev + math.pi, 2 * math.pi) - math.pi) * on
+            count += on
+        if finish is not None:
+            running &= env.world.base_pos[:, 0] <= finish
         td = env.maybe_reset(step_mdp(stepped))
         yaw_prev = env.attitude[:, 2, 2].clone()  # after a reset: the fresh episode's heading
-    count, counted_s = steps - settle, (steps - settle) * dt
-    return {
+    count = count.clamp(min=1.0)
+    counted_s = count * dt
+    out = {
         "reward_per_step": sums["reward"] / count,
         "forward_speed": sums["progress"] / counted_s,
         "roll_error_deg": torch.rad2deg(sums["roll"] / count),
@@ -193,10 +209,14 @@ def rollout_per_world(
         "yaw_drift_deg": torch.rad2deg(sums["yaw"].abs()) * yaw_window_s / counted_s,
         "falls": falls,
     }
+    if finish is not None:
+        out["completed"] = (~running).float()
+    return out
 
 
 def group_summaries(per_world: dict[str, torch.Tensor], groups: int) -> list[dict[str, float]]:
-    """Split the worlds into ``groups`` equal consecutive blocks; each block's mean metrics (``falls`` summed).
+    """Split the worlds into ``groups`` equal consecutive blocks; each block's mean metrics (``falls`` and
+    ``completed`` summed).
 
     Raises:
         ValueError: If the world count is not a multiple of ``groups``.
@@ -205,11 +225,11 @@ def group_summaries(per_world: dict[str, torch.Tensor], groups: int) -> list[dic
     if groups <= 0 or n % groups:
         raise ValueError(f"{n} worlds do not split into {groups} equal groups")
     reduced = {
-        k: (v.view(groups, -1).sum(1) if k == "falls" else v.view(groups, -1).mean(1)).tolist()
+        k: (v.view(groups, -1).sum(1) if k in _COUNTS else v.view(groups, -1).mean(1)).tolist()
         for k, v in per_world.items()
     }
     return [
-        {k: (int(reduced[k][g]) if k == "falls" else float(reduced[k][g])) for k in per_world} for g in range(groups)
+        {k: (int(reduced[k][g]) if k in _COUNTS else float(reduced[k][g])) for k in per_world} for g in range(groups)
     ]
 
 

@@ -126,6 +126,16 @@ class Terrain:
         """True for the heightfield terrains (``"rough"``, ``"hill"``)."""
         return self.kind in ("rough", "hill")
 
+    @property
+    def course_end_x(self) -> float | None:
+        """For a hill course: x [m] where its descent meets the ground again (the column after the last raised
+        one of the heightfield, whose columns run along x); None for every other terrain."""
+        if self.kind != "hill":
+            return None
+        profile = self.heights[0]
+        last = min(int(np.nonzero(profile > 1e-6)[0][-1]) + 1, profile.shape[0] - 1)
+        return float(np.linspace(-self.size / 2, self.size / 2, profile.shape[0])[last])
+
     # ------------------------------------------------------------------ per-world values
     def per_world(self, num_worlds: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Slope angle [rad] and heading [rad] of every world, each ``(num_worlds,)`` float32 (CPU)."""
