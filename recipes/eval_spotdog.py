@@ -280,13 +280,15 @@ def _row(terrain: str, name: str, action: str, r: dict, best: dict | None) -> st
 
 
 def _table(cfg: EvalSpotDogConfig, results: dict, grid_points: int, grid_envs: int) -> str:
+    from wlocomotion.eval.spotdog import COURSE_FINISH_M
+
     lines = [
         f"{cfg.num_envs} envs per policy and {grid_envs} per grid point × {cfg.seconds:g} s per terrain, first "
         f"{cfg.settle_s:g} s excluded, observation noise ±{cfg.obs_noise_deg:g}°, {grid_points} constant actions "
         f"(a_l {list(cfg.step_length)}, a_x {list(cfg.x_shift)}, a_z {list(cfg.z_shift)}, turn {list(cfg.turn)}; "
         f"step length l = {cfg.step_length_center:g} + {cfg.step_length_half_range:g} a_l m), device {cfg.device}. "
         "Each policy walks through the trajectory generator of its bundle. On a hill course a world's metrics stop "
-        "where it passes the end of the descent + 0.5 m (completed; the heightfield ends past it).",
+        f"where it passes the end of the descent + {COURSE_FINISH_M:g} m (completed; the heightfield ends past it).",
         "",
         "| terrain | controller | action (a_l, a_x, a_z, turn) | reward / step | speed [m/s] | mean \\|roll\\| [°] "
         "| mean \\|pitch − slope\\| [°] | yaw drift in 10 s [°] | falls | reward − best | speed / best |",

@@ -233,12 +233,13 @@ def _hill_trace(actor, run_dir: Path, *, device: str, slope_deg: float, max_seco
     import matplotlib.pyplot as plt
 
     from wlocomotion.envs import SpotDogSlopeEnv
+    from wlocomotion.eval.spotdog import COURSE_FINISH_M
     from wlocomotion.sim import Terrain
     from wlocomotion.utils.figures import save_figure
 
     terrain = Terrain.hill(slope_deg=slope_deg)
     env = SpotDogSlopeEnv(1, device=device, terrain=terrain, reset_joint_noise=0.0, episode_length_s=max_seconds)
-    end = terrain.course_end_x + 0.5  # the end of the descent, then 0.5 m of flat
+    end = terrain.course_end_x + COURSE_FINISH_M  # past the end of the descent: the course completed
     td = env.reset()
     rows, fell = [], False
     with torch.no_grad():

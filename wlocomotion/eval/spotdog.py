@@ -16,7 +16,7 @@ Metrics, per world first (:func:`rollout_per_world`), then averaged over a group
   ``yaw_window_s`` (10 s): |Σ Δyaw| · 10 s / counted time (a restart after a fall adds no jump);
 * ``falls`` — fall terminations, settling time included;
 * ``completed`` — on a hill course only: 1 for a world that passed the course's end
-  (``Terrain.course_end_x`` + ``finish_margin``). Its metrics stop there, so they are means over its own
+  (``Terrain.course_end_x`` + ``COURSE_FINISH_M``). Its metrics stop there, so they are means over its own
   counted steps, and nothing after that counts as a fall: past the course the heightfield ends.
 
 The constant-action baseline (:func:`constant_action_grid`, :func:`evaluate_constant_actions`) runs
@@ -41,6 +41,7 @@ from ..modules.heading import LEFT_LEGS
 from ..sim import Terrain
 
 __all__ = [
+    "COURSE_FINISH_M",
     "terrain_options",
     "make_eval_env",
     "constant_action_grid",
@@ -52,6 +53,8 @@ __all__ = [
 
 
 _COUNTS = ("falls", "completed")  # summed over a group of worlds; every other metric is averaged
+COURSE_FINISH_M = 0.5
+"""How far past the end of a hill course's descent a world has completed the course [m]."""
 
 
 def terrain_options(name: str) -> dict:
@@ -153,7 +156,6 @@ def rollout_per_world(
     seconds: float,
     settle_s: float = 1.0,
     yaw_window_s: float = 10.0,
-    finish_margin: float = 0.5,
     progress: bool = False,
 ) -> dict[str, torch.Tensor]:
     """Roll ``actor`` (observation ``(N, 11)`` → action ``(N, 12)``) out in a SpotDogSlopeEnv; each metric ``(N,)``.
@@ -164,7 +166,6 @@ def rollout_per_world(
         seconds: Rollout length [s].
         settle_s: Start-up excluded from every metric but ``falls`` [s].
         yaw_window_s: The time the yaw drift is scaled to [s].
-        finish_margin: On a hill course, how far past the end of its descent a world has completed it [m].
         progress: Show a progress bar over the control steps.
 
     Raises:
@@ -178,7 +179,7 @@ def rollout_per_world(
     sums = {k: torch.zeros(n, device=dev) for k in ("reward", "progress", "roll", "pitch", "yaw")}
     falls, count = torch.zeros(n, device=dev), torch.zeros(n, device=dev)
     end = env.world.terrain.course_end_x
-    finish = None if end is None else end + finish_margin
+    finish = None if end is None else end + COURSE_FINISH_M
     running = torch.ones(n, dtype=torch.bool, device=dev)  # False once a world has completed the course
     td = env.reset()
     yaw_prev = env.attitude[:, 2, 2].clone()
