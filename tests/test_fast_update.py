@@ -202,9 +202,17 @@ def test_uniform_indices_draw_the_replay_samplers_distribution():
     assert torch.equal(uniform_indices(torch.tensor(1), 64), torch.zeros(64, dtype=torch.long))
 
 
-def test_fast_td3_chunk_equals_eager_updates_on_the_same_samples(tmp_path, monkeypatch):
+def _trained(p: torch.Tensor) -> bool:
+    return p.requires_grad
+
+
+@pytest.mark.parametrize("critic_warmup", [0, 3])
+def test_fast_td3_chunk_equals_eager_updates_on_the_same_samples(tmp_path, monkeypatch, critic_warmup):
+    """With ``critic_warmup`` the first updates step the critics and the targets only (the actor stays
+    where it started), in both paths; the next ones realign to the policy delay and step the actor."""
     env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
     cfg = dict(
+        critic_warmup=critic_warmup,
         steps_per_env=8,
         init_random_steps=16,
         batch_size=8,
@@ -226,14 +234,24 @@ def test_fast_td3_chunk_equals_eager_updates_on_the_same_samples(tmp_path, monke
     draws = iter(indices)
     monkeypatch.setattr(eager.buffer, "sample", lambda: eager.buffer.storage[indices[eager.updates]])
     monkeypatch.setattr("wlocomotion.training.td3_update.uniform_indices", lambda size, n: next(draws))
-    # 5 then 3 updates in chunks of 2: chunk, chunk, remainder; then realignment (odd start), chunk
-    for n in (5, 3):
+    actor0 = {k: v.clone() for k, v in fast.actor.state_dict().items()}
+    critic0 = [p.detach().clone() for p in filter(_trained, fast._critic_params)]
+    # in chunks of 2, without a burn-in: 5 updates (chunk, chunk, remainder), then 3 (realignment at an
+    # odd start, chunk); with a burn-in of 3: the burn-in (chunk, remainder), then 5 from an odd start
+    for n in (5, 3) if critic_warmup == 0 else (3, 5):
         torch.manual_seed(n)
         m_eager = eager._update_eager(n)
         torch.manual_seed(n)
         m_fast = fast._update_fast(n)
         assert m_fast["loss_qvalue"] == pytest.approx(m_eager["loss_qvalue"], rel=1e-5)
         assert m_fast["loss_actor"] == pytest.approx(m_eager["loss_actor"], rel=1e-5)
+        if critic_warmup and eager.updates == critic_warmup:  # after the burn-in: the actor has not moved
+            assert m_fast["loss_actor"] == m_eager["loss_actor"] == 0.0
+            for trainer in (eager, fast):
+                assert all(torch.equal(v, actor0[k]) for k, v in trainer.actor.state_dict().items())
+            moved = [float((p - p0).abs().max()) for p, p0 in zip(filter(_trained, fast._critic_params), critic0)]
+            assert min(moved) > 1e-6, moved  # 3 Adam steps of lr 1e-4 move every critic tensor ~3e-4
+    assert any(not torch.equal(v, actor0[k]) for k, v in fast.actor.state_dict().items())
     assert eager.updates == fast.updates == 8
     for (k, v), w in zip(eager.loss.state_dict().items(), fast.loss.state_dict().values()):
         assert float((v.float() - w.float()).abs().max()) < ATOL, k  # networks, targets (4 soft updates)

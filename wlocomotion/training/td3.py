@@ -78,6 +78,12 @@ class TD3Config:
     """Clip of the target-policy noise (Table 2)."""
     policy_delay: int = 2
     """Critic updates per actor (and target) update (Table 2)."""
+    critic_warmup: int = 0
+    """Critic updates before the actor's first update (the target networks follow on the actor's schedule).
+    With a ``prior`` the untrained actor already walks well, and an actor that follows the gradient of a
+    critic not yet fitted to that walk moves away from it; residual policy learning trains the critic
+    alone for a burn-in period for this reason (Silver et al. 2018). 0: the actor steps from the first
+    update (TD3)."""
     exploration_noise: float = 0.1
     """Std of the exploration noise added to the actor's action while collecting (for ``"ou"``: its
     stationary std)."""
@@ -195,6 +201,7 @@ class TD3Trainer(Checkpointing):
             non_negative=(
                 "learning_rate",
                 "init_random_steps",
+                "critic_warmup",
                 "updates_per_step",
                 "tau",
                 "policy_noise",
@@ -425,19 +432,21 @@ class TD3Trainer(Checkpointing):
                 capture=self.captured,
             )
         self._size.fill_(len(self.buffer))
-        # eager until the count is a multiple of the policy delay, then whole (graph) chunks, then the rest
-        head = min(n, (-self.updates) % cfg.policy_delay)
-        chunks, tail = divmod(n - head, cfg.updates_per_graph)
-        counts = ([head] if head else []) + [cfg.updates_per_graph] * chunks + ([tail] if tail else [])
         q_sum = torch.zeros((), device=self.env.device)
         a_sum = torch.zeros((), device=self.env.device)
         start, actor_updates = self.updates, 0
-        for count in counts:
-            out = self._chunk(self._size, count, start)
-            q_sum += out["loss_qvalue"]
-            a_sum += out["loss_actor"]
-            actor_updates += (start + count) // cfg.policy_delay - start // cfg.policy_delay
-            start += count
+        burn_in = min(n, max(0, cfg.critic_warmup - start))
+        for phase, actor in ((burn_in, False), (n - burn_in, True)):
+            # eager until the count is a multiple of the policy delay, then whole (graph) chunks, then the rest
+            head = min(phase, (-start) % cfg.policy_delay)
+            chunks, tail = divmod(phase - head, cfg.updates_per_graph)
+            for count in ([head] if head else []) + [cfg.updates_per_graph] * chunks + ([tail] if tail else []):
+                out = self._chunk(self._size, count, start, actor=actor)
+                q_sum += out["loss_qvalue"]
+                a_sum += out["loss_actor"]
+                if actor:
+                    actor_updates += (start + count) // cfg.policy_delay - start // cfg.policy_delay
+                start += count
         self.updates = start
         q, a = torch.stack([q_sum, a_sum]).tolist()  # the one host read of the batch
         return {"loss_qvalue": q / max(n, 1), "loss_actor": a / max(actor_updates, 1), "updates": self.updates}
@@ -458,7 +467,9 @@ class TD3Trainer(Checkpointing):
             self.optim_critic.step()
             q_sum += q_loss.detach()
             self.updates += 1
-            if self.updates % cfg.policy_delay == 0:
+            if self.updates % cfg.policy_delay == 0 and self.updates <= cfg.critic_warmup:
+                self.target_update.step()  # the burn-in: the critics and the targets only
+            elif self.updates % cfg.policy_delay == 0:
                 a_loss, _ = self.loss.actor_loss(sample)
                 if cfg.preactivation_penalty > 0:
                     a_loss = a_loss + self._actor_penalty(sample)

@@ -69,28 +69,37 @@ class TD3Update:
         self.actor_params = [p for g in optim_actor.param_groups for p in g["params"]]
         self.captured = bool(capture) and storage.device is not None and storage.device.type == "cuda"
         """Whether calls replay a CUDA graph (the first call runs eagerly, the second records)."""
-        self._fn = GCSafeCudaGraphModule(self._run, warmup=2, device=storage.device) if self.captured else self._run
+        dev = storage.device
+        self._fn = GCSafeCudaGraphModule(self._run, warmup=2, device=dev) if self.captured else self._run
+        self._fn_critic = GCSafeCudaGraphModule(self._run_critic, warmup=2, device=dev) if self.captured else None
+        """The critic-only chunk (the burn-in before the actor's first update), recorded on its first use."""
 
-    def __call__(self, size: torch.Tensor, count: int | None = None, start: int = 0) -> TensorDictBase:
+    def __call__(
+        self, size: torch.Tensor, count: int | None = None, start: int = 0, actor: bool = True
+    ) -> TensorDictBase:
         """Run ``count`` updates (default ``chunk``) sampling from the first ``size`` (0-dim device tensor)
         transitions; returns the summed ``loss_qvalue`` and ``loss_actor``.
 
         ``start`` is the number of updates done before (the actor steps after every ``policy_delay``-th
         critic update in all). A whole chunk starting on a multiple of ``policy_delay`` replays the
-        graph; other counts run the same function eagerly (a batch's remainder, a realignment)."""
+        graph; other counts run the same function eagerly (a batch's remainder, a realignment). With
+        ``actor`` False only the critics step (and the targets on the actor's schedule): a burn-in."""
         if not (count is None or (count == self.chunk and start % self.policy_delay == 0)):
-            return self._run(size, count, start)
+            return self._run(size, count, start, actor)
         if not self.captured:
-            return self._fn(size)
+            return self._run(size, actor=actor)
         try:
-            return self._fn(size)
+            return self._fn(size) if actor else self._fn_critic(size)
         except RuntimeError as e:  # e.g. an operation that synchronises with the host inside the capture
             raise RuntimeError(
                 f"recording the TD3 updates as a CUDA graph failed ({e}); run with cuda_graphs=False "
                 "(--cuda-graphs false) to use the uncaptured fast path"
             ) from e
 
-    def _run(self, size: torch.Tensor, count: int | None = None, start: int = 0) -> TensorDictBase:
+    def _run_critic(self, size: torch.Tensor) -> TensorDictBase:
+        return self._run(size, actor=False)
+
+    def _run(self, size: torch.Tensor, count: int | None = None, start: int = 0, actor: bool = True) -> TensorDictBase:
         q_sum = torch.zeros((), device=size.device)
         a_sum = torch.zeros((), device=size.device)
         for j in range(self.chunk if count is None else count):
@@ -102,7 +111,9 @@ class TD3Update:
                 self.all_reduce_grads(self.critic_params)
             self.optim_critic.step()
             q_sum = q_sum + q_loss.detach()
-            if (start + j + 1) % self.policy_delay == 0:
+            if (start + j + 1) % self.policy_delay == 0 and not actor:
+                self.target_update.step()
+            elif (start + j + 1) % self.policy_delay == 0:
                 a_loss, _ = self.loss.actor_loss(sample)
                 if self.actor_penalty is not None:
                     a_loss = a_loss + self.actor_penalty(sample)
