@@ -14,7 +14,8 @@
 # 4. unless TESTS is 0, the CUDA-only tests (graph replay against eager, the recorded masked reset, the collector
 #    paused only while a graph records);
 # 5. recipes/td3_slope.py --device cuda for TD3_MINUTES (default 0: skipped), as it is (OUT/td3_mix) and on the
-#    heading-hold prior (--algo.prior heading_hold, OUT/td3_mix_residual), and eval_spotdog.py on both (8
+#    heading-hold prior after a critic burn-in of 16 batches (--algo.prior heading_hold --algo.critic-warmup 16384,
+#    OUT/td3_mix_residual), and eval_spotdog.py on both (8
 #    worlds per constant action, 64 per policy and heading-hold baseline);
 # 6. unless VARIANTS is 0, the variants: bench_train.py with the profiler on fast_masked_reset_tf32 (a separate
 #    call: the profiler slows the path it profiles), the teacher with TorchRL's reset (--no-masked-reset,
@@ -69,7 +70,8 @@ if awk -v m="$td3_min" 'BEGIN { exit !(m + 0 > 0) }'; then
     python recipes/td3_slope.py --device cuda --algo.time-limit-min "$td3_min" --run-dir "$out/td3_mix" \
         > "$out/td3.log" 2>&1
     stamp td3 $?
-    python recipes/td3_slope.py --device cuda --algo.prior heading_hold --algo.time-limit-min "$td3_min" \
+    python recipes/td3_slope.py --device cuda --algo.prior heading_hold --algo.critic-warmup 16384 \
+        --algo.time-limit-min "$td3_min" \
         --run-dir "$out/td3_mix_residual" > "$out/td3_residual.log" 2>&1
     stamp td3_residual $?
     python recipes/eval_spotdog.py --device cuda --terrains 0 5 9 hill9 --grid-envs 8 \
