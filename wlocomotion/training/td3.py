@@ -467,19 +467,18 @@ class TD3Trainer(Checkpointing):
             self.optim_critic.step()
             q_sum += q_loss.detach()
             self.updates += 1
-            if self.updates % cfg.policy_delay == 0 and self.updates <= cfg.critic_warmup:
-                self.target_update.step()  # the burn-in: the critics and the targets only
-            elif self.updates % cfg.policy_delay == 0:
-                a_loss, _ = self.loss.actor_loss(sample)
-                if cfg.preactivation_penalty > 0:
-                    a_loss = a_loss + self._actor_penalty(sample)
-                self.optim_actor.zero_grad(set_to_none=True)
-                a_loss.backward()
-                ddp.all_reduce_grads(self._actor_params)
-                self.optim_actor.step()
+            if self.updates % cfg.policy_delay == 0:
+                if self.updates > cfg.critic_warmup:  # during the burn-in: the critics and the targets only
+                    a_loss, _ = self.loss.actor_loss(sample)
+                    if cfg.preactivation_penalty > 0:
+                        a_loss = a_loss + self._actor_penalty(sample)
+                    self.optim_actor.zero_grad(set_to_none=True)
+                    a_loss.backward()
+                    ddp.all_reduce_grads(self._actor_params)
+                    self.optim_actor.step()
+                    a_sum += a_loss.detach()
+                    actor_updates += 1
                 self.target_update.step()
-                a_sum += a_loss.detach()
-                actor_updates += 1
         return {
             "loss_qvalue": float(q_sum) / max(n, 1),
             "loss_actor": float(a_sum) / max(actor_updates, 1),

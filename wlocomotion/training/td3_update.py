@@ -70,9 +70,9 @@ class TD3Update:
         self.captured = bool(capture) and storage.device is not None and storage.device.type == "cuda"
         """Whether calls replay a CUDA graph (the first call runs eagerly, the second records)."""
         dev = storage.device
-        self._fn = GCSafeCudaGraphModule(self._run, warmup=2, device=dev) if self.captured else self._run
+        self._fn = GCSafeCudaGraphModule(self._run, warmup=2, device=dev) if self.captured else None
         self._fn_critic = GCSafeCudaGraphModule(self._run_critic, warmup=2, device=dev) if self.captured else None
-        """The critic-only chunk (the burn-in before the actor's first update), recorded on its first use."""
+        """The recorded chunk and the critic-only one (a burn-in before the actor's first update), on CUDA."""
 
     def __call__(
         self, size: torch.Tensor, count: int | None = None, start: int = 0, actor: bool = True
@@ -111,17 +111,16 @@ class TD3Update:
                 self.all_reduce_grads(self.critic_params)
             self.optim_critic.step()
             q_sum = q_sum + q_loss.detach()
-            if (start + j + 1) % self.policy_delay == 0 and not actor:
+            if (start + j + 1) % self.policy_delay == 0:
+                if actor:  # not during a burn-in
+                    a_loss, _ = self.loss.actor_loss(sample)
+                    if self.actor_penalty is not None:
+                        a_loss = a_loss + self.actor_penalty(sample)
+                    self.optim_actor.zero_grad(set_to_none=True)
+                    a_loss.backward()
+                    if self.all_reduce_grads is not None:
+                        self.all_reduce_grads(self.actor_params)
+                    self.optim_actor.step()
+                    a_sum = a_sum + a_loss.detach()
                 self.target_update.step()
-            elif (start + j + 1) % self.policy_delay == 0:
-                a_loss, _ = self.loss.actor_loss(sample)
-                if self.actor_penalty is not None:
-                    a_loss = a_loss + self.actor_penalty(sample)
-                self.optim_actor.zero_grad(set_to_none=True)
-                a_loss.backward()
-                if self.all_reduce_grads is not None:
-                    self.all_reduce_grads(self.actor_params)
-                self.optim_actor.step()
-                self.target_update.step()
-                a_sum = a_sum + a_loss.detach()
         return TensorDict({"loss_qvalue": q_sum, "loss_actor": a_sum}, batch_size=[])
