@@ -24,7 +24,8 @@ section), the metrics under ``td3/`` (CSV, TensorBoard or W&B: ``--logger``), ``
 ``checkpoint.pt``, the exported ``policy.pt`` (observation → 8 crank angles, trajectory generator and
 IK inside; the best actor of the periodic evaluations if there were any, else the final one) +
 ``deploy.json``, ``summary.json`` (evaluation on the training slope, against the open-loop gait) and,
-unless ``--eval.no-hill``, ``hill.png``/``hill.csv``: roll and pitch over the hill course (Figure 24).
+unless ``--eval.no-hill``, ``hill.png``/``hill.csv``: x, height, roll, pitch and yaw over the hill course against
+time (Figure 24).
 """
 
 from __future__ import annotations
@@ -130,6 +131,7 @@ def main(argv=None) -> Path:
     if cfg.eval.hill:
         summary["hill"] = _hill_trace(
             actor,
+            cfg.env,
             run.run_dir,
             device=run.device,
             slope_deg=max(max(slopes), 5.0),
@@ -224,31 +226,55 @@ def _write_episodes(run_dir: Path, episodes: list[dict]) -> None:
     save_figure(fig, run_dir / "rewards.png", dpi=100)
 
 
-def _hill_trace(actor, run_dir: Path, *, device: str, slope_deg: float, max_seconds: float = 60.0) -> dict:
-    """Walk the hill course once (Figure 24): roll and pitch per control step until the end of the course."""
+def _hill_trace(actor, env_cfg, run_dir: Path, *, device: str, slope_deg: float, max_seconds: float = 60.0) -> dict:
+    """Walk the hill course once (Figure 24): position, height and attitude per control step to the course's end.
+
+    One world of the training env's settings (its trajectory generator above all: it maps the actions to foot
+    paths), without randomisation or observation noise.
+
+    ``hill.csv`` holds time [s], x [m], the base's height z and its height above the ground below [m], and roll,
+    pitch, yaw and the terrain's pitch [deg]; ``hill.png`` plots them against time.
+    """
     import matplotlib
     import torch
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from wlocomotion.envs import SpotDogSlopeEnv
     from wlocomotion.eval.spotdog import COURSE_FINISH_M
     from wlocomotion.sim import Terrain
+    from wlocomotion.tasks.configs import build_env
     from wlocomotion.utils.figures import save_figure
 
     terrain = Terrain.hill(slope_deg=slope_deg)
-    env = SpotDogSlopeEnv(1, device=device, terrain=terrain, reset_joint_noise=0.0, episode_length_s=max_seconds)
+    env = build_env(
+        env_cfg,
+        1,
+        device=device,
+        seed=0,
+        terrain=terrain,
+        slope_deg=slope_deg,
+        reset_joint_noise=0.0,
+        episode_length_s=max_seconds,
+        obs_noise_deg=0.0,
+        friction_range=None,
+        added_mass_range=None,
+        motor_strength_range=None,
+    )
     end = terrain.course_end_x + COURSE_FINISH_M  # past the end of the descent: the course completed
+    dt = env.world.control_dt
     td = env.reset()
     rows, fell = [], False
     with torch.no_grad():
-        for i in range(round(max_seconds / env.world.control_dt)):
+        for i in range(round(max_seconds / dt)):
             stepped, td = env.step_and_maybe_reset(td.set("action", actor(td["observation"])))
-            o = stepped["next", "observation"][0]
-            # a fall or the time-out resets the world inside step_and_maybe_reset: keep the last x before it
-            x = rows[-1][1] if bool(stepped["next", "done"][0]) and rows else float(env.world.base_pos[0, 0])
-            rows.append((i, x, float(torch.rad2deg(o[6])), float(torch.rad2deg(o[7])), float(torch.rad2deg(o[10]))))
+            o = torch.rad2deg(stepped["next", "observation"][0])
+            # a fall or the time-out resets the world inside step_and_maybe_reset: keep the last position before it
+            if bool(stepped["next", "done"][0]) and rows:
+                x, z, h = rows[-1][2:5]
+            else:
+                x, z, h = float(env.world.base_pos[0, 0]), float(env.world.base_pos[0, 2]), float(env.base_height()[0])
+            rows.append((i, (i + 1) * dt, x, z, h, float(o[6]), float(o[7]), float(o[8]), float(o[10])))
             if bool(stepped["next", "terminated"][0]):
                 fell = True
                 break
@@ -256,26 +282,38 @@ def _hill_trace(actor, run_dir: Path, *, device: str, slope_deg: float, max_seco
                 break
     with open(run_dir / "hill.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["step", "x_m", "roll_deg", "pitch_deg", "terrain_pitch_deg"])
+        w.writerow(["step", "t_s", "x_m", "z_m", "height_m", "roll_deg", "pitch_deg", "yaw_deg", "terrain_pitch_deg"])
         w.writerows([[f"{v:.4f}" if isinstance(v, float) else v for v in r] for r in rows])
-    steps = [r[0] for r in rows]
-    fig, ax = plt.subplots(figsize=(9, 3.5))
-    ax.plot(steps, [r[2] for r in rows], label="roll")
-    ax.plot(steps, [r[3] for r in rows], label="pitch")
-    ax.plot(steps, [r[4] for r in rows], "k--", lw=0.8, label="terrain pitch (flush reference)")
-    ax.set_xlabel(f"control step ({1 / env.world.control_dt:.0f} Hz)")
-    ax.set_ylabel("angle [deg]")
-    ax.set_title(f"hill course: {slope_deg:g}° ascent, flat top, descent" + (" — fell" if fell else ""))
-    ax.grid(alpha=0.3)
-    ax.legend(ncol=3, fontsize=8)
+    t = [r[1] for r in rows]
+    fig, axes = plt.subplots(4, 1, figsize=(9, 7.5), sharex=True)
+    axes[0].plot(t, [r[2] for r in rows])
+    axes[0].set_ylabel("x [m]")
+    axes[0].axhline(end, color="k", ls=":", lw=0.8, label="course completed")
+    axes[0].legend(fontsize=8, loc="lower right")
+    axes[1].plot(t, [r[3] for r in rows], label="base z")
+    axes[1].plot(t, [r[3] - r[4] for r in rows], "k--", lw=0.8, label="ground below")
+    axes[1].set_ylabel("height [m]")
+    axes[1].legend(ncol=2, fontsize=8)
+    axes[2].plot(t, [r[5] for r in rows], label="roll")
+    axes[2].plot(t, [r[6] for r in rows], label="pitch")
+    axes[2].plot(t, [r[8] for r in rows], "k--", lw=0.8, label="terrain pitch (flush reference)")
+    axes[2].set_ylabel("angle [deg]")
+    axes[2].legend(ncol=3, fontsize=8)
+    axes[3].plot(t, [r[7] for r in rows], color="tab:green")
+    axes[3].set_ylabel("yaw [deg]")
+    axes[3].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].set_title(f"hill course: {slope_deg:g}° ascent, flat top, descent" + (" — fell" if fell else ""))
     fig.tight_layout()
-    save_figure(fig, run_dir / "hill.png", dpi=100)
+    save_figure(fig, run_dir / "hill.png", dpi=80)
     return {
         "steps": len(rows),
-        "final_x_m": rows[-1][1] if rows else 0.0,
-        "completed": bool(rows) and rows[-1][1] > end,
+        "final_x_m": rows[-1][2] if rows else 0.0,
+        "completed": bool(rows) and rows[-1][2] > end,
         "fell": fell,
-        "max_abs_roll_deg": max(abs(r[2]) for r in rows) if rows else 0.0,
+        "max_abs_roll_deg": max(abs(r[5]) for r in rows) if rows else 0.0,
+        "max_abs_yaw_deg": max(abs(r[7]) for r in rows) if rows else 0.0,
     }
 
 

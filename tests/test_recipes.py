@@ -228,6 +228,37 @@ def test_td3_slope_recipe(tmp_path):
     assert again["exported"] == summary["exported"] and again["hill"]["steps"] > summary["hill"]["steps"]
 
 
+def test_td3_slope_hill_trace_walks_through_the_training_generator(tmp_path):
+    """The hill trace steps the training env's trajectory generator: the same held action takes longer steps
+    through LONG_STEPS (l = 0.18 m at a_l = 1) than through the default generator (0.10 m)."""
+    import csv
+
+    import td3_slope
+    import torch
+
+    from wlocomotion.envs.spotdog import SpotDogSlopeEnvConfig
+    from wlocomotion.gait.trajectory import LONG_STEPS, TrajectoryConfig
+
+    held = torch.tensor([1.0] * 4 + [0.0] * 8)
+    x = {}
+    for name, trajectory in (("default", TrajectoryConfig()), ("long", TrajectoryConfig(**LONG_STEPS))):
+        run = tmp_path / name
+        run.mkdir()
+        cfg = SpotDogSlopeEnvConfig(trajectory=trajectory, obs_noise_deg=2.0, friction_range=(0.2, 0.3))
+        trace = td3_slope._hill_trace(
+            lambda obs: held.expand(obs.shape[0], 12), cfg, run, device="cpu", slope_deg=9.0, max_seconds=1.5
+        )
+        rows = list(csv.DictReader(open(run / "hill.csv")))
+        assert len(rows) == trace["steps"] == 75 and not trace["fell"] and not trace["completed"]
+        assert float(rows[-1]["t_s"]) == pytest.approx(1.5) and float(rows[-1]["x_m"]) == pytest.approx(
+            trace["final_x_m"], abs=1e-4
+        )
+        assert 0.2 < float(rows[-1]["height_m"]) < 0.35 and abs(float(rows[-1]["yaw_deg"])) < 30
+        assert (run / "hill.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        x[name] = trace["final_x_m"]
+    assert x["long"] > 1.3 * x["default"] > 0.1
+
+
 def test_td3_slope_recipe_on_a_mixture_of_slopes(tmp_path, monkeypatch):
     import json
 

@@ -237,7 +237,7 @@ class SlopeEval:
     periodic_seconds: float = 5.0
     """Length of the evaluations every ``--algo.eval-interval`` batches [s] (more than the 1 s settling time)."""
     hill: bool = True
-    """Walk the hill course and trace roll and pitch (``hill.png``, ``hill.csv``; the thesis' Figure 24)."""
+    """Walk the hill course and trace x, height, roll, pitch and yaw (``hill.png``, ``hill.csv``; the thesis' Figure 24)."""
     hill_seconds: float = 60.0
     """Time limit of the hill-course walk [s]."""
 
