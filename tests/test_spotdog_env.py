@@ -446,15 +446,45 @@ def test_committed_flat_ground_td3_policy_with_the_full_action_beats_the_open_lo
     assert learned["forward_speed"] > 1.25 * nominal["forward_speed"] > 0.1 and learned["roll_error_mean_deg"] < 3.0
 
 
-@pytest.mark.parametrize("slope", [9.0, 5.0])
-def test_committed_td3_policy_climbs_its_slope_faster_than_the_open_loop_gait(slope):
+def test_committed_residual_policy_walks_as_its_heading_hold_prior_does_and_far_past_the_nominal_gait():
+    """docs/results/models/spotdog_td3_residual on 0°, 4 envs x 4 s: measured 5.931 per step at 0.669 m/s and
+    2.4° of yaw drift, its prior HeadingHold(0.9, 8) 5.890 at 0.654 m/s, the nominal gait 4.836 at 0.371 m/s."""
     from wlocomotion.eval.evaluate import evaluate_slope_walk
     from wlocomotion.export import load_deployment
+    from wlocomotion.gait.trajectory import LONG_STEPS, TrajectoryConfig
+    from wlocomotion.modules.heading import HeadingHold
 
-    bundle = ROOT / f"docs/results/models/spotdog_td3_{slope:g}deg"
-    policy, meta = load_deployment(bundle)
+    policy, meta = load_deployment(ROOT / "docs/results/models/spotdog_td3_residual")
+    assert TrajectoryConfig(**meta["trajectory"]) == TrajectoryConfig(**LONG_STEPS)
+    env = SpotDogSlopeEnv(
+        4, device=DEVICE, slope_deg=0.0, reset_joint_noise=0.0, seed=3, trajectory=TrajectoryConfig(**LONG_STEPS)
+    )
+    actor = policy.actor.to(DEVICE)
+    with torch.no_grad():
+        runs = {
+            "learned": evaluate_slope_walk(env, actor, seconds=4.0),
+            "prior": evaluate_slope_walk(env, HeadingHold(0.9, 8.0).to(DEVICE), seconds=4.0),
+            "nominal": evaluate_slope_walk(env, lambda obs: obs.new_zeros(obs.shape[0], 12), seconds=4.0),
+        }
+    learned, prior, nominal = runs["learned"], runs["prior"], runs["nominal"]
+    assert all(r["falls"] == 0 for r in runs.values())
+    assert learned["reward_per_step"] > nominal["reward_per_step"] + 0.8
+    assert learned["forward_speed"] > 1.5 * nominal["forward_speed"] and learned["yaw_drift_deg"] < 5.0
+    assert abs(learned["reward_per_step"] - prior["reward_per_step"]) < 0.2
+
+
+@pytest.mark.parametrize(("name", "slope"), [("spotdog_td3_9deg", 9.0), ("spotdog_td3_residual", 5.0)])
+def test_committed_td3_policy_climbs_its_slope_faster_than_the_open_loop_gait(name, slope):
+    """The 9° policy (the generator's default range) and the residual heading-hold policy (LONG_STEPS, trained
+    on the 0/5/9° mixture), each through the trajectory generator saved in its bundle."""
+    from wlocomotion.eval.evaluate import evaluate_slope_walk
+    from wlocomotion.export import load_deployment
+    from wlocomotion.gait.trajectory import TrajectoryConfig
+
+    policy, meta = load_deployment(ROOT / "docs/results/models" / name)
     assert meta["output"]["kind"] == "joint_targets"
-    env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=slope, reset_joint_noise=0.0, seed=3)
+    trajectory = TrajectoryConfig(**meta["trajectory"])
+    env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=slope, reset_joint_noise=0.0, seed=3, trajectory=trajectory)
     actor = policy.actor.to(DEVICE)  # the TorchScript actor inside the bundle (generator and IK run in the env)
     with torch.no_grad():
         learned = evaluate_slope_walk(env, actor, seconds=4.0)
