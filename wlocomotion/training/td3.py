@@ -44,7 +44,7 @@ from . import distributed as ddp
 from .checkpoint import Checkpointing
 from .interrupts import sigterm_as_interrupt
 from .logging import make_logger
-from .optim import make_adam
+from .optim import gradient_step, make_adam
 from .td3_update import TD3Update
 
 __all__ = ["TD3Config", "TD3Trainer"]
@@ -461,10 +461,7 @@ class TD3Trainer(Checkpointing):
         for _ in range(n):
             sample = self.buffer.sample()
             q_loss, _ = self.loss.value_loss(sample)
-            self.optim_critic.zero_grad(set_to_none=True)
-            q_loss.backward()
-            ddp.all_reduce_grads(self._critic_params)
-            self.optim_critic.step()
+            gradient_step(self.optim_critic, q_loss, self._critic_params, ddp.all_reduce_grads)
             q_sum += q_loss.detach()
             self.updates += 1
             if self.updates % cfg.policy_delay == 0:
@@ -472,10 +469,7 @@ class TD3Trainer(Checkpointing):
                     a_loss, _ = self.loss.actor_loss(sample)
                     if cfg.preactivation_penalty > 0:
                         a_loss = a_loss + self._actor_penalty(sample)
-                    self.optim_actor.zero_grad(set_to_none=True)
-                    a_loss.backward()
-                    ddp.all_reduce_grads(self._actor_params)
-                    self.optim_actor.step()
+                    gradient_step(self.optim_actor, a_loss, self._actor_params, ddp.all_reduce_grads)
                     a_sum += a_loss.detach()
                     actor_updates += 1
                 self.target_update.step()

@@ -15,6 +15,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from ..utils.capture import GCSafeCudaGraphModule
+from .optim import gradient_step
 
 __all__ = ["TD3Update", "uniform_indices"]
 
@@ -105,22 +106,14 @@ class TD3Update:
         for j in range(self.chunk if count is None else count):
             sample = self.storage[uniform_indices(size, self.batch_size)]
             q_loss, _ = self.loss.value_loss(sample)
-            self.optim_critic.zero_grad(set_to_none=True)
-            q_loss.backward()
-            if self.all_reduce_grads is not None:
-                self.all_reduce_grads(self.critic_params)
-            self.optim_critic.step()
+            gradient_step(self.optim_critic, q_loss, self.critic_params, self.all_reduce_grads)
             q_sum = q_sum + q_loss.detach()
             if (start + j + 1) % self.policy_delay == 0:
                 if actor:  # not during a burn-in
                     a_loss, _ = self.loss.actor_loss(sample)
                     if self.actor_penalty is not None:
                         a_loss = a_loss + self.actor_penalty(sample)
-                    self.optim_actor.zero_grad(set_to_none=True)
-                    a_loss.backward()
-                    if self.all_reduce_grads is not None:
-                        self.all_reduce_grads(self.actor_params)
-                    self.optim_actor.step()
+                    gradient_step(self.optim_actor, a_loss, self.actor_params, self.all_reduce_grads)
                     a_sum = a_sum + a_loss.detach()
                 self.target_update.step()
         return TensorDict({"loss_qvalue": q_sum, "loss_actor": a_sum}, batch_size=[])
