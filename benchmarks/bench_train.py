@@ -19,8 +19,8 @@ torch work recorded uncompiled (``compile_step=False``); ``fast`` is the default
 on CUDA); ``fast_masked_reset`` is the fast path with the env's masked reset on every step
 (``LocomotionEnv.masked_reset``) instead of TorchRL's ``maybe_reset``, which reads ``done.any()`` back to the host
 every step; ``fast_tf32`` is the fast path with TF32 matrix products (the teacher recipe's default on CUDA), and
-``fast_masked_reset_tf32`` both; ``fast_masked_reset_tf32_compiled`` adds PPO's compiled mini-batch loss
-(``PPOConfig.compile_update``). ``--profile [PATH]`` adds a
+``fast_masked_reset_tf32`` both; the ``_compiled`` paths add the compiled losses (``compile_update``: PPO's
+mini-batch loss and KL, TD3's critic and actor objectives). ``--profile [PATH]`` adds a
 ``torch.profiler`` summary of that path's timed iterations (``fast`` when no path is given; its host time by
 region too: TorchRL's labels ``Collector.policy``, ``EnvBase.step``, ... and ``bench.collect``/``bench.update``).
 
@@ -52,7 +52,15 @@ from pathlib import Path
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".warp_cache"))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-PATHS = ("eager", "fast", "fast_masked_reset", "fast_tf32", "fast_masked_reset_tf32", "fast_masked_reset_tf32_compiled")
+PATHS = (
+    "eager",
+    "fast",
+    "fast_masked_reset",
+    "fast_tf32",
+    "fast_masked_reset_tf32",
+    "fast_masked_reset_compiled",
+    "fast_masked_reset_tf32_compiled",
+)
 
 SYNTHETIC = {
     "ppo": ({"policy": 57, "privileged": 22}, 12, 4.0),
@@ -178,6 +186,7 @@ def bench_td3(
         init_random_steps=frames,
         batch_size=batch_size,
         fast_update=path != "eager",
+        compile_update=path.endswith("_compiled"),
         save_interval=10**9,
     )
     trainer = TD3Trainer(env, cfg, Path(tempfile.mkdtemp(prefix="bench_td3_")))
@@ -265,7 +274,8 @@ def main(argv=None) -> None:
         choices=PATHS,
         help="fast_tf32: the fast path with TF32 matrix products (CUDA; float32 storage, 10-bit mantissa products); "
         "fast_masked_reset: the fast path with the env's masked reset on every step instead of TorchRL's maybe_reset; "
-        "fast_masked_reset_tf32: both; fast_masked_reset_tf32_compiled: and PPO's mini-batch loss torch.compile'd",
+        "fast_masked_reset_tf32: both; _compiled: and the losses torch.compile'd (PPO's mini-batch loss, TD3's "
+        "critic and actor objectives)",
     )
     p.add_argument("--num-envs", type=int, default=None, help="PPO envs (default: 4096 on CUDA, 64 on CPU)")
     p.add_argument("--steps-per-env", type=int, default=24, help="PPO steps per env per iteration (Table 3: 24)")
@@ -318,8 +328,6 @@ def main(argv=None) -> None:
     for algo in args.algos:
         fn, steps = (bench_ppo, args.steps_per_env) if algo == "ppo" else (bench_td3, args.td3_steps_per_env)
         for path in args.paths:
-            if algo == "td3" and "_tf32" in path:  # TD3's small networks are launch-bound, not FLOP-bound
-                continue
             if args.no_sim:
                 env = SpecEnv(algo, n_ppo if algo == "ppo" else n_td3, args.device)
             else:

@@ -259,6 +259,42 @@ def test_fast_td3_chunk_equals_eager_updates_on_the_same_samples(tmp_path, monke
         TD3Trainer(env, TD3Config(updates_per_graph=3), tmp_path / "x")
 
 
+def test_the_compiled_td3_objectives_give_the_same_updates(tmp_path, monkeypatch):
+    """``compile_update``: the critic and actor objectives through ``torch.compile`` (their backward too),
+    the same networks, targets and summed losses as the uncompiled chunk after 8 updates on the same
+    mini-batches and the same target-smoothing noise (inductor's own random numbers turned off)."""
+    monkeypatch.setattr(torch._inductor.config, "fallback_random", True)
+    env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
+    cfg = dict(
+        steps_per_env=8,
+        init_random_steps=16,
+        batch_size=8,
+        actor_hidden=(16,),
+        critic_hidden=(16,),
+        updates_per_graph=4,
+        preactivation_penalty=0.01,
+    )
+    plain, compiled = (TD3Trainer(env, TD3Config(compile_update=c, **cfg), tmp_path / str(c)) for c in (False, True))
+    collector = plain.make_collector()
+    batch = next(iter(collector))
+    collector.shutdown()
+    g = torch.Generator(device=DEVICE).manual_seed(5)
+    indices = [torch.randint(0, 16, (8,), generator=g, device=DEVICE) for _ in range(8)]
+    draws = iter(indices + indices)
+    monkeypatch.setattr("wlocomotion.training.td3_update.uniform_indices", lambda size, n: next(draws))
+    sums = []
+    for trainer in (plain, compiled):
+        trainer.store(batch)
+        torch.manual_seed(1)
+        sums.append(trainer._update_fast(8))
+    assert compiled._chunk.compiled and not plain._chunk.compiled
+    for k in ("loss_qvalue", "loss_actor"):
+        assert sums[1][k] == pytest.approx(sums[0][k], rel=1e-5), k
+    assert sums[0]["loss_actor"] != 0.0  # the actor stepped (4 of the 8 updates)
+    for (k, v), w in zip(plain.loss.state_dict().items(), compiled.loss.state_dict().values()):
+        assert float((v.float() - w.float()).abs().max()) < ATOL, k
+
+
 def test_trainer_configs_are_checked_before_anything_is_built(trot_env, tmp_path):
     for bad, match in (
         (dict(save_interval=0), "save_interval = 0"),

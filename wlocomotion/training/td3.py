@@ -160,6 +160,11 @@ class TD3Config:
     updates_per_graph: int = 32
     """Updates per recorded chunk with ``fast_update`` (a multiple of ``policy_delay``); a batch's
     updates run as whole chunks, the rest with the same function unrecorded."""
+    compile_update: bool = False
+    """With ``fast_update``: ``torch.compile`` each update's critic and actor objectives (and with them
+    their backward), fusing their elementwise kernels; a recorded update on CUDA is bound by its kernel
+    launches. The first chunk of each kind (burn-in, full) compiles (tens of seconds, less with a warm
+    inductor cache)."""
     cuda_graphs: bool = True
     """With ``fast_update`` on CUDA: record each chunk as a CUDA graph and replay it. Ignored on the CPU
     and in data-parallel runs."""
@@ -430,6 +435,7 @@ class TD3Trainer(Checkpointing):
                 actor_penalty=self._actor_penalty if cfg.preactivation_penalty > 0 else None,
                 all_reduce_grads=ddp.all_reduce_grads if distributed else None,
                 capture=self.captured,
+                compile=cfg.compile_update,
             )
         self._size.fill_(len(self.buffer))
         q_sum = torch.zeros((), device=self.env.device)

@@ -3,7 +3,9 @@
 A chunk of ``k`` updates (``k`` a multiple of the policy delay) samples ``k`` mini-batches from the
 replay storage by index on the device, steps the twin critics ``k`` times and the actor and the target
 networks ``k / policy_delay`` times, and sums the losses on the device: no host read, no Python per
-update once recorded. TorchRL's ``ReplayBuffer`` still owns the storage and its writes; the sampler
+update once recorded. With ``compile`` each update's critic and actor objectives (and so their backward)
+run through ``torch.compile``, which fuses their elementwise kernels and drops the loss module's
+logging outputs: on CUDA a recorded update is bound by the number of kernels it launches. TorchRL's ``ReplayBuffer`` still owns the storage and its writes; the sampler
 here reads the storage's preallocated tensors directly, because an index drawn inside a CUDA graph
 must address the whole capacity (``ReplayBuffer.sample`` slices the filled part on the host, which
 fixes the slice at capture time).
@@ -43,6 +45,8 @@ class TD3Update:
         actor_penalty: Optional ``f(sample) -> tensor`` added to the actor loss (the pre-activation penalty).
         all_reduce_grads: Optional ``f(params)`` averaging gradients over data-parallel ranks.
         capture: Record the function as a CUDA graph (CUDA only).
+        compile: Run the critic and actor objectives through ``torch.compile`` (module docstring); the
+            first calls compile, before the graph is recorded.
     """
 
     def __init__(
@@ -59,6 +63,7 @@ class TD3Update:
         actor_penalty=None,
         all_reduce_grads=None,
         capture: bool = True,
+        compile: bool = False,
     ):
         if chunk <= 0 or chunk % policy_delay:
             raise ValueError(f"chunk={chunk} must be a positive multiple of policy_delay={policy_delay}")
@@ -70,6 +75,10 @@ class TD3Update:
         self.actor_params = [p for g in optim_actor.param_groups for p in g["params"]]
         self.captured = bool(capture) and storage.device is not None and storage.device.type == "cuda"
         """Whether calls replay a CUDA graph (the first call runs eagerly, the second records)."""
+        self.compiled = bool(compile)
+        """Whether the critic and actor objectives run ``torch.compile``'d (their backward too)."""
+        self._critic_objective = torch.compile(self._q_loss, dynamic=False) if compile else self._q_loss
+        self._actor_objective = torch.compile(self._a_loss, dynamic=False) if compile else self._a_loss
         dev = storage.device
         self._fn = GCSafeCudaGraphModule(self._run, warmup=2, device=dev) if self.captured else None
         self._fn_critic = GCSafeCudaGraphModule(self._run_critic, warmup=2, device=dev) if self.captured else None
@@ -100,19 +109,26 @@ class TD3Update:
     def _run_critic(self, size: torch.Tensor) -> TensorDictBase:
         return self._run(size, actor=False)
 
+    def _q_loss(self, sample: TensorDictBase) -> torch.Tensor:
+        """The twin critics' TD loss on ``sample`` (0-dim)."""
+        return self.loss.value_loss(sample)[0]
+
+    def _a_loss(self, sample: TensorDictBase) -> torch.Tensor:
+        """The actor's loss on ``sample`` (0-dim), the pre-activation penalty included."""
+        a_loss = self.loss.actor_loss(sample)[0]
+        return a_loss if self.actor_penalty is None else a_loss + self.actor_penalty(sample)
+
     def _run(self, size: torch.Tensor, count: int | None = None, start: int = 0, actor: bool = True) -> TensorDictBase:
         q_sum = torch.zeros((), device=size.device)
         a_sum = torch.zeros((), device=size.device)
         for j in range(self.chunk if count is None else count):
             sample = self.storage[uniform_indices(size, self.batch_size)]
-            q_loss, _ = self.loss.value_loss(sample)
+            q_loss = self._critic_objective(sample)
             gradient_step(self.optim_critic, q_loss, self.critic_params, self.all_reduce_grads)
             q_sum = q_sum + q_loss.detach()
             if (start + j + 1) % self.policy_delay == 0:
                 if actor:  # not during a burn-in
-                    a_loss, _ = self.loss.actor_loss(sample)
-                    if self.actor_penalty is not None:
-                        a_loss = a_loss + self.actor_penalty(sample)
+                    a_loss = self._actor_objective(sample)
                     gradient_step(self.optim_actor, a_loss, self.actor_params, self.all_reduce_grads)
                     a_sum = a_sum + a_loss.detach()
                 self.target_update.step()
