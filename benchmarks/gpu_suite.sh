@@ -10,7 +10,8 @@
 # 2. recipes/ppo_teacher.py --device cuda (its preset) from empty Warp and inductor caches of its own
 #    (seconds to the tracking target in OUT/ppo_fast/summary.json; the cold wall time in OUT/ppo_fast.log);
 # 3. bench_env.py at 4096 worlds; bench_train.py TD3 (eager, fast, fast_masked_reset) at Table 2's mini-batch
-#    of 256, then eager and fast_masked_reset at the cuda recipe's 1024 worlds and mini-batch of 1024;
+#    of 256, then eager, fast_masked_reset and its TF32 and compiled-loss variants at the cuda recipe's 1024
+#    worlds and mini-batch of 1024;
 # 4. unless TESTS is 0, the CUDA-only tests (graph replay against eager, the recorded masked reset, the collector
 #    paused only while a graph records);
 # 5. recipes/td3_slope.py --device cuda for TD3_MINUTES (default 0: skipped), as it is (OUT/td3_mix) and on the
@@ -55,8 +56,8 @@ python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast fa
     --out "$out/bench_train_td3.md" > "$out/bench_train_td3.log" 2>&1
 stamp bench_train_td3 $?
 
-python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast_masked_reset --td3-envs 1024 \
-    --td3-steps-per-env 2 --td3-batch-size 1024 --iterations 3 --warmup 1 --out "$out/bench_train_td3_1024.md" \
+python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast_masked_reset fast_masked_reset_tf32 \
+    fast_masked_reset_compiled fast_masked_reset_tf32_compiled --td3-envs 1024 --td3-steps-per-env 2 --td3-batch-size 1024 --iterations 3 --warmup 1 --out "$out/bench_train_td3_1024.md" \
     > "$out/bench_train_td3_1024.log" 2>&1
 stamp bench_train_td3_1024 $?
 
