@@ -57,7 +57,8 @@ python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast fa
 stamp bench_train_td3 $?
 
 python benchmarks/bench_train.py --device cuda --algos td3 --paths eager fast_masked_reset fast_masked_reset_tf32 \
-    fast_masked_reset_compiled fast_masked_reset_tf32_compiled --td3-envs 1024 --td3-steps-per-env 2 --td3-batch-size 1024 --iterations 3 --warmup 1 --out "$out/bench_train_td3_1024.md" \
+    fast_masked_reset_compiled fast_masked_reset_tf32_compiled --td3-envs 1024 --td3-steps-per-env 2 \
+    --td3-batch-size 1024 --iterations 3 --warmup 1 --out "$out/bench_train_td3_1024.md" \
     > "$out/bench_train_td3_1024.log" 2>&1
 stamp bench_train_td3_1024 $?
 

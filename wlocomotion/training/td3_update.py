@@ -5,10 +5,12 @@ replay storage by index on the device, steps the twin critics ``k`` times and th
 networks ``k / policy_delay`` times, and sums the losses on the device: no host read, no Python per
 update once recorded. With ``compile`` each update's critic and actor objectives (and so their backward)
 run through ``torch.compile``, which fuses their elementwise kernels and drops the loss module's
-logging outputs: on CUDA a recorded update is bound by the number of kernels it launches. TorchRL's ``ReplayBuffer`` still owns the storage and its writes; the sampler
-here reads the storage's preallocated tensors directly, because an index drawn inside a CUDA graph
-must address the whole capacity (``ReplayBuffer.sample`` slices the filled part on the host, which
-fixes the slice at capture time).
+logging outputs: on CUDA a recorded update is bound by the number of kernels it launches.
+
+TorchRL's ``ReplayBuffer`` still owns the storage and its writes; the sampler here reads the storage's
+preallocated tensors directly, because an index drawn inside a CUDA graph must address the whole
+capacity (``ReplayBuffer.sample`` slices the filled part on the host, which fixes the slice at capture
+time).
 """
 
 from __future__ import annotations
