@@ -20,6 +20,15 @@ from wlocomotion.training.td3_update import uniform_indices
 
 SMALL = dict(actor_hidden=(64, 64), critic_hidden=(64, 64), steps_per_env=8, save_interval=1000)
 ATOL = 2e-6
+TD3_TINY = dict(
+    steps_per_env=8,
+    init_random_steps=16,
+    batch_size=8,
+    actor_hidden=(16,),
+    critic_hidden=(16,),
+    preactivation_penalty=0.01,
+)
+"""A TD3 run on one 16-transition batch of 2 envs, mini-batches of 8."""
 """Parameter tolerance: fused and single-tensor Adam round differently (~1e-8 per step here)."""
 
 
@@ -211,17 +220,7 @@ def test_fast_td3_chunk_equals_eager_updates_on_the_same_samples(tmp_path, monke
     """With ``critic_warmup`` the first updates step the critics and the targets only (the actor stays
     where it started), in both paths; the next ones realign to the policy delay and step the actor."""
     env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
-    cfg = dict(
-        critic_warmup=critic_warmup,
-        steps_per_env=8,
-        init_random_steps=16,
-        batch_size=8,
-        actor_hidden=(16,),
-        critic_hidden=(16,),
-        updates_per_step=0.5,
-        updates_per_graph=2,
-        preactivation_penalty=0.01,
-    )
+    cfg = dict(TD3_TINY, critic_warmup=critic_warmup, updates_per_step=0.5, updates_per_graph=2)
     eager = TD3Trainer(env, TD3Config(fast_update=False, **cfg), tmp_path / "e")
     fast = TD3Trainer(env, TD3Config(fast_update=True, **cfg), tmp_path / "f")
     collector = eager.make_collector()
@@ -265,15 +264,7 @@ def test_the_compiled_td3_objectives_give_the_same_updates(tmp_path, monkeypatch
     mini-batches and the same target-smoothing noise (inductor's own random numbers turned off)."""
     monkeypatch.setattr(torch._inductor.config, "fallback_random", True)
     env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=5.0)
-    cfg = dict(
-        steps_per_env=8,
-        init_random_steps=16,
-        batch_size=8,
-        actor_hidden=(16,),
-        critic_hidden=(16,),
-        updates_per_graph=4,
-        preactivation_penalty=0.01,
-    )
+    cfg = dict(TD3_TINY, updates_per_graph=4)
     plain, compiled = (TD3Trainer(env, TD3Config(compile_update=c, **cfg), tmp_path / str(c)) for c in (False, True))
     collector = plain.make_collector()
     batch = next(iter(collector))
