@@ -45,7 +45,7 @@ from .checkpoint import Checkpointing
 from .interrupts import sigterm_as_interrupt
 from .logging import make_logger
 from .optim import gradient_step, make_adam
-from .td3_update import TD3Update
+from .td3_update import TD3Update, actor_objective, critic_objective
 
 __all__ = ["TD3Config", "TD3Trainer"]
 
@@ -303,6 +303,8 @@ class TD3Trainer(Checkpointing):
         torch.manual_seed(config.seed + 1000 * ddp.rank())  # each rank its own exploration noise and sampling
         self._actor_params = list(self.loss.actor_network_params.flatten_keys().values())
         self._critic_params = list(self.loss.qvalue_network_params.flatten_keys().values())
+        self._penalty = self._actor_penalty if config.preactivation_penalty > 0 else None
+        """The actor loss's pre-activation penalty ``f(sample)``, or None where its weight is 0."""
         self.fast = bool(config.fast_update)
         if self.fast:
             if config.updates_per_graph <= 0 or config.updates_per_graph % config.policy_delay:
@@ -432,7 +434,7 @@ class TD3Trainer(Checkpointing):
                 batch_size=cfg.batch_size,
                 chunk=cfg.updates_per_graph,
                 policy_delay=cfg.policy_delay,
-                actor_penalty=self._actor_penalty if cfg.preactivation_penalty > 0 else None,
+                actor_penalty=self._penalty,
                 all_reduce_grads=ddp.all_reduce_grads if distributed else None,
                 capture=self.captured,
                 compile=cfg.compile_update,
@@ -466,15 +468,13 @@ class TD3Trainer(Checkpointing):
         actor_updates = 0
         for _ in range(n):
             sample = self.buffer.sample()
-            q_loss, _ = self.loss.value_loss(sample)
+            q_loss = critic_objective(self.loss, sample)
             gradient_step(self.optim_critic, q_loss, self._critic_params, ddp.all_reduce_grads)
             q_sum += q_loss.detach()
             self.updates += 1
             if self.updates % cfg.policy_delay == 0:
                 if self.updates > cfg.critic_warmup:  # during the burn-in: the critics and the targets only
-                    a_loss, _ = self.loss.actor_loss(sample)
-                    if cfg.preactivation_penalty > 0:
-                        a_loss = a_loss + self._actor_penalty(sample)
+                    a_loss = actor_objective(self.loss, sample, self._penalty)
                     gradient_step(self.optim_actor, a_loss, self._actor_params, ddp.all_reduce_grads)
                     a_sum += a_loss.detach()
                     actor_updates += 1

@@ -15,13 +15,15 @@ time).
 
 from __future__ import annotations
 
+import functools
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 
 from ..utils.capture import GCSafeCudaGraphModule
 from .optim import gradient_step
 
-__all__ = ["TD3Update", "uniform_indices"]
+__all__ = ["TD3Update", "actor_objective", "critic_objective", "uniform_indices"]
 
 
 def uniform_indices(size: torch.Tensor, batch_size: int, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -30,6 +32,18 @@ def uniform_indices(size: torch.Tensor, batch_size: int, generator: torch.Genera
     The same distribution as TorchRL's ``RandomSampler`` (``torch.randint(0, len, ...)``)."""
     u = torch.rand(batch_size, device=size.device, generator=generator, dtype=torch.float64)
     return (u * size).long().clamp_(max=size - 1)
+
+
+def critic_objective(loss, sample: TensorDictBase) -> torch.Tensor:
+    """The twin critics' TD loss of TorchRL's ``TD3Loss`` ``loss`` on ``sample`` (0-dim)."""
+    return loss.value_loss(sample)[0]
+
+
+def actor_objective(loss, sample: TensorDictBase, penalty=None) -> torch.Tensor:
+    """The actor's loss of ``loss`` on ``sample`` (0-dim), plus ``penalty(sample)`` where given (the
+    pre-activation penalty)."""
+    a_loss = loss.actor_loss(sample)[0]
+    return a_loss if penalty is None else a_loss + penalty(sample)
 
 
 class TD3Update:
@@ -79,8 +93,10 @@ class TD3Update:
         """Whether calls replay a CUDA graph (the first call runs eagerly, the second records)."""
         self.compiled = bool(compile)
         """Whether the critic and actor objectives run ``torch.compile``'d (their backward too)."""
-        self._critic_objective = torch.compile(self._q_loss, dynamic=False) if compile else self._q_loss
-        self._actor_objective = torch.compile(self._a_loss, dynamic=False) if compile else self._a_loss
+        q_fn = functools.partial(critic_objective, loss)
+        a_fn = functools.partial(actor_objective, loss, penalty=actor_penalty)
+        self._critic_objective = torch.compile(q_fn, dynamic=False) if compile else q_fn
+        self._actor_objective = torch.compile(a_fn, dynamic=False) if compile else a_fn
         dev = storage.device
         self._fn = GCSafeCudaGraphModule(self._run, warmup=2, device=dev) if self.captured else None
         self._fn_critic = GCSafeCudaGraphModule(self._run_critic, warmup=2, device=dev) if self.captured else None
@@ -110,15 +126,6 @@ class TD3Update:
 
     def _run_critic(self, size: torch.Tensor) -> TensorDictBase:
         return self._run(size, actor=False)
-
-    def _q_loss(self, sample: TensorDictBase) -> torch.Tensor:
-        """The twin critics' TD loss on ``sample`` (0-dim)."""
-        return self.loss.value_loss(sample)[0]
-
-    def _a_loss(self, sample: TensorDictBase) -> torch.Tensor:
-        """The actor's loss on ``sample`` (0-dim), the pre-activation penalty included."""
-        a_loss = self.loss.actor_loss(sample)[0]
-        return a_loss if self.actor_penalty is None else a_loss + self.actor_penalty(sample)
 
     def _run(self, size: torch.Tensor, count: int | None = None, start: int = 0, actor: bool = True) -> TensorDictBase:
         q_sum = torch.zeros((), device=size.device)
