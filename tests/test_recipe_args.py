@@ -362,7 +362,7 @@ def test_presets_and_overrides_reach_the_env(tmp_path):
     assert friction.env.friction_range == (0.05, 1.0) and friction.run.task == "Trot12-Gait-Friction"
 
 
-def test_tf32_is_the_teachers_default_on_cuda_and_set_before_training(tmp_path, monkeypatch):
+def test_tf32_is_the_default_on_cuda_and_set_before_training(tmp_path, monkeypatch):
     import torch
 
     from wlocomotion.tasks import cli
@@ -372,7 +372,8 @@ def test_tf32_is_the_teachers_default_on_cuda_and_set_before_training(tmp_path, 
     # on the CPU the flag changes nothing
     assert _tree(TeacherRun, [], tmp_path).run.tf32 is True and torch.backends.cuda.matmul.allow_tf32 is False
     assert _tree(TeacherRun, ["--no-tf32"], tmp_path).run.tf32 is False
-    assert _tree(SlopeRun, [], tmp_path).run.tf32 is False  # TD3's small networks are launch-bound
+    assert _tree(SlopeRun, [], tmp_path).run.tf32 is True
+    assert _tree(SlopeRun, ["--no-tf32"], tmp_path).run.tf32 is False
     monkeypatch.setattr(cli, "check_device", lambda device, flag="--device": None)  # a CUDA run without a GPU
     try:
         assert _tree(TeacherRun, ["--device", "cuda"], tmp_path).run.tf32 is True
@@ -391,6 +392,7 @@ def test_named_tasks_from_python():
     mix = task_config("SpotDog-Slopes-0-5-9", preset="cuda")
     assert mix.env.slope_deg == (0.0, 5.0, 9.0) and mix.run.num_envs == 1024 and mix.algo.total_steps == 5_000_000
     assert mix.env.friction_range == (0.5, 1.25) and mix.algo.batch_size == 1024 and mix.run.masked_reset
+    assert mix.algo.compile_update and not task_config("SpotDog-Slope-9", preset="cpu").algo.compile_update
     assert task_config("Trot12-Student-Friction", preset="cuda").run.masked_reset
     assert not task_config("Trot12-Student-Friction", preset="cpu").run.masked_reset
     table2 = task_config("SpotDog-Slope-9-Table2", preset="cuda")  # the thesis' Table 2 on either preset

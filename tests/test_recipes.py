@@ -290,6 +290,7 @@ def test_td3_slope_recipe_on_a_mixture_of_slopes(tmp_path, monkeypatch):
             "--logger",
             "wandb",
             *("--preset", "cuda", "--algo.batch-size", "16", "--algo.buffer-size", "1000"),  # the GPU preset, small
+            "--algo.no-compile-update",  # compiling costs more than these 16 steps (the objectives: test_fast_update)
         ]
     )
     (wandb_run,) = (tmp_path / "wandb").glob("offline-run-*")  # one W&B run, written offline

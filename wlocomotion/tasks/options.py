@@ -144,6 +144,11 @@ class SlopeRun(TrainRun):
     ``SpotDog-Slope-9`` on the ``cpu`` preset, the 0/5/9° mixture ``SpotDog-Slopes-0-5-9`` on ``cuda``."""
     run_dir: Path = Path("runs/td3_slope")
     """The run folder: config, metrics, checkpoints, exported policy, summary."""
+    tf32: bool = True
+    """TF32 matrix products on CUDA (``torch.backends.cuda.matmul.allow_tf32``). On by default here: at the
+    ``cuda`` preset's mini-batch of 1024 one TD3 update is ~6.5 GFLOP of float32 products, and TF32 with the
+    compiled objectives makes 1.66x the critic updates per second on an H200 (docs/performance.md).
+    ``--no-tf32`` for float32 products. No effect on the CPU."""
     eval_only: bool = False
     """With ``--resume``: no training; evaluate, export and walk the hill course with the checkpoint's actors."""
 
