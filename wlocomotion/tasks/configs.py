@@ -233,8 +233,9 @@ def slope(preset: str, *, slope_deg: float | tuple[float, ...] = 9.0, table2: bo
     worlds with friction U(0.5, 1.25) per reset, added base mass U(−1, 1) kg and motor strength U(0.9, 1.1)
     per world and ±1° observation noise, the masked reset, step lengths 0.02–0.18 m (``LONG_STEPS``); batches
     of 1024 × 8 transitions, mini-batch 1024, 1/8 update per transition (1024 updates, 32 recorded chunks of
-    32, per batch) with compiled objectives (``compile_update``), 5 M transitions, γ 0.99, OU exploration 0.3, no random warm-up, an evaluation every 50
-    batches (where and why this departs from Table 2: docs/results/spotdog.md, "Training settings"). ``table2``: the thesis' Table 2 and one update per
+    32, per batch) with compiled objectives (``compile_update``), 5 M transitions, γ 0.99, OU exploration 0.3,
+    no random warm-up, an evaluation every 50 batches (where and why this departs from Table 2:
+    docs/results/spotdog.md, "Training settings"). ``table2``: the thesis' Table 2 and one update per
     transition, 150k transitions (its 100–150 episodes of 20 s), on either preset's worlds.
     """
     slopes = slope_deg if isinstance(slope_deg, tuple) else (slope_deg,)

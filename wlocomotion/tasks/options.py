@@ -92,9 +92,13 @@ class TrainRun(RunOptions):
     this run's task; their sizes come from that run's saved config."""
     distributed: bool = False
     """Data-parallel over torchrun's processes (one GPU each; gloo on the CPU); ``--num-envs`` is per rank."""
-    tf32: bool = False
+    tf32: bool = True
     """TF32 matrix products on CUDA (``torch.backends.cuda.matmul.allow_tf32``: float32 storage, 10-bit
-    mantissa products); the PPO update is bound by float32 matrix products, which TF32 runs on tensor cores."""
+    mantissa products; JAX's default on NVIDIA GPUs). On by default: both updates are bound by float32 matrix
+    products, which TF32 runs on tensor cores. The teacher reaches its tracking target no later than with
+    float32 products, and TD3 with compiled objectives makes 1.66x the critic updates per second at the
+    ``cuda`` preset's mini-batch of 1024 on an H200 (docs/performance.md). ``--no-tf32`` for float32
+    products. No effect on the CPU."""
     masked_reset: bool = False
     """Reset the envs that are done with the env's masked reset on every step (``LocomotionEnv.masked_reset``:
     recorded as CUDA graphs on CUDA) instead of TorchRL's ``maybe_reset``, whose ``done.any()`` makes the
@@ -127,11 +131,6 @@ class TeacherRun(TrainRun):
     """Named task: the env and algorithm presets this run starts from (``--list-tasks`` shows them)."""
     run_dir: Path = Path("runs/ppo_teacher")
     """The run folder: config, metrics, checkpoints, exported policy, summary."""
-    tf32: bool = True
-    """TF32 matrix products on CUDA (``torch.backends.cuda.matmul.allow_tf32``: float32 storage, 10-bit
-    mantissa products; JAX's default on NVIDIA GPUs). On by default here: the PPO update is bound by float32
-    matrix products, and the teacher reaches its tracking target no later than with float32 products
-    (docs/performance.md). ``--no-tf32`` for float32 products. No effect on the CPU."""
 
 
 @dataclass
@@ -144,11 +143,6 @@ class SlopeRun(TrainRun):
     ``SpotDog-Slope-9`` on the ``cpu`` preset, the 0/5/9° mixture ``SpotDog-Slopes-0-5-9`` on ``cuda``."""
     run_dir: Path = Path("runs/td3_slope")
     """The run folder: config, metrics, checkpoints, exported policy, summary."""
-    tf32: bool = True
-    """TF32 matrix products on CUDA (``torch.backends.cuda.matmul.allow_tf32``). On by default here: at the
-    ``cuda`` preset's mini-batch of 1024 one TD3 update is ~6.5 GFLOP of float32 products, and TF32 with the
-    compiled objectives makes 1.66x the critic updates per second on an H200 (docs/performance.md).
-    ``--no-tf32`` for float32 products. No effect on the CPU."""
     eval_only: bool = False
     """With ``--resume``: no training; evaluate, export and walk the hill course with the checkpoint's actors."""
 
