@@ -248,7 +248,9 @@ def test_fast_td3_chunk_equals_eager_updates_on_the_same_samples(tmp_path, monke
             assert m_fast["loss_actor"] == m_eager["loss_actor"] == 0.0
             for trainer in (eager, fast):
                 assert all(torch.equal(v, actor0[k]) for k, v in trainer.actor.state_dict().items())
-            moved = [float((p - p0).abs().max()) for p, p0 in zip(filter(_trained, fast._critic_params), critic0)]
+            moved = [
+                float((p.detach() - p0).abs().max()) for p, p0 in zip(filter(_trained, fast._critic_params), critic0)
+            ]
             assert min(moved) > 1e-6, moved  # 3 Adam steps of lr 1e-4 move every critic tensor ~3e-4
     assert any(not torch.equal(v, actor0[k]) for k, v in fast.actor.state_dict().items())
     assert eager.updates == fast.updates == 8
