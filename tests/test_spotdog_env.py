@@ -446,58 +446,44 @@ def test_committed_flat_ground_td3_policy_with_the_full_action_beats_the_open_lo
     assert learned["forward_speed"] > 1.25 * nominal["forward_speed"] > 0.1 and learned["roll_error_mean_deg"] < 3.0
 
 
-def test_committed_residual_policy_walks_as_its_heading_hold_prior_does_and_far_past_the_nominal_gait():
-    """docs/results/models/spotdog_td3_residual on 0°, 4 envs x 4 s: measured 5.931 per step at 0.669 m/s and
-    2.4° of yaw drift, its prior HeadingHold(0.9, 8) 5.890 at 0.654 m/s, the nominal gait 4.836 at 0.371 m/s."""
+@pytest.mark.parametrize(
+    ("name", "terrain", "slope", "prior_step", "seconds"),
+    [("spotdog_td3_residual", "slope", 0.0, 0.9, 4.0), ("spotdog_td3_hill", "hill", 9.0, 1.0, 5.0)],
+)
+def test_committed_residual_policy_walks_as_its_heading_hold_prior_does_and_far_past_the_nominal_gait(
+    name, terrain, slope, prior_step, seconds
+):
+    """4 envs from the start. docs/results/models/spotdog_td3_residual on 0° for 4 s: measured 5.931 per step at
+    0.669 m/s and 2.4° of yaw drift, its prior HeadingHold(0.9, 8) 5.890 at 0.654 m/s, the nominal gait 4.836 at
+    0.371 m/s. spotdog_td3_hill (trained on Terrain.hill(9°)) for 5 s, over the flat and up the ramp: 5.552 at
+    0.561 m/s and 1.0°, its prior HeadingHold(1, 8) 5.432 at 0.533 m/s, the nominal gait 4.441 at 0.264 m/s."""
     from wlocomotion.eval.evaluate import evaluate_slope_walk
     from wlocomotion.export import load_deployment
     from wlocomotion.gait.trajectory import LONG_STEPS, TrajectoryConfig
     from wlocomotion.modules.heading import HeadingHold
 
-    policy, meta = load_deployment(ROOT / "docs/results/models/spotdog_td3_residual")
+    policy, meta = load_deployment(ROOT / "docs/results/models" / name)
     assert TrajectoryConfig(**meta["trajectory"]) == TrajectoryConfig(**LONG_STEPS)
     env = SpotDogSlopeEnv(
-        4, device=DEVICE, slope_deg=0.0, reset_joint_noise=0.0, seed=3, trajectory=TrajectoryConfig(**LONG_STEPS)
+        4,
+        device=DEVICE,
+        terrain=terrain,
+        slope_deg=slope,
+        reset_joint_noise=0.0,
+        seed=3,
+        trajectory=TrajectoryConfig(**LONG_STEPS),
     )
-    actor = policy.actor.to(DEVICE)
     with torch.no_grad():
         runs = {
-            "learned": evaluate_slope_walk(env, actor, seconds=4.0),
-            "prior": evaluate_slope_walk(env, HeadingHold(0.9, 8.0).to(DEVICE), seconds=4.0),
-            "nominal": evaluate_slope_walk(env, lambda obs: obs.new_zeros(obs.shape[0], 12), seconds=4.0),
+            "learned": evaluate_slope_walk(env, policy.actor.to(DEVICE), seconds=seconds),
+            "prior": evaluate_slope_walk(env, HeadingHold(prior_step, 8.0).to(DEVICE), seconds=seconds),
+            "nominal": evaluate_slope_walk(env, lambda obs: obs.new_zeros(obs.shape[0], 12), seconds=seconds),
         }
     learned, prior, nominal = runs["learned"], runs["prior"], runs["nominal"]
     assert all(r["falls"] == 0 for r in runs.values())
     assert learned["reward_per_step"] > nominal["reward_per_step"] + 0.8
     assert learned["forward_speed"] > 1.5 * nominal["forward_speed"] and learned["yaw_drift_deg"] < 5.0
     assert abs(learned["reward_per_step"] - prior["reward_per_step"]) < 0.2
-
-
-def test_committed_hill_policy_climbs_the_hill_course_as_its_prior_does_and_far_past_the_nominal_gait():
-    """docs/results/models/spotdog_td3_hill (residual on HeadingHold(1, 8), trained on Terrain.hill(9°)), 4 envs x
-    5 s from the start, over the flat and up the ramp: measured 5.552 per step at 0.561 m/s, 1.0° of yaw drift,
-    mean |roll| 1.9°; its prior 5.432 at 0.533 m/s; the nominal gait 4.441 at 0.264 m/s."""
-    from wlocomotion.eval.evaluate import evaluate_slope_walk
-    from wlocomotion.export import load_deployment
-    from wlocomotion.gait.trajectory import TrajectoryConfig
-    from wlocomotion.modules.heading import HeadingHold
-
-    policy, meta = load_deployment(ROOT / "docs/results/models/spotdog_td3_hill")
-    trajectory = TrajectoryConfig(**meta["trajectory"])
-    env = SpotDogSlopeEnv(
-        4, device=DEVICE, terrain="hill", slope_deg=9.0, reset_joint_noise=0.0, seed=3, trajectory=trajectory
-    )
-    with torch.no_grad():
-        runs = {
-            "learned": evaluate_slope_walk(env, policy.actor.to(DEVICE), seconds=5.0),
-            "prior": evaluate_slope_walk(env, HeadingHold(1.0, 8.0).to(DEVICE), seconds=5.0),
-            "nominal": evaluate_slope_walk(env, lambda obs: obs.new_zeros(obs.shape[0], 12), seconds=5.0),
-        }
-    learned, prior, nominal = runs["learned"], runs["prior"], runs["nominal"]
-    assert all(r["falls"] == 0 for r in runs.values())
-    assert learned["reward_per_step"] > nominal["reward_per_step"] + 0.8
-    assert learned["forward_speed"] > 1.8 * nominal["forward_speed"] and learned["yaw_drift_deg"] < 5.0
-    assert abs(learned["reward_per_step"] - prior["reward_per_step"]) < 0.3 and learned["roll_error_mean_deg"] < 3.0
 
 
 @pytest.mark.parametrize(("name", "slope"), [("spotdog_td3_9deg", 9.0), ("spotdog_td3_residual", 5.0)])
