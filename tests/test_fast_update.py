@@ -20,6 +20,7 @@ from wlocomotion.training.td3_update import uniform_indices
 
 SMALL = dict(actor_hidden=(64, 64), critic_hidden=(64, 64), steps_per_env=8, save_interval=1000)
 ATOL = 2e-6
+"""Parameter tolerance: fused and single-tensor Adam round differently (~1e-8 per step here)."""
 TD3_TINY = dict(
     steps_per_env=8,
     init_random_steps=16,
@@ -29,7 +30,6 @@ TD3_TINY = dict(
     preactivation_penalty=0.01,
 )
 """A TD3 run on one 16-transition batch of 2 envs, mini-batches of 8."""
-"""Parameter tolerance: fused and single-tensor Adam round differently (~1e-8 per step here)."""
 
 
 @contextlib.contextmanager

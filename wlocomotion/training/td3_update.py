@@ -86,7 +86,7 @@ class TD3Update:
         self.loss, self.target_update = loss, target_update
         self.optim_critic, self.optim_actor, self.storage = optim_critic, optim_actor, storage
         self.batch_size, self.chunk, self.policy_delay = int(batch_size), int(chunk), int(policy_delay)
-        self.actor_penalty, self.all_reduce_grads = actor_penalty, all_reduce_grads
+        self.all_reduce_grads = all_reduce_grads
         self.critic_params = [p for g in optim_critic.param_groups for p in g["params"]]
         self.actor_params = [p for g in optim_actor.param_groups for p in g["params"]]
         self.captured = bool(capture) and storage.device is not None and storage.device.type == "cuda"
