@@ -28,8 +28,9 @@ TD3_TINY = dict(
     actor_hidden=(16,),
     critic_hidden=(16,),
     preactivation_penalty=0.01,
+    prior_anchor=2.5,
 )
-"""A TD3 run on one 16-transition batch of 2 envs, mini-batches of 8."""
+"""A TD3 run on one 16-transition batch of 2 envs, mini-batches of 8 (both actor-loss terms on)."""
 
 
 @contextlib.contextmanager
@@ -176,6 +177,7 @@ def test_the_recorded_functions_read_nothing_back_to_the_host(trot_env, tmp_path
             actor_hidden=(16,),
             critic_hidden=(16,),
             preactivation_penalty=0.01,
+            prior_anchor=2.5,
             updates_per_graph=4,
         ),
         tmp_path / "t",

@@ -405,8 +405,47 @@ def test_preactivation_penalty_keeps_the_actor_out_of_tanh_saturation(tmp_path):
         trainer.train()
         size[lam] = float(trainer.policy_module().pre_activation(obs).abs().mean())
     assert size[0.0] > 3 * start and size[1.0] < start  # measured 0.12 -> 0.66 without, -> 0.08 with
-    with pytest.raises(ValueError, match="preactivation_penalty=-0.1 must be >= 0"):
+    with pytest.raises(ValueError, match="preactivation_penalty = -0.1: must be a finite number >= 0"):
         TD3Trainer(env, TD3Config(preactivation_penalty=-0.1), tmp_path)
+
+
+def test_prior_anchor_holds_the_actors_correction_near_its_prior(tmp_path):
+    """TD3+BC's behaviour term with the heading-hold prior as the behaviour: from a random start (PyTorch's
+    initialisation) TD3's own actor loss at a high learning rate drives the correction c away from 0; the
+    anchor draws it in, the more the smaller α."""
+    from wlocomotion.training.td3 import TD3Config, TD3Trainer
+
+    env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=0.0)
+    size = {}
+    for alpha in (0.0, 0.1, 0.02):
+        torch.manual_seed(0)
+        trainer = TD3Trainer(
+            env,
+            TD3Config(
+                init_random_steps=0,
+                actor_hidden=(16,),
+                critic_hidden=(16,),
+                exploration="ou",
+                prior="heading_hold",
+                prior_anchor=alpha,
+                actor_output_init=-1.0,
+                total_steps=256,
+                steps_per_env=8,
+                batch_size=16,
+                learning_rate=1e-2,
+            ),
+            tmp_path / f"{alpha}",
+        )
+        obs = env.reset()["observation"]
+        with torch.no_grad():
+            start = float(torch.tanh(trainer.policy_module().pre_activation(obs)).abs().mean())
+        trainer.train()
+        with torch.no_grad():
+            size[alpha] = float(torch.tanh(trainer.policy_module().pre_activation(obs)).abs().mean())
+    # measured: 0.114 at the start; 0.302 without the anchor, 0.092 with α = 0.1, 0.021 with α = 0.02
+    assert size[0.0] > 2 * start and size[0.1] < 0.9 * start and size[0.02] < 0.25 * start
+    with pytest.raises(ValueError, match="prior_anchor = -1.0: must be a finite number >= 0"):
+        TD3Trainer(env, TD3Config(prior_anchor=-1.0), tmp_path)
 
 
 def test_committed_flat_ground_td3_policy_beats_the_open_loop_gait():
@@ -455,8 +494,11 @@ def test_committed_residual_policy_walks_as_its_heading_hold_prior_does_and_far_
 ):
     """4 envs from the start. docs/results/models/spotdog_td3_residual on 0° for 4 s: measured 5.931 per step at
     0.669 m/s and 2.4° of yaw drift, its prior HeadingHold(0.9, 8) 5.890 at 0.654 m/s, the nominal gait 4.836 at
-    0.371 m/s. spotdog_td3_hill (trained on Terrain.hill(9°)) for 5 s, over the flat and up the ramp: 5.552 at
-    0.561 m/s and 1.0°, its prior HeadingHold(1, 8) 5.432 at 0.533 m/s, the nominal gait 4.441 at 0.264 m/s."""
+    0.371 m/s. spotdog_td3_hill (trained on Terrain.hill(9°)) for 5 s, over the flat and up the ramp: 5.633 at
+    0.582 m/s and 1.5°, its prior HeadingHold(1, 8) 5.374 at 0.518 m/s, the nominal gait 4.427 at 0.256 m/s (on
+    another 2-core CPU: 5.552, 5.432 and 4.441; there the 0° rollouts gave the same numbers to every digit above,
+    the hill's did not). So the learned policy is checked not to fall below its prior, not to stay within a
+    band around it."""
     from wlocomotion.eval.evaluate import evaluate_slope_walk
     from wlocomotion.export import load_deployment
     from wlocomotion.gait.trajectory import LONG_STEPS, TrajectoryConfig
@@ -483,7 +525,7 @@ def test_committed_residual_policy_walks_as_its_heading_hold_prior_does_and_far_
     assert all(r["falls"] == 0 for r in runs.values())
     assert learned["reward_per_step"] > nominal["reward_per_step"] + 0.8
     assert learned["forward_speed"] > 1.5 * nominal["forward_speed"] and learned["yaw_drift_deg"] < 5.0
-    assert abs(learned["reward_per_step"] - prior["reward_per_step"]) < 0.2
+    assert learned["reward_per_step"] > prior["reward_per_step"] - 0.2
 
 
 @pytest.mark.parametrize(("name", "slope"), [("spotdog_td3_9deg", 9.0), ("spotdog_td3_residual", 5.0)])

@@ -107,6 +107,13 @@ class TD3Config:
     Without it the actors of the SpotDog runs ended saturated, ``|u| ≫ 1`` in most dimensions (a
     constant ±1 action whose tanh gradient vanishes, so the critic can no longer move it; measured in
     docs/results/spotdog.md). Not in the thesis; 0 turns it off."""
+    prior_anchor: float = 0.0
+    """α of TD3+BC's actor loss with the prior as the behaviour policy: the actor minimises
+    ``−α · Q / mean|Q| + mean(c²)``, ``c`` its correction (the tanh output, 0 at the prior or, without a
+    prior, the nominal gait), so that α sets how far Q may pull the actor from its prior whatever the scale
+    of Q (Fujimoto and Gu 2021 use 2.5). Without it, in an H100 run on the hill course, the first actor
+    updates after the critic burn-in took the trainer's check from 5.27 to 3.28 reward per step
+    (docs/results/spotdog.md). 0: off (TD3's actor loss)."""
     ou_theta: float = 0.04
     """Mean reversion of the OU noise per control step (0.04: ~25 steps, one 2 Hz stride at 50 Hz)."""
     actor_hidden: tuple[int, ...] = (600, 400)
@@ -215,6 +222,8 @@ class TD3Trainer(Checkpointing):
                 "reward_scale",
                 "eval_interval",
                 "time_limit_min",
+                "preactivation_penalty",
+                "prior_anchor",
             ),
         )
         if "observation" not in env.observation_spec.keys():
@@ -222,8 +231,6 @@ class TD3Trainer(Checkpointing):
                 f"TD3Trainer reads the observation key 'observation'; the env has {list(env.observation_spec.keys())}"
             )
         obs_dim, act_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
-        if config.preactivation_penalty < 0:
-            raise ValueError(f"preactivation_penalty={config.preactivation_penalty} must be >= 0")
         if config.prior not in ("none", "heading_hold"):
             raise ValueError(f"prior={config.prior!r}: must be 'none' or 'heading_hold'")
         if config.prior == "heading_hold" and (obs_dim, act_dim) != (11, 12):
@@ -305,6 +312,8 @@ class TD3Trainer(Checkpointing):
         self._critic_params = list(self.loss.qvalue_network_params.flatten_keys().values())
         self._penalty = self._actor_penalty if config.preactivation_penalty > 0 else None
         """The actor loss's pre-activation penalty ``f(sample)``, or None where its weight is 0."""
+        self._anchor = (config.prior_anchor, self._correction) if config.prior_anchor > 0 else None
+        """``(α, correction)`` of the actor loss's prior anchor, or None where α is 0."""
         self.fast = bool(config.fast_update)
         if self.fast:
             if config.updates_per_graph <= 0 or config.updates_per_graph % config.policy_delay:
@@ -414,6 +423,9 @@ class TD3Trainer(Checkpointing):
         u = self.policy_module().pre_activation(sample["observation"])
         return self.cfg.preactivation_penalty * (u**2).mean()
 
+    def _correction(self, sample) -> torch.Tensor:
+        return torch.tanh(self.policy_module().pre_activation(sample["observation"]))
+
     def _update(self) -> dict[str, float]:
         cfg = self.cfg
         self._update_credit += cfg.updates_per_step * self.env.num_envs * cfg.steps_per_env
@@ -435,6 +447,7 @@ class TD3Trainer(Checkpointing):
                 chunk=cfg.updates_per_graph,
                 policy_delay=cfg.policy_delay,
                 actor_penalty=self._penalty,
+                actor_anchor=self._anchor,
                 all_reduce_grads=ddp.all_reduce_grads if distributed else None,
                 capture=self.captured,
                 compile=cfg.compile_update,
@@ -474,7 +487,7 @@ class TD3Trainer(Checkpointing):
             self.updates += 1
             if self.updates % cfg.policy_delay == 0:
                 if self.updates > cfg.critic_warmup:  # during the burn-in: the critics and the targets only
-                    a_loss = actor_objective(self.loss, sample, self._penalty)
+                    a_loss = actor_objective(self.loss, sample, self._penalty, self._anchor)
                     gradient_step(self.optim_actor, a_loss, self._actor_params, ddp.all_reduce_grads)
                     a_sum += a_loss.detach()
                     actor_updates += 1

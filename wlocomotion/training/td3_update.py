@@ -39,10 +39,17 @@ def critic_objective(loss, sample: TensorDictBase) -> torch.Tensor:
     return loss.value_loss(sample)[0]
 
 
-def actor_objective(loss, sample: TensorDictBase, penalty=None) -> torch.Tensor:
+def actor_objective(loss, sample: TensorDictBase, penalty=None, anchor=None) -> torch.Tensor:
     """The actor's loss of ``loss`` on ``sample`` (0-dim), plus ``penalty(sample)`` where given (the
-    pre-activation penalty)."""
-    a_loss = loss.actor_loss(sample)[0]
+    pre-activation penalty). With ``anchor = (α, correction)`` the Q term is TD3+BC's normalised one and the
+    behaviour term pulls the actor's correction to 0 (its prior): ``α · loss / mean|Q| + mean(correction(sample)²)``,
+    mean|Q| held out of the gradient (Fujimoto and Gu 2021, "A Minimalist Approach to Offline Reinforcement
+    Learning")."""
+    a_loss, meta = loss.actor_loss(sample)
+    if anchor is not None:
+        alpha, correction = anchor
+        q_scale = meta["state_action_value_actor"][0].abs().mean().clamp_min(1e-6)  # detached by TorchRL
+        a_loss = alpha * a_loss / q_scale + correction(sample).square().mean()
     return a_loss if penalty is None else a_loss + penalty(sample)
 
 
@@ -59,6 +66,7 @@ class TD3Update:
         chunk: Critic updates per call (a multiple of ``policy_delay``).
         policy_delay: Critic updates per actor and target update.
         actor_penalty: Optional ``f(sample) -> tensor`` added to the actor loss (the pre-activation penalty).
+        actor_anchor: Optional ``(α, correction)`` of :func:`actor_objective` (the prior anchor).
         all_reduce_grads: Optional ``f(params)`` averaging gradients over data-parallel ranks.
         capture: Record the function as a CUDA graph (CUDA only).
         compile: Run the critic and actor objectives through ``torch.compile`` (module docstring); the
@@ -77,6 +85,7 @@ class TD3Update:
         chunk: int,
         policy_delay: int,
         actor_penalty=None,
+        actor_anchor=None,
         all_reduce_grads=None,
         capture: bool = True,
         compile: bool = False,
@@ -94,7 +103,7 @@ class TD3Update:
         self.compiled = bool(compile)
         """Whether the critic and actor objectives run ``torch.compile``'d (their backward too)."""
         q_fn = functools.partial(critic_objective, loss)
-        a_fn = functools.partial(actor_objective, loss, penalty=actor_penalty)
+        a_fn = functools.partial(actor_objective, loss, penalty=actor_penalty, anchor=actor_anchor)
         self._critic_objective = torch.compile(q_fn, dynamic=False) if compile else q_fn
         self._actor_objective = torch.compile(a_fn, dynamic=False) if compile else a_fn
         dev = storage.device
