@@ -377,71 +377,53 @@ def test_action_dims_hold_the_other_dimensions_at_zero_for_actor_critic_noise_an
         TD3Trainer(env, TD3Config(exploration="ou", action_dims=(12,)), tmp_path)
 
 
+def _actor_output_before_and_after_training(env, run_dir, output, **config):
+    """Mean |output(actor, obs)| of a small TD3 actor (PyTorch's initialisation) at the env's first
+    observation, before and after 256 transitions at a high learning rate (1e-2)."""
+    from wlocomotion.training.td3 import TD3Config, TD3Trainer
+
+    torch.manual_seed(0)
+    cfg = dict(init_random_steps=0, actor_hidden=(16,), critic_hidden=(16,), exploration="ou", actor_output_init=-1.0)
+    cfg.update(total_steps=256, steps_per_env=8, batch_size=16, learning_rate=1e-2)
+    trainer = TD3Trainer(env, TD3Config(**cfg, **config), run_dir)
+    obs = env.reset()["observation"]
+    with torch.no_grad():
+        start = float(output(trainer.policy_module(), obs).abs().mean())
+    trainer.train()
+    with torch.no_grad():
+        return start, float(output(trainer.policy_module(), obs).abs().mean())
+
+
 def test_preactivation_penalty_keeps_the_actor_out_of_tanh_saturation(tmp_path):
     from wlocomotion.training.td3 import TD3Config, TD3Trainer
 
     env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=0.0)
     size = {}
     for lam in (0.0, 1.0):  # a high learning rate drives the unpenalised actor's pre-tanh output up fast
-        torch.manual_seed(0)
-        trainer = TD3Trainer(
-            env,
-            TD3Config(
-                init_random_steps=0,
-                actor_hidden=(16,),
-                critic_hidden=(16,),
-                exploration="ou",
-                preactivation_penalty=lam,
-                actor_output_init=-1.0,
-                total_steps=256,
-                steps_per_env=8,
-                batch_size=16,
-                learning_rate=1e-2,
-            ),
-            tmp_path / f"{lam}",
+        start, size[lam] = _actor_output_before_and_after_training(
+            env, tmp_path / f"{lam}", lambda actor, obs: actor.pre_activation(obs), preactivation_penalty=lam
         )
-        obs = env.reset()["observation"]
-        start = float(trainer.policy_module().pre_activation(obs).abs().mean())
-        trainer.train()
-        size[lam] = float(trainer.policy_module().pre_activation(obs).abs().mean())
     assert size[0.0] > 3 * start and size[1.0] < start  # measured 0.12 -> 0.66 without, -> 0.08 with
     with pytest.raises(ValueError, match="preactivation_penalty = -0.1: must be a finite number >= 0"):
         TD3Trainer(env, TD3Config(preactivation_penalty=-0.1), tmp_path)
 
 
 def test_prior_anchor_holds_the_actors_correction_near_its_prior(tmp_path):
-    """TD3+BC's behaviour term with the heading-hold prior as the behaviour: from a random start (PyTorch's
-    initialisation) TD3's own actor loss at a high learning rate drives the correction c away from 0; the
-    anchor draws it in, the more the smaller α."""
+    """TD3+BC's behaviour term with the heading-hold prior as the behaviour: from a random start TD3's own
+    actor loss drives the correction c (the tanh output) away from 0; the anchor draws it in, the more the
+    smaller α."""
     from wlocomotion.training.td3 import TD3Config, TD3Trainer
 
     env = SpotDogSlopeEnv(2, device=DEVICE, slope_deg=0.0)
     size = {}
     for alpha in (0.0, 0.1, 0.02):
-        torch.manual_seed(0)
-        trainer = TD3Trainer(
+        start, size[alpha] = _actor_output_before_and_after_training(
             env,
-            TD3Config(
-                init_random_steps=0,
-                actor_hidden=(16,),
-                critic_hidden=(16,),
-                exploration="ou",
-                prior="heading_hold",
-                prior_anchor=alpha,
-                actor_output_init=-1.0,
-                total_steps=256,
-                steps_per_env=8,
-                batch_size=16,
-                learning_rate=1e-2,
-            ),
             tmp_path / f"{alpha}",
+            lambda actor, obs: torch.tanh(actor.pre_activation(obs)),
+            prior="heading_hold",
+            prior_anchor=alpha,
         )
-        obs = env.reset()["observation"]
-        with torch.no_grad():
-            start = float(torch.tanh(trainer.policy_module().pre_activation(obs)).abs().mean())
-        trainer.train()
-        with torch.no_grad():
-            size[alpha] = float(torch.tanh(trainer.policy_module().pre_activation(obs)).abs().mean())
     # measured: 0.114 at the start; 0.302 without the anchor, 0.092 with α = 0.1, 0.021 with α = 0.02
     assert size[0.0] > 2 * start and size[0.1] < 0.9 * start and size[0.02] < 0.25 * start
     with pytest.raises(ValueError, match="prior_anchor = -1.0: must be a finite number >= 0"):
