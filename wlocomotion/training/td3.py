@@ -112,8 +112,9 @@ class TD3Config:
     ``−α · Q / mean|Q| + mean(c²)``, ``c`` its correction (the tanh output, 0 at the prior or, without a
     prior, the nominal gait), so that α sets how far Q may pull the actor from its prior whatever the scale
     of Q (Fujimoto and Gu 2021 use 2.5). Without it, in an H100 run on the hill course, the first actor
-    updates after the critic burn-in took the trainer's check from 5.27 to 3.28 reward per step
-    (docs/results/spotdog.md). 0: off (TD3's actor loss)."""
+    updates after the critic burn-in took the trainer's check from 5.27 to 3.28 reward per step; with α = 2.5 a
+    CPU run on that course learned the first correction that beats its prior (docs/results/spotdog.md). 0: off
+    (TD3's actor loss)."""
     ou_theta: float = 0.04
     """Mean reversion of the OU noise per control step (0.04: ~25 steps, one 2 Hz stride at 50 Hz)."""
     actor_hidden: tuple[int, ...] = (600, 400)
