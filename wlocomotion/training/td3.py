@@ -311,10 +311,11 @@ class TD3Trainer(Checkpointing):
         torch.manual_seed(config.seed + 1000 * ddp.rank())  # each rank its own exploration noise and sampling
         self._actor_params = list(self.loss.actor_network_params.flatten_keys().values())
         self._critic_params = list(self.loss.qvalue_network_params.flatten_keys().values())
-        self._penalty = self._actor_penalty if config.preactivation_penalty > 0 else None
-        """The actor loss's pre-activation penalty ``f(sample)``, or None where its weight is 0."""
-        self._anchor = (config.prior_anchor, self._correction) if config.prior_anchor > 0 else None
-        """``(α, correction)`` of the actor loss's prior anchor, or None where α is 0."""
+        regularised = config.preactivation_penalty > 0 or config.prior_anchor > 0
+        self._penalty = self._actor_regulariser if regularised else None
+        """The actor loss's added terms ``f(sample)`` (pre-activation penalty, anchor), or None where both are off."""
+        self._q_weight = config.prior_anchor if config.prior_anchor > 0 else None
+        """α of the actor loss's normalised Q term (the prior anchor), or None where α is 0."""
         self.fast = bool(config.fast_update)
         if self.fast:
             if config.updates_per_graph <= 0 or config.updates_per_graph % config.policy_delay:
@@ -420,12 +421,12 @@ class TD3Trainer(Checkpointing):
         """Whether the update chunks are replayed as CUDA graphs."""
         return self.fast and self.cfg.cuda_graphs and self.env.device.type == "cuda" and not ddp.is_distributed()
 
-    def _actor_penalty(self, sample) -> torch.Tensor:
+    def _actor_regulariser(self, sample) -> torch.Tensor:
+        """``λ · mean(u²) + [α > 0] · mean(tanh(u)²)`` from one forward of the actor's pre-activation ``u``:
+        the pre-activation penalty and the prior anchor's behaviour term (its correction ``tanh(u)`` to 0)."""
         u = self.policy_module().pre_activation(sample["observation"])
-        return self.cfg.preactivation_penalty * (u**2).mean()
-
-    def _correction(self, sample) -> torch.Tensor:
-        return torch.tanh(self.policy_module().pre_activation(sample["observation"]))
+        out = self.cfg.preactivation_penalty * u.square().mean()
+        return out + torch.tanh(u).square().mean() if self.cfg.prior_anchor > 0 else out
 
     def _update(self) -> dict[str, float]:
         cfg = self.cfg
@@ -448,7 +449,7 @@ class TD3Trainer(Checkpointing):
                 chunk=cfg.updates_per_graph,
                 policy_delay=cfg.policy_delay,
                 actor_penalty=self._penalty,
-                actor_anchor=self._anchor,
+                actor_q_weight=self._q_weight,
                 all_reduce_grads=ddp.all_reduce_grads if distributed else None,
                 capture=self.captured,
                 compile=cfg.compile_update,
@@ -488,7 +489,7 @@ class TD3Trainer(Checkpointing):
             self.updates += 1
             if self.updates % cfg.policy_delay == 0:
                 if self.updates > cfg.critic_warmup:  # during the burn-in: the critics and the targets only
-                    a_loss = actor_objective(self.loss, sample, self._penalty, self._anchor)
+                    a_loss = actor_objective(self.loss, sample, self._penalty, self._q_weight)
                     gradient_step(self.optim_actor, a_loss, self._actor_params, ddp.all_reduce_grads)
                     a_sum += a_loss.detach()
                     actor_updates += 1

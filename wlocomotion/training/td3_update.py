@@ -39,17 +39,15 @@ def critic_objective(loss, sample: TensorDictBase) -> torch.Tensor:
     return loss.value_loss(sample)[0]
 
 
-def actor_objective(loss, sample: TensorDictBase, penalty=None, anchor=None) -> torch.Tensor:
+def actor_objective(loss, sample: TensorDictBase, penalty=None, q_weight=None) -> torch.Tensor:
     """The actor's loss of ``loss`` on ``sample`` (0-dim), plus ``penalty(sample)`` where given (the
-    pre-activation penalty). With ``anchor = (α, correction)`` the Q term is TD3+BC's normalised one and the
-    behaviour term pulls the actor's correction to 0 (its prior): ``α · loss / mean|Q| + mean(correction(sample)²)``,
-    mean|Q| held out of the gradient (Fujimoto and Gu 2021, "A Minimalist Approach to Offline Reinforcement
-    Learning")."""
+    pre-activation penalty and the prior anchor's behaviour term, from one actor forward). With ``q_weight = α``
+    the Q term is TD3+BC's normalised one, ``α · loss / mean|Q|`` with mean|Q| held out of the gradient
+    (Fujimoto and Gu 2021, "A Minimalist Approach to Offline Reinforcement Learning")."""
     a_loss, meta = loss.actor_loss(sample)
-    if anchor is not None:
-        alpha, correction = anchor
+    if q_weight is not None:
         q_scale = meta["state_action_value_actor"][0].abs().mean().clamp_min(1e-6)  # detached by TorchRL
-        a_loss = alpha * a_loss / q_scale + correction(sample).square().mean()
+        a_loss = q_weight * a_loss / q_scale
     return a_loss if penalty is None else a_loss + penalty(sample)
 
 
@@ -65,8 +63,8 @@ class TD3Update:
         batch_size: Transitions per mini-batch.
         chunk: Critic updates per call (a multiple of ``policy_delay``).
         policy_delay: Critic updates per actor and target update.
-        actor_penalty: Optional ``f(sample) -> tensor`` added to the actor loss (the pre-activation penalty).
-        actor_anchor: Optional ``(α, correction)`` of :func:`actor_objective` (the prior anchor).
+        actor_penalty: Optional ``f(sample) -> tensor`` added to the actor loss (:func:`actor_objective`).
+        actor_q_weight: Optional α of :func:`actor_objective`'s normalised Q term (the prior anchor).
         all_reduce_grads: Optional ``f(params)`` averaging gradients over data-parallel ranks.
         capture: Record the function as a CUDA graph (CUDA only).
         compile: Run the critic and actor objectives through ``torch.compile`` (module docstring); the
@@ -85,7 +83,7 @@ class TD3Update:
         chunk: int,
         policy_delay: int,
         actor_penalty=None,
-        actor_anchor=None,
+        actor_q_weight=None,
         all_reduce_grads=None,
         capture: bool = True,
         compile: bool = False,
@@ -103,7 +101,7 @@ class TD3Update:
         self.compiled = bool(compile)
         """Whether the critic and actor objectives run ``torch.compile``'d (their backward too)."""
         q_fn = functools.partial(critic_objective, loss)
-        a_fn = functools.partial(actor_objective, loss, penalty=actor_penalty, anchor=actor_anchor)
+        a_fn = functools.partial(actor_objective, loss, penalty=actor_penalty, q_weight=actor_q_weight)
         self._critic_objective = torch.compile(q_fn, dynamic=False) if compile else q_fn
         self._actor_objective = torch.compile(a_fn, dynamic=False) if compile else a_fn
         dev = storage.device
