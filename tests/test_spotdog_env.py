@@ -469,18 +469,19 @@ def test_committed_flat_ground_td3_policy_with_the_full_action_beats_the_open_lo
 
 @pytest.mark.parametrize(
     ("name", "terrain", "slope", "prior_step", "seconds", "min_gain"),
-    [("spotdog_td3_residual", "slope", 0.0, 0.9, 4.0, -0.2), ("spotdog_td3_hill", "hill", 9.0, 1.0, 5.0, 0.1)],
+    [("spotdog_td3_residual", "slope", 0.0, 0.9, 4.0, 0.0), ("spotdog_td3_hill", "hill", 9.0, 1.0, 5.0, 0.1)],
 )
 def test_committed_residual_policy_walks_at_least_as_its_heading_hold_prior_does_and_far_past_the_nominal_gait(
     name, terrain, slope, prior_step, seconds, min_gain
 ):
-    """4 envs from the start. docs/results/models/spotdog_td3_residual on 0° for 4 s: measured 5.931 per step at
-    0.669 m/s and 2.4° of yaw drift, its prior HeadingHold(0.9, 8) 5.890 at 0.654 m/s, the nominal gait 4.836 at
-    0.371 m/s: within ``min_gain`` = −0.2 of its prior. spotdog_td3_hill (trained on Terrain.hill(9°) with the
-    prior anchor) for 5 s, over the flat and up the ramp: 5.667 at 0.589 m/s and 1.6°, its prior HeadingHold(1, 8)
-    5.374 at 0.518 m/s, the nominal gait 4.427 at 0.256 m/s: it must beat its prior by ``min_gain`` = 0.1. (Another
-    2-core CPU gave the 0° numbers to every digit but the hill's prior at 5.432: the hill's rollouts differ
-    between machines.)"""
+    """4 envs from the start; both policies were trained with the prior anchor. docs/results/models/spotdog_td3_residual
+    (trained on the 0/5/9° mixture) on 0° for 4 s: measured 5.933 per step at 0.667 m/s and 0.4° of yaw drift, its
+    prior HeadingHold(0.9, 8) 5.890 at 0.654 m/s, the nominal gait 4.836 at 0.371 m/s: it must beat its prior
+    (``min_gain`` = 0). spotdog_td3_hill (trained on Terrain.hill(9°)) for 5 s, over the flat and up the ramp:
+    5.667 at 0.589 m/s and 1.6°, its prior HeadingHold(1, 8) 5.374 at 0.518 m/s, the nominal gait 4.427 at
+    0.256 m/s: it must beat its prior by ``min_gain`` = 0.1. (Another 2-core CPU gave the 0° numbers of the
+    earlier residual policy to every digit but the hill's prior at 5.432: the hill's rollouts differ between
+    machines.)"""
     from wlocomotion.eval.evaluate import evaluate_slope_walk
     from wlocomotion.export import load_deployment
     from wlocomotion.gait.trajectory import LONG_STEPS, TrajectoryConfig
