@@ -422,11 +422,13 @@ class TD3Trainer(Checkpointing):
         return self.fast and self.cfg.cuda_graphs and self.env.device.type == "cuda" and not ddp.is_distributed()
 
     def _actor_regulariser(self, sample) -> torch.Tensor:
-        """``λ · mean(u²) + [α > 0] · mean(tanh(u)²)`` from one forward of the actor's pre-activation ``u``:
-        the pre-activation penalty and the prior anchor's behaviour term (its correction ``tanh(u)`` to 0)."""
+        """``λ · mean(u²) + mean(tanh(u)²)``, each term where its weight is on, from one forward of ``u``
+        (the actor's pre-activation): the pre-activation penalty and the prior anchor's behaviour term."""
         u = self.policy_module().pre_activation(sample["observation"])
-        out = self.cfg.preactivation_penalty * u.square().mean()
-        return out + torch.tanh(u).square().mean() if self.cfg.prior_anchor > 0 else out
+        terms = [torch.tanh(u).square().mean()] if self.cfg.prior_anchor > 0 else []
+        if self.cfg.preactivation_penalty > 0:
+            terms.append(self.cfg.preactivation_penalty * u.square().mean())
+        return sum(terms)
 
     def _update(self) -> dict[str, float]:
         cfg = self.cfg
