@@ -4,7 +4,7 @@ Usage::
 
     # the full protocol (64 envs x 20 s per terrain and grid point, observation noise on, first second excluded;
     # the default grid: 375 constant actions, step lengths 0.10-0.18 m, 24,000 worlds per terrain)
-    python recipes/eval_spotdog.py --device cuda --policies docs/results/models/spotdog_td3_mix \\
+    python recipes/eval_spotdog.py --device cuda --policies docs/results/models/spotdog_td3_gpu \\
         --out docs/results/spotdog_baseline_gpu.md
     # a reduced CPU run: fewer grid points, worlds and seconds (the table header states them)
     python recipes/eval_spotdog.py --num-envs 4 --grid-envs 1 --seconds 10 --step-length 0 0.5 1 \\

@@ -124,6 +124,8 @@ def main(argv=None) -> Path:
             else "final actor"
         ),
     }
+    if str(run.device).startswith("cuda"):
+        summary["gpu"] = torch.cuda.get_device_name(torch.device(run.device))
     if len(slopes) > 1:  # the mixture's evaluations above average over the slopes; here each one on its own
         summary["eval_by_slope"] = _eval_by_slope(
             actor, cfg.env, slopes, device=run.device, seconds=cfg.eval.seconds, seed=algo.seed + 1000

@@ -83,4 +83,4 @@ def test_export_onnx_converts_an_existing_bundle_and_refuses_stateful_ones(tmp_p
     with pytest.raises(ValueError, match="with an estimator"):
         export_onnx(MODELS / "trot_student")
     with pytest.raises(ValueError, match="output kind 'joint_targets'.*export_policy"):
-        export_onnx(MODELS / "spotdog_td3_mix")
+        export_onnx(MODELS / "spotdog_td3_residual")

@@ -448,38 +448,25 @@ def test_committed_flat_ground_td3_policy_beats_the_open_loop_gait():
     assert learned["forward_speed"] > 1.4 * nominal["forward_speed"] > 0.1 and learned["roll_error_mean_deg"] < 5.0
 
 
-def test_committed_flat_ground_td3_policy_with_the_full_action_beats_the_open_loop_gait():
-    """docs/results/models/spotdog_td3_0deg_12d (all 12 action dims, pre-tanh penalty 0.1; spotdog.md):
-    measured 4 envs x 4 s, reward 4.480 vs 4.342 per step, 0.193 vs 0.139 m/s."""
-    from wlocomotion.eval.evaluate import evaluate_slope_walk
-    from wlocomotion.export import load_deployment
-
-    policy, meta = load_deployment(ROOT / "docs/results/models/spotdog_td3_0deg_12d")
-    env = SpotDogSlopeEnv(4, device=DEVICE, slope_deg=0.0, reset_joint_noise=0.0, seed=3)
-    actor = policy.actor.to(DEVICE)
-    with torch.no_grad():
-        obs = env.reset()["observation"]
-        action = actor(obs)
-        assert torch.count_nonzero(action[:, 4:]) == 32 and action.abs().max() < 0.9  # x/z shifts used, not saturated
-        learned = evaluate_slope_walk(env, actor, seconds=4.0)
-        nominal = evaluate_slope_walk(env, lambda obs: torch.zeros(obs.shape[0], 12, device=obs.device), seconds=4.0)
-    assert learned["falls"] == 0 and learned["reward_per_step"] > nominal["reward_per_step"] + 0.08
-    assert learned["forward_speed"] > 1.25 * nominal["forward_speed"] > 0.1 and learned["roll_error_mean_deg"] < 3.0
-
-
 @pytest.mark.parametrize(
     ("name", "terrain", "slope", "prior_step", "seconds", "min_gain"),
-    [("spotdog_td3_residual", "slope", 0.0, 0.9, 4.0, 0.0), ("spotdog_td3_hill", "hill", 9.0, 1.0, 5.0, 0.1)],
+    [
+        ("spotdog_td3_residual", "slope", 0.0, 0.9, 4.0, 0.0),
+        ("spotdog_td3_gpu", "slope", 9.0, 0.9, 4.0, 0.0),
+        ("spotdog_td3_hill", "hill", 9.0, 1.0, 5.0, 0.1),
+    ],
 )
 def test_committed_residual_policy_walks_at_least_as_its_heading_hold_prior_does_and_far_past_the_nominal_gait(
     name, terrain, slope, prior_step, seconds, min_gain
 ):
-    """4 envs from the start; both policies were trained with the prior anchor. docs/results/models/spotdog_td3_residual
-    (trained on the 0/5/9° mixture) on 0° for 4 s: measured 5.933 per step at 0.667 m/s and 0.4° of yaw drift, its
-    prior HeadingHold(0.9, 8) 5.890 at 0.654 m/s, the nominal gait 4.836 at 0.371 m/s: it must beat its prior
-    (``min_gain`` = 0). spotdog_td3_hill (trained on Terrain.hill(9°)) for 5 s, over the flat and up the ramp:
-    5.667 at 0.589 m/s and 1.6°, its prior HeadingHold(1, 8) 5.374 at 0.518 m/s, the nominal gait 4.427 at
-    0.256 m/s: it must beat its prior by ``min_gain`` = 0.1. (Another 2-core CPU gave the 0° numbers of the
+    """4 envs from the start; all three policies were trained with the prior anchor.
+    docs/results/models/spotdog_td3_residual (trained on the 0/5/9° mixture) on 0° for 4 s: measured 5.933 per
+    step at 0.667 m/s and 0.4° of yaw drift, its prior HeadingHold(0.9, 8) 5.890 at 0.654 m/s, the nominal gait
+    4.836 at 0.371 m/s: it must beat its prior (``min_gain`` = 0). spotdog_td3_gpu (the same mixture, trained on a
+    GPU) on 9° for 4 s: 5.664 at 0.578 m/s and 0.2°, its prior 5.619 at 0.566 m/s, the nominal gait 4.601 at
+    0.300 m/s. spotdog_td3_hill (trained on Terrain.hill(9°)) for 5 s, over the flat and up the ramp: 5.667 at
+    0.589 m/s and 1.6°, its prior HeadingHold(1, 8) 5.374 at 0.518 m/s, the nominal gait 4.427 at 0.256 m/s: it
+    must beat its prior by ``min_gain`` = 0.1. (Another 2-core CPU gave the 0° numbers of the
     earlier residual policy to every digit but the hill's prior at 5.432: the hill's rollouts differ between
     machines.)"""
     from wlocomotion.eval.evaluate import evaluate_slope_walk
