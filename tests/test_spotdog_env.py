@@ -452,7 +452,7 @@ def test_committed_flat_ground_td3_policy_beats_the_open_loop_gait():
     ("name", "terrain", "slope", "prior_step", "seconds", "min_gain"),
     [
         ("spotdog_td3_residual", "slope", 0.0, 0.9, 4.0, 0.0),
-        ("spotdog_td3_gpu", "slope", 9.0, 0.9, 4.0, 0.0),
+        ("spotdog_td3_gpu", "slope", 9.0, 0.9, 4.0, 0.05),
         ("spotdog_td3_hill", "hill", 9.0, 1.0, 5.0, 0.1),
     ],
 )
@@ -463,8 +463,8 @@ def test_committed_residual_policy_walks_at_least_as_its_heading_hold_prior_does
     docs/results/models/spotdog_td3_residual (trained on the 0/5/9° mixture) on 0° for 4 s: measured 5.933 per
     step at 0.667 m/s and 0.4° of yaw drift, its prior HeadingHold(0.9, 8) 5.890 at 0.654 m/s, the nominal gait
     4.836 at 0.371 m/s: it must beat its prior (``min_gain`` = 0). spotdog_td3_gpu (the same mixture, trained on a
-    GPU) on 9° for 4 s: 5.664 at 0.578 m/s and 0.2°, its prior 5.619 at 0.566 m/s, the nominal gait 4.601 at
-    0.300 m/s (over the protocol's 64 worlds x 20 s it stays 0.007 below its prior). spotdog_td3_hill (trained on Terrain.hill(9°)) for 5 s, over the flat and up the ramp: 5.667 at
+    GPU) on 9° for 4 s: 5.735 at 0.595 m/s and 0.5°, its prior 5.619 at 0.566 m/s, the nominal gait 4.601 at
+    0.300 m/s: it must beat its prior by ``min_gain`` = 0.05 (over the protocol's 64 worlds x 20 s by 0.010). spotdog_td3_hill (trained on Terrain.hill(9°)) for 5 s, over the flat and up the ramp: 5.667 at
     0.589 m/s and 1.6°, its prior HeadingHold(1, 8) 5.374 at 0.518 m/s, the nominal gait 4.427 at 0.256 m/s: it
     must beat its prior by ``min_gain`` = 0.1. (Another 2-core CPU gave the 0° numbers of the
     earlier residual policy to every digit but the hill's prior at 5.432: the hill's rollouts differ between
