@@ -198,6 +198,7 @@ def _finetune(cfg, env, student) -> dict:
         critic_state=critic_state,
         estimator_lr=ft.estimator_lr,
         estimator_samples=ft.estimator_samples,
+        fixed_fraction=ft.fixed_fraction,
         logger=run.logger,
     )
     history = trainer.train()
@@ -215,6 +216,7 @@ def _finetune(cfg, env, student) -> dict:
         "critic_from": str(source) if critic_state is not None else None,
         "critic_warmup": ppo.critic_warmup,
         "estimator_lr": ft.estimator_lr,
+        "fixed_fraction": ft.fixed_fraction,
         "estimator_mu_rmse": last.get("estimator_mu_rmse"),
         "iterations": trainer.iteration,
         "env_steps": trainer.env_steps,

@@ -36,6 +36,12 @@ BAD_FLAGS = [  # (recipe, argv, what the message says)
     ("distill_student", ["--env.friction-range", "1", "0"], "--env.friction-range 1 0: need 0 <= LO <= HI"),
     ("distill_student", ["--teacher", "no/such/bundle"], "--teacher no/such/bundle: no deploy.json"),
     ("distill_student", ["--ppo.learning-rate", "-1"], "--ppo.learning-rate -1: must be >= 0"),
+    ("distill_student", ["--finetune.fixed-fraction", "1"], "--finetune.fixed-fraction 1: must be in [0, 1)"),
+    (
+        "distill_student",
+        ["--finetune.fixed-fraction", "0.25", "--adapter.no-adaptive"],
+        "--finetune.fixed-fraction 0.25: needs an adaptive student",
+    ),
     ("eval_tracking", ["--deploy", str(TEACHER), "--num-envs", "0"], "--num-envs 0: must be > 0"),
     ("eval_tracking", ["--deploy", str(TEACHER), "--device", "cuda:99"], "--device cuda:99: "),
     ("eval_tracking", ["--deploy", "no/such/bundle"], "--deploy no/such/bundle: no deploy.json"),

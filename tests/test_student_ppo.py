@@ -33,6 +33,24 @@ def test_features_reset_only_the_rows_marked_is_init_and_send_the_height_command
     assert torch.equal(x[:, 34], student.height_command())  # the MLP sees the adapter's h_com, not the env's
 
 
+def test_fixed_rows_keep_the_centroid_at_h_base_while_the_others_follow_the_adapter():
+    torch.manual_seed(0)
+    adapter = CentroidAdapter(4, h_min=-0.1, gain=0.1, rule="friction", mu_ref=10.0)  # mu_est < 10: it lowers
+    student = StudentPolicy(TerrainEstimator(hidden=16, heads=2), adapter, hidden=(32, 32), history_length=10)
+    student, sent = student.to(DEVICE), []
+    fixed = torch.tensor([False, True, False, True], device=DEVICE)
+    features = StudentFeatures(student, sent.append, fixed)
+    obs, fresh = torch.randn(4, 57, device=DEVICE), torch.zeros(4, 1, dtype=torch.bool, device=DEVICE)
+    for _ in range(25):  # three decisions of 10 steps: the adapter lowers by at most 0.01 m per decision
+        x = features(obs, fresh)
+    h = student.height_command()
+    assert bool((h < -0.015).all()), h  # the adapter itself lowers every row
+    assert x[:, 34].tolist() == pytest.approx([h[0].item(), 0.0, h[2].item(), 0.0])
+    assert torch.equal(sent[-1], x[:, 34])  # the env is sent what the MLP sees
+    with pytest.raises(ValueError, match=r"fixed_rows must have shape \(4,\), got \(3,\)"):
+        StudentFeatures(student, None, fixed[:3])
+
+
 def test_fine_tuning_starts_from_the_student_and_writes_back(tmp_path):
     n = 4
     env = GaitTrotEnv(n, device=DEVICE, seed=0, friction_range=(0.05, 1.0))
@@ -71,6 +89,28 @@ def test_make_student_ppo_rejects_a_student_of_another_batch_and_a_critic_that_d
             tmp_path,
             critic_state={"module.mlp.0.weight": torch.zeros(7, 7)},
         )
+    with pytest.raises(ValueError, match="fixed_fraction must be in"):
+        make_student_ppo(env, _student(2), PPOConfig(), tmp_path, fixed_fraction=1.0)
+    blind = _student(2)
+    blind.adaptive = False
+    with pytest.raises(ValueError, match="needs an adaptive student, got 0.5"):
+        make_student_ppo(env, blind, PPOConfig(), tmp_path, fixed_fraction=0.5)
+
+
+def test_fine_tuning_with_a_fixed_fraction_holds_those_envs_at_h_com_0(tmp_path):
+    n = 4
+    env = GaitTrotEnv(n, device=DEVICE, seed=0, friction_range=(0.05, 1.0))
+    torch.manual_seed(0)
+    adapter = CentroidAdapter(n, h_min=-0.1, gain=0.1, rule="friction", mu_ref=10.0)
+    student = StudentPolicy(TerrainEstimator(hidden=16, heads=2), adapter, hidden=(32, 32), history_length=10)
+    student = student.to(DEVICE)
+    cfg = PPOConfig(iterations=2, steps_per_env=16, critic_hidden=(32,), critic_warmup=2, seed=0)
+    trainer = make_student_ppo(env, student, cfg, tmp_path, fixed_fraction=0.5)
+    trainer.train(2)
+    h, sent = student.height_command(), env.commands[:, 4]
+    fixed = sent == 0.0
+    assert int(fixed.sum()) == 2 and bool((h < -0.01).all()), (h, sent)  # half the envs: a fixed centroid
+    assert sent[~fixed].tolist() == pytest.approx(h[~fixed].tolist())
 
 
 def _batch(n: int = 3, t: int = 16, L: int = 10):

@@ -179,6 +179,14 @@ class StudentConfig:
     def check(self) -> None:
         if self.distill.iterations == 0 and self.run.init_student is None:
             raise UsageError("--distill.iterations 0 skips DAgger; it needs a distilled --init-student to fine-tune")
+        fixed = self.finetune.fixed_fraction
+        if not 0.0 <= fixed < 1.0:
+            raise UsageError(f"--finetune.fixed-fraction {fixed:g}: must be in [0, 1)")
+        if fixed > 0 and not self.adapter.adaptive:
+            raise UsageError(
+                f"--finetune.fixed-fraction {fixed:g}: needs an adaptive student (with --adapter.no-adaptive "
+                "every env runs a fixed centroid)"
+            )
         _check_longer_than_settling("--eval.seconds", self.eval.seconds)
 
 

@@ -277,6 +277,10 @@ class FinetuneOptions:
     gait (0: keep it frozen)."""
     estimator_samples: int = 256
     """Labelled samples of each fine-tuning batch the estimator refit uses."""
+    fixed_fraction: float = 0.0
+    """Fraction of the envs (a fixed random subset) that run with a fixed centroid during fine-tuning: the
+    adapter is off there and h_com stays at 0, Table 4's baseline. Without it PPO only ever runs the policy
+    lowered by the adapter, and with a fixed centroid it may fall."""
 
 
 @dataclass

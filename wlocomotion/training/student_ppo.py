@@ -7,7 +7,8 @@ velocity on ice), the copy falls short. Fine-tuning optimises the student on the
   adapter: :meth:`StudentPolicy.observe`) inside the collector, before the actor, and writes its MLP
   input under ``"student"``. It clears the rows that the env marks ``"is_init"`` (the first step of an
   episode, as TorchRL's ``InitTracker`` marks them) and, with an adaptive student, sends the adapter's
-  height command to the env, as the robot would run it.
+  height command to the env, as the robot would run it. Optional fixed rows keep the centroid at the
+  adapter's ``h_base`` instead, so the policy also learns Table 4's fixed-centroid baseline.
 * The actor is a Gaussian over the student's MLP (:class:`~wlocomotion.modules.policies.GaussianHead`,
   initialised with the student's MLP and normaliser); the critic may read privileged observations (an
   asymmetric critic: it is not deployed), e.g. the teacher's critic as a warm start.
@@ -32,7 +33,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from ..modules.estimator import TerrainEstimator, estimator_loss
-from ..modules.student import StudentPolicy
+from ..modules.student import H_COM_INDEX, StudentPolicy
 from .estimation import future_slide
 from .ppo import PPOConfig, PPOTrainer
 
@@ -48,19 +49,34 @@ class StudentFeatures(nn.Module):
         student: The student (one row per env); its state advances by one step per call.
         send_height: Called with ``(N,)`` the adapter's h_com command [m] after every step of an
             adaptive student (e.g. ``lambda h: env.commands[:, 4].copy_(h)``).
+        fixed_rows: Optional ``(N,)`` bool: rows of an adaptive student that run with a fixed centroid
+            (their MLP input and the command sent read the adapter's ``h_base`` instead of its command).
     """
 
-    def __init__(self, student: StudentPolicy, send_height: Callable[[torch.Tensor], None] | None = None):
+    def __init__(
+        self,
+        student: StudentPolicy,
+        send_height: Callable[[torch.Tensor], None] | None = None,
+        fixed_rows: torch.Tensor | None = None,
+    ):
         super().__init__()
-        self.student, self.send_height = student, send_height
+        if fixed_rows is not None and fixed_rows.shape != (student.history.shape[0],):
+            raise ValueError(f"fixed_rows must have shape ({student.history.shape[0]},), got {tuple(fixed_rows.shape)}")
+        self.student, self.send_height, self.fixed_rows = student, send_height, fixed_rows
 
     @torch.no_grad()
     def forward(self, policy: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
         """Args: ``policy`` ``(N, 57)``, ``is_init`` ``(N, 1)`` bool. Returns ``(N, 59)``."""
         self.student.reset(is_init.reshape(-1))  # masked fills: no host sync to ask whether any row is fresh
         x = self.student.observe(policy)
-        if self.student.adaptive and self.send_height is not None:
-            self.send_height(self.student.height_command())
+        if not self.student.adaptive:
+            return x
+        h = self.student.height_command()
+        if self.fixed_rows is not None:
+            h = torch.where(self.fixed_rows, torch.full_like(h, self.student.adapter.h_base), h)
+            x[:, H_COM_INDEX] = h
+        if self.send_height is not None:
+            self.send_height(h)
         return x
 
 
@@ -170,6 +186,7 @@ def make_student_ppo(
     critic_state: dict | None = None,
     estimator_lr: float = 0.0,
     estimator_samples: int = 256,
+    fixed_fraction: float = 0.0,
     logger: str = "csv",
 ) -> PPOTrainer:
     """A :class:`PPOTrainer` whose actor starts as ``student``'s MLP and reads :class:`StudentFeatures`.
@@ -186,18 +203,30 @@ def make_student_ppo(
         estimator_lr: If > 0, refit the estimator on every batch at this learning rate
             (:class:`EstimatorRefit`; the env needs ``history_length > 0``); 0 keeps it frozen.
         estimator_samples: The refit's ``max_samples`` per batch.
+        fixed_fraction: Fraction of the envs, a random subset drawn with ``config.seed``, that run with a
+            fixed centroid (:class:`StudentFeatures` ``fixed_rows``); needs an adaptive student.
         logger: The trainer's metric logger (``"csv"``, ``"tensorboard"`` or ``"wandb"``).
 
     Raises:
-        ValueError: If the student serves another batch than the env, or ``critic_state`` does not fit.
+        ValueError: If the student serves another batch than the env, ``fixed_fraction`` is outside
+            [0, 1) or set for a fixed-centroid student, or ``critic_state`` does not fit.
     """
     if student.history.shape[0] != env.num_envs:
         raise ValueError(f"student serves {student.history.shape[0]} robots, the env has {env.num_envs}")
+    if not 0.0 <= fixed_fraction < 1.0 or (fixed_fraction > 0 and not student.adaptive):
+        raise ValueError(f"fixed_fraction must be in [0, 1) and needs an adaptive student, got {fixed_fraction}")
+    fixed_rows = None
+    if fixed_fraction > 0:
+        g = torch.Generator().manual_seed(config.seed)
+        chosen = torch.randperm(env.num_envs, generator=g)[: round(fixed_fraction * env.num_envs)]
+        fixed_rows = torch.zeros(env.num_envs, dtype=torch.bool)
+        fixed_rows[chosen] = True
+        fixed_rows = fixed_rows.to(student.history.device)
     linear = [m for m in student.mlp if isinstance(m, nn.Linear)]
     hidden = tuple(m.out_features for m in linear[:-1])
     config.actor_keys, config.actor_hidden = (STUDENT_KEY,), hidden
     features = TensorDictModule(
-        StudentFeatures(student, lambda h: env.commands[:, 4].copy_(h)),
+        StudentFeatures(student, lambda h: env.commands[:, 4].copy_(h), fixed_rows),
         in_keys=["policy", "is_init"],
         out_keys=[STUDENT_KEY],
     )
