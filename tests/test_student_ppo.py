@@ -13,9 +13,9 @@ from wlocomotion.training.estimation import future_slide
 from wlocomotion.training.student_ppo import EstimatorRefit, StudentFeatures, copy_actor_into_student, make_student_ppo
 
 
-def _student(batch: int) -> StudentPolicy:
+def _student(batch: int, mu_ref: float = 0.5) -> StudentPolicy:
     torch.manual_seed(0)
-    adapter = CentroidAdapter(batch, h_min=-0.1, gain=0.1, rule="friction", mu_ref=0.5)
+    adapter = CentroidAdapter(batch, h_min=-0.1, gain=0.1, rule="friction", mu_ref=mu_ref)
     return StudentPolicy(TerrainEstimator(hidden=16, heads=2), adapter, hidden=(32, 32), history_length=10).to(DEVICE)
 
 
@@ -34,10 +34,7 @@ def test_features_reset_only_the_rows_marked_is_init_and_send_the_height_command
 
 
 def test_fixed_rows_keep_the_centroid_at_h_base_while_the_others_follow_the_adapter():
-    torch.manual_seed(0)
-    adapter = CentroidAdapter(4, h_min=-0.1, gain=0.1, rule="friction", mu_ref=10.0)  # mu_est < 10: it lowers
-    student = StudentPolicy(TerrainEstimator(hidden=16, heads=2), adapter, hidden=(32, 32), history_length=10)
-    student, sent = student.to(DEVICE), []
+    student, sent = _student(4, mu_ref=10.0), []  # mu_est < 10: the adapter lowers every row
     fixed = torch.tensor([False, True, False, True], device=DEVICE)
     features = StudentFeatures(student, sent.append, fixed)
     obs, fresh = torch.randn(4, 57, device=DEVICE), torch.zeros(4, 1, dtype=torch.bool, device=DEVICE)
@@ -100,10 +97,7 @@ def test_make_student_ppo_rejects_a_student_of_another_batch_and_a_critic_that_d
 def test_fine_tuning_with_a_fixed_fraction_holds_those_envs_at_h_com_0(tmp_path):
     n = 4
     env = GaitTrotEnv(n, device=DEVICE, seed=0, friction_range=(0.05, 1.0))
-    torch.manual_seed(0)
-    adapter = CentroidAdapter(n, h_min=-0.1, gain=0.1, rule="friction", mu_ref=10.0)
-    student = StudentPolicy(TerrainEstimator(hidden=16, heads=2), adapter, hidden=(32, 32), history_length=10)
-    student = student.to(DEVICE)
+    student = _student(n, mu_ref=10.0)
     cfg = PPOConfig(iterations=2, steps_per_env=16, critic_hidden=(32,), critic_warmup=2, seed=0)
     trainer = make_student_ppo(env, student, cfg, tmp_path, fixed_fraction=0.5)
     trainer.train(2)
