@@ -517,6 +517,10 @@ def test_eval_friction_recipe_on_a_plain_bundle(tmp_path):
         assert parts == pytest.approx(r["slip_path_cm"], rel=1e-4)
     table = (tmp_path / "table4.md").read_text().splitlines()
     assert sum(line.startswith("| no |") for line in table) == 2 and (tmp_path / "table4.png").is_file()
+    header = [c.strip() for c in table[2].split("|")]
+    cells = [c.strip() for c in next(line for line in table if line.startswith("| no | 1 |")).split("|")]
+    stance = float(cells[header.index("stance [s]")])  # a trot's stance is 0.15-0.25 s, not a 20-ms tap
+    assert stance == pytest.approx(rows[0]["slip_stance_s"], abs=6e-4) and 0.1 < stance < 0.3, stance
     breakdown = (tmp_path / "slip_breakdown.md").read_text().splitlines()
     assert sum(line.startswith("| no |") for line in breakdown) == 2 and (tmp_path / "slip_profile.png").is_file()
     lowered = eval_friction.main(
