@@ -73,7 +73,7 @@ class StudentFeatures(nn.Module):
             return x
         h = self.student.height_command()
         if self.fixed_rows is not None:
-            h = torch.where(self.fixed_rows, torch.full_like(h, self.student.adapter.h_base), h)
+            h = h.masked_fill(self.fixed_rows, self.student.adapter.h_base)
             x[:, H_COM_INDEX] = h
         if self.send_height is not None:
             self.send_height(h)
@@ -217,11 +217,8 @@ def make_student_ppo(
         raise ValueError(f"fixed_fraction must be in [0, 1) and needs an adaptive student, got {fixed_fraction}")
     fixed_rows = None
     if fixed_fraction > 0:
-        g = torch.Generator().manual_seed(config.seed)
-        chosen = torch.randperm(env.num_envs, generator=g)[: round(fixed_fraction * env.num_envs)]
-        fixed_rows = torch.zeros(env.num_envs, dtype=torch.bool)
-        fixed_rows[chosen] = True
-        fixed_rows = fixed_rows.to(student.history.device)
+        rank = torch.randperm(env.num_envs, generator=torch.Generator().manual_seed(config.seed))
+        fixed_rows = (rank < round(fixed_fraction * env.num_envs)).to(student.history.device)
     linear = [m for m in student.mlp if isinstance(m, nn.Linear)]
     hidden = tuple(m.out_features for m in linear[:-1])
     config.actor_keys, config.actor_hidden = (STUDENT_KEY,), hidden
