@@ -21,6 +21,7 @@ nav:
       - PPO teacher (H100): results/ppo_teacher_gpu.md
       - PPO teacher (CPU, interim): results/ppo_teacher_cpu.md
       - Table 4 and the student: results/table4.md
+      - Table 4, the attempts at the missed cells: results/table4_experiments.md
       - Gait similarity (CPU): results/gait_similarity.md
       - SpotDog TD3: results/spotdog.md
       - Sim-to-sim (native MuJoCo): results/sim2sim.md
