@@ -9,7 +9,8 @@ For every μ in ``--frictions`` and commanded speed in ``--speeds``, ``--num-env
 standing and run the command for ``--seconds`` (metrics of
 :func:`wlocomotion.eval.evaluate.evaluate_friction`: centroid height change [m], foot sliding
 distance per stance [cm, mean ± std over stances], the contact point's path per stance [cm], the mean
-stance time [s], actual speed [m/s], falls). A student is run
+stance time [s], the friction the stance feet use (median / 95th percentile of |friction| / |normal force|),
+actual speed [m/s], falls). A student is run
 twice: with its centroid adapter (adaptive) and with the adapter off (fixed height, the paper's
 baseline). For a student the table also gives the terrain estimator's friction estimate on the
 rollout (μ_est mean ± std over robots and steps, and its RMSE against the true μ), so
@@ -192,10 +193,11 @@ def _write(rows: list[dict], args) -> None:
         f"--speeds {' '.join(f'{v:g}' for v in args.speeds)}`",
         "",
         "| adaptive | μ | v_cmd [m/s] | centroid height change [m] | foot sliding [cm] | path [cm] "
-        "| stance [s] | actual speed [m/s] | falls "  # the stance time: short taps also slide little per stance
+        "| stance [s] | friction used, p50 / p95 "  # short taps slide little per stance; μ above the use is unseen
+        "| actual speed [m/s] | falls "
         + ("| μ_est: mean ± std (RMSE) " if args.student else "")
         + "| paper (1.5 m/s): height, sliding, speed |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if args.student else "") + "---|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if args.student else "") + "---|",
     ]
     for r in rows:
         paper = PAPER.get((r["adaptive"], r["mu"])) if r["vx_cmd"] == 1.5 else None
@@ -204,7 +206,8 @@ def _write(rows: list[dict], args) -> None:
         lines.append(
             f"| {'yes' if r['adaptive'] == 'adaptive' else 'no'} | {r['mu']:g} | {r['vx_cmd']:g} | "
             f"{r['height_change']:+.4f} | {r['slide_mean_cm']:.3f} ± {r['slide_std_cm']:.3f} | {r['slip_path_cm']:.3f} | "
-            f"{r['slip_stance_s']:.3f} | {r['mean_speed']:.4f} | {r['falls']} | {est}{ref} |"
+            f"{r['slip_stance_s']:.3f} | {r['friction_use_p50']:.3f} / {r['friction_use_p95']:.3f} | "
+            f"{r['mean_speed']:.4f} | {r['falls']} | {est}{ref} |"
         )
     (args.out / "table4.md").write_text("\n".join(lines) + "\n")
     fig, ax = plt.subplots(1, 3, figsize=(12, 3.5))

@@ -102,3 +102,30 @@ def test_contact_settings_are_checked_and_named():
         ContactModel(noslip_iterations=-1)
     with pytest.raises(ValueError, match="unknown ContactModel fields"):
         contact_model({"stiffness": 1.0})
+
+
+def test_a_standing_robot_uses_the_slope_s_friction_and_a_sliding_one_uses_mu(trot12):
+    """Friction use (|friction| / |normal force|): a robot held on a 10° slope at μ = 1 needs tan 10° in sum over
+    its feet (static equilibrium); at μ = 0.1 < tan 10° it slides and every loaded foot is at or below μ."""
+    from wlocomotion.sim import BatchedWorld, Terrain
+
+    w = BatchedWorld(trot12, 2, device=DEVICE, terrain=Terrain.slope(10.0))
+    w.set_friction(torch.tensor([1.0, 0.1], device=DEVICE))
+    w.reset()
+    hold = w.default_joint_pos.expand(2, -1)
+    aggregate, worst = [], torch.zeros(2, device=DEVICE)
+    for i in range(200):
+        w.step(hold)
+        if i >= 100:
+            tangential = w.foot_friction_force
+            normal = w.foot_contact_force - tangential
+            aggregate.append(
+                torch.linalg.vector_norm(tangential.sum(1), dim=-1) / torch.linalg.vector_norm(normal.sum(1), dim=-1)
+            )
+            loaded = torch.linalg.vector_norm(normal, dim=-1) > 5.0
+            worst = torch.maximum(worst, (w.foot_friction_use * loaded).amax(1))
+    aggregate = torch.stack(aggregate).mean(0)
+    assert float(aggregate[0]) == pytest.approx(math.tan(math.radians(10.0)), rel=0.03)  # measured 0.176 of 0.176
+    assert float(aggregate[1]) == pytest.approx(0.1, rel=0.1)  # sliding: on the cone
+    assert float(worst[1]) <= 0.1 * 1.02  # Coulomb: never above μ
+    assert float(worst[0]) < 1.0 and float(w.foot_friction_use.min()) >= 0.0

@@ -46,6 +46,8 @@ def test_low_friction_slides_more_per_stance(teacher):
         out[mu] = evaluate_friction(env, controller, vx=1.0, seconds=3.0, settle_s=1.0)
     assert out[1.0]["stances"] > 20 and out[0.05]["stances"] > 20
     assert out[0.05]["slide_mean_cm"] > 2 * out[1.0]["slide_mean_cm"]
+    assert out[0.05]["friction_use_p95"] <= 0.05  # a foot never uses more than μ (rounded down to 0.005)
+    assert out[0.05]["friction_use_p50"] < out[1.0]["friction_use_p50"] < out[1.0]["friction_use_p95"] < 1.0
     assert out[1.0]["falls"] == 0 and abs(out[1.0]["mean_speed"] - 1.0) < 0.15
 
 

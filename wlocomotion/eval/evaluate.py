@@ -205,7 +205,10 @@ def evaluate_friction(
         ``slip_<measure>`` — that module's :meth:`~wlocomotion.eval.foot_slip.StanceSlip.summary`
         (``slip_path_cm``, ``slip_net_cm``, ``slip_edges_cm``, ``slip_creep_cm``, ``slip_jitter_cm``, ...);
         ``stances`` and ``stance_rate_hz`` (stances per foot and second; a clean trot at f Hz makes f, a foot that
-        bounces at touchdown more); ``mean_speed`` [m/s] (base frame, forward); ``falls``.
+        bounces at touchdown more); ``friction_use_p50`` / ``friction_use_p95`` — median and 95th percentile of
+        the friction the stance feet use (``BatchedWorld.foot_friction_use``, |friction| / |normal force|, over the
+        contact samples after the settling time; rounded down to 0.005): a friction above what the gait uses leaves no trace
+        in the proprioceptive history; ``mean_speed`` [m/s] (base frame, forward); ``falls``.
     """
     if seconds <= settle_s:
         raise ValueError(f"seconds={seconds} must exceed settle_s={settle_s}")
@@ -223,6 +226,7 @@ def evaluate_friction(
     td = env.reset()
     heights, speeds = [], []
     falls = 0
+    use_counts = torch.zeros(_USE_BINS, device=env.device)  # histogram: no host sync, bounded memory
     for i in range(steps):
         action, h_cmd = controller(td)
         if h_cmd is not None:
@@ -234,6 +238,8 @@ def evaluate_friction(
         contact = torch.linalg.vector_norm(w.foot_contact_force, dim=-1) > contact_force
         slip.update(contact, w.foot_slip_velocity, record=i >= settle)
         if i >= settle:
+            use = (w.foot_friction_use / _USE_BIN).long().clamp_(0, _USE_BINS - 1)
+            use_counts += torch.bincount(use.flatten(), weights=contact.flatten().float(), minlength=_USE_BINS)
             priv = stepped["next", "privileged"]
             heights.append(priv[:, 16] - env.robot.nominal_base_height)
             speeds.append(priv[:, 13])
@@ -244,10 +250,25 @@ def evaluate_friction(
         "slide_std_cm": summary["net_std_cm"],
         "stances": summary["stances"],
         "stance_rate_hz": summary["stances"] / (n * feet * (steps - settle) * dt),
+        "friction_use_p50": _quantile(use_counts, 0.5),
+        "friction_use_p95": _quantile(use_counts, 0.95),
         "mean_speed": float(torch.stack(speeds).mean()),
         "falls": falls,
         **{f"slip_{k}": v for k, v in summary.items() if k != "stances"},
     }
+
+
+_USE_BIN, _USE_BINS = 0.005, 400
+"""Histogram of the friction use in :func:`evaluate_friction`: bins of 0.005 up to 2 (higher values in the last)."""
+
+
+def _quantile(counts: torch.Tensor, q: float) -> float:
+    """Lower edge of the histogram bin (width ``_USE_BIN``) that holds the ``q`` quantile; NaN without samples."""
+    total = float(counts.sum())
+    if total == 0:
+        return float("nan")
+    index = int(torch.searchsorted(counts.cumsum(0), torch.tensor([q * total], device=counts.device))[0])
+    return index * _USE_BIN
 
 
 @torch.no_grad()

@@ -28,7 +28,7 @@ class StateViews:
     Expects ``_joint_q``, ``_joint_qd``, ``_body_q``, ``_body_qd`` views, the index tensors
     ``_q_idx``, ``_qd_idx``, ``_foot_body``, the base body index ``_base_body``, the local COM
     offsets ``_base_com``/``_foot_com``, the foot offset ``_foot_offset``, ``_gravity_dir`` and the
-    sensor buffer ``_foot_force``.
+    sensor buffers ``_foot_force`` and ``_foot_friction``.
     """
 
     @property
@@ -107,6 +107,23 @@ class StateViews:
     def foot_contact_force(self) -> torch.Tensor:
         """``(N, num_feet, 3)`` ground contact force on each foot [N], world frame (last substep)."""
         return self._foot_force
+
+    @property
+    def foot_friction_force(self) -> torch.Tensor:
+        """``(N, num_feet, 3)`` the tangential (friction) part of :attr:`foot_contact_force` [N], world frame."""
+        return self._foot_friction
+
+    @property
+    def foot_friction_use(self) -> torch.Tensor:
+        """``(N, num_feet)`` friction the contact uses: |friction force| / |normal force| (0 without force).
+
+        Coulomb friction bounds it by μ and reaches μ while the foot slides (MuJoCo's pyramidal cone
+        bounds the sum of the two tangential components, so a foot sliding diagonally stays below μ). A
+        proprioceptive estimate can tell two frictions apart only where the gait needs more than the lower one.
+        """
+        normal = torch.linalg.vector_norm(self._foot_force - self._foot_friction, dim=-1)
+        tangential = torch.linalg.vector_norm(self._foot_friction, dim=-1)
+        return torch.where(normal > 1e-6, tangential / normal.clamp_min(1e-6), torch.zeros_like(normal))
 
     @property
     def foot_contact(self) -> torch.Tensor:

@@ -255,6 +255,7 @@ class BatchedWorld(StateViews):
         self._target_q = wp.to_torch(self.control.joint_target_q).view(n, self._coords)
         self._target_q[:, self._q_idx] = self.default_joint_pos
         self._foot_force = wp.to_torch(self.contact_sensor.total_force).view(n, r.num_feet, 3)
+        self._foot_friction = wp.to_torch(self.contact_sensor.total_force_friction).view(n, r.num_feet, 3)
         self._bad_t = wp.to_torch(self._bad)[:n]
         self._reset_mask_t = wp.to_torch(self._reset_mask)[:n]
         self.nonfinite = torch.zeros(n, dtype=torch.bool, device=dev)
@@ -279,8 +280,12 @@ class BatchedWorld(StateViews):
             self.state_0, world_mask=self._bad, flags=newton.StateFlags.JOINT_Q | newton.StateFlags.JOINT_QD
         )
         newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._bad[:n])
-        forces = self.contact_sensor.total_force.reshape((n, self.robot.num_feet))
-        wp.launch(_zero_flagged_forces, dim=(n, self.robot.num_feet), inputs=[forces, self._bad])
+        for total in (self.contact_sensor.total_force, self.contact_sensor.total_force_friction):
+            wp.launch(
+                _zero_flagged_forces,
+                dim=(n, self.robot.num_feet),
+                inputs=[total.reshape((n, self.robot.num_feet)), self._bad],
+            )
 
     def _reset_kernels(self) -> None:
         n = self.num_worlds
@@ -320,6 +325,7 @@ class BatchedWorld(StateViews):
             self._friction_graph = cap.graph
         self._bad_t.zero_()
         self._foot_force.zero_()
+        self._foot_friction.zero_()
 
     def seed(self, seed: int) -> None:
         """Reseed the reset randomisation."""
@@ -462,6 +468,7 @@ class BatchedWorld(StateViews):
         self._joint_q.copy_(torch.where(m, q, self._joint_q))
         self._joint_qd.copy_(torch.where(m, qd, self._joint_qd))
         self._foot_force.masked_fill_(mask[:, None, None], 0.0)
+        self._foot_friction.masked_fill_(mask[:, None, None], 0.0)
         self._reset_mask_t.copy_(mask)
 
     def launch_reset(self) -> None:
