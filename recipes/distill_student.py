@@ -223,6 +223,7 @@ def _finetune(cfg, env, student) -> dict:
         "wall_s": last.get("wall_s"),
         "reward": last.get("reward"),
         "lin_vel_error": last.get("lin_vel_error"),
+        "action_std": last.get("action_std"),  # the exploration std to continue from (--ppo.init-std)
     }
 
 

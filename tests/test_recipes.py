@@ -417,6 +417,7 @@ def test_distill_student_recipe(tmp_path):
     ft_ckpt = torch.load(tuned / "finetune" / "checkpoint.pt", weights_only=False)
     assert set(ft_ckpt["auxiliary"]) == {"estimator", "optim"}  # the refitted estimator is checkpointed
     assert tuned_summary["finetune"]["estimator_mu_rmse"] > 0
+    assert tuned_summary["finetune"]["action_std"] == pytest.approx(0.5, abs=0.05)  # 2 iterations from init-std 0.5
 
     old, new = (torch.load(d / "student.pt", weights_only=True) for d in (run, tuned))
     assert any(not torch.equal(old[k], new[k]) for k in old if k.startswith("estimator."))

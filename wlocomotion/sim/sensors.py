@@ -117,8 +117,8 @@ class StateViews:
     def foot_friction_use(self) -> torch.Tensor:
         """``(N, num_feet)`` friction the contact uses: |friction force| / |normal force| (0 without force).
 
-        Coulomb friction bounds it by μ and reaches μ while the foot slides (MuJoCo's pyramidal cone
-        bounds the sum of the two tangential components, so a foot sliding diagonally stays below μ). A
+        Coulomb friction bounds it by μ and reaches μ while the foot slides (MuJoCo's pyramidal cone bounds
+        |f_t1| + |f_t2| by μ·f_n, so a foot sliding diagonally to its contact axes stays below μ). A
         proprioceptive estimate can tell two frictions apart only where the gait needs more than the lower one.
         """
         normal = torch.linalg.vector_norm(self._foot_force - self._foot_friction, dim=-1)
