@@ -154,7 +154,15 @@ def test_nan_target_is_contained(flat):
     bad[1, 4] = float("nan")
     flat.step(bad)
     assert flat.nonfinite.tolist() == [False, True, False, False]
-    for k in ("joint_pos", "joint_vel", "base_pos", "base_lin_vel", "foot_pos", "foot_contact_force"):
+    for k in (
+        "joint_pos",
+        "joint_vel",
+        "base_pos",
+        "base_lin_vel",
+        "foot_pos",
+        "foot_contact_force",
+        "foot_friction_use",
+    ):
         assert torch.isfinite(getattr(flat, k)).all(), k
     flat.step(ref)
     assert not flat.nonfinite.any()

@@ -51,10 +51,11 @@ def _guard_kernel(
 
 
 @wp.kernel
-def _zero_flagged_forces(force: wp.array2d[wp.vec3], bad: wp.array[bool]):
+def _zero_flagged_forces(force: wp.array2d[wp.vec3], friction: wp.array2d[wp.vec3], bad: wp.array[bool]):
     w, f = wp.tid()
     if bad[w]:
         force[w, f] = wp.vec3(0.0, 0.0, 0.0)
+        friction[w, f] = wp.vec3(0.0, 0.0, 0.0)
 
 
 def _check_device(device) -> torch.device:
@@ -280,12 +281,13 @@ class BatchedWorld(StateViews):
             self.state_0, world_mask=self._bad, flags=newton.StateFlags.JOINT_Q | newton.StateFlags.JOINT_QD
         )
         newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._bad[:n])
-        for total in (self.contact_sensor.total_force, self.contact_sensor.total_force_friction):
-            wp.launch(
-                _zero_flagged_forces,
-                dim=(n, self.robot.num_feet),
-                inputs=[total.reshape((n, self.robot.num_feet)), self._bad],
-            )
+        feet = (n, self.robot.num_feet)
+        sensor = self.contact_sensor
+        wp.launch(
+            _zero_flagged_forces,
+            dim=feet,
+            inputs=[sensor.total_force.reshape(feet), sensor.total_force_friction.reshape(feet), self._bad],
+        )
 
     def _reset_kernels(self) -> None:
         n = self.num_worlds
