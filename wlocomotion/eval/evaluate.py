@@ -174,6 +174,19 @@ def evaluate_slope_walk(
     }
 
 
+_USE_BIN, _USE_BINS = 0.005, 400
+"""Histogram of the friction use in :func:`evaluate_friction`: bins of 0.005 up to 2 (higher values in the last)."""
+
+
+def _quantile(counts: torch.Tensor, q: float) -> float:
+    """Lower edge of the histogram bin (width ``_USE_BIN``) that holds the ``q`` quantile; NaN without samples."""
+    total = float(counts.sum())
+    if total == 0:
+        return float("nan")
+    index = int(torch.searchsorted(counts.cumsum(0), torch.tensor([q * total], device=counts.device))[0])
+    return index * _USE_BIN
+
+
 @torch.no_grad()
 def evaluate_friction(
     env,
@@ -225,21 +238,21 @@ def evaluate_friction(
         )
     td = env.reset()
     heights, speeds = [], []
-    falls = 0
+    falls = torch.zeros((), dtype=torch.long, device=env.device)
     use_counts = torch.zeros(_USE_BINS, device=env.device)  # histogram: no host sync, bounded memory
     for i in range(steps):
         action, h_cmd = controller(td)
         if h_cmd is not None:
             env.commands[:, 4] = h_cmd
         stepped, td = env.step_and_maybe_reset(td.set("action", action))
-        falls += int(stepped["next", "terminated"].sum())
+        falls += stepped["next", "terminated"].sum()
         slip.reset(stepped["next", "done"].reshape(-1))  # a fall's last stance is not a stance
         w = env.world
         contact = torch.linalg.vector_norm(w.foot_contact_force, dim=-1) > contact_force
         slip.update(contact, w.foot_slip_velocity, record=i >= settle)
         if i >= settle:
             use = (w.foot_friction_use / _USE_BIN).long().clamp_(0, _USE_BINS - 1)
-            use_counts += torch.bincount(use.flatten(), weights=contact.flatten().float(), minlength=_USE_BINS)
+            use_counts.index_add_(0, use.flatten(), contact.flatten().float())  # bincount would sync (its max)
             priv = stepped["next", "privileged"]
             heights.append(priv[:, 16] - env.robot.nominal_base_height)
             speeds.append(priv[:, 13])
@@ -253,22 +266,9 @@ def evaluate_friction(
         "friction_use_p50": _quantile(use_counts, 0.5),
         "friction_use_p95": _quantile(use_counts, 0.95),
         "mean_speed": float(torch.stack(speeds).mean()),
-        "falls": falls,
+        "falls": int(falls),
         **{f"slip_{k}": v for k, v in summary.items() if k != "stances"},
     }
-
-
-_USE_BIN, _USE_BINS = 0.005, 400
-"""Histogram of the friction use in :func:`evaluate_friction`: bins of 0.005 up to 2 (higher values in the last)."""
-
-
-def _quantile(counts: torch.Tensor, q: float) -> float:
-    """Lower edge of the histogram bin (width ``_USE_BIN``) that holds the ``q`` quantile; NaN without samples."""
-    total = float(counts.sum())
-    if total == 0:
-        return float("nan")
-    index = int(torch.searchsorted(counts.cumsum(0), torch.tensor([q * total], device=counts.device))[0])
-    return index * _USE_BIN
 
 
 @torch.no_grad()
