@@ -128,6 +128,7 @@ class StudentPolicy(nn.Module):
         import copy
 
         new = copy.deepcopy(self)
+        new.estimator.lstm.flatten_parameters()  # a deep copy breaks cuDNN's single weight buffer (a re-pack per call)
         L = self.history.shape[1]
         new.history = torch.zeros(batch, L, 37, device=self.history.device)
         new.count = torch.zeros(batch, dtype=torch.long, device=self.history.device)
