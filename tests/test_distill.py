@@ -21,6 +21,17 @@ def _student(batch: int, history_length: int = 8) -> StudentPolicy:
     ).to(DEVICE)
 
 
+@pytest.mark.skipif(not DEVICE.startswith("cuda"), reason="cuDNN packs an LSTM's weights only on a GPU")
+def test_a_copied_student_keeps_its_lstm_weights_packed():
+    import warnings
+
+    copy = _student(batch=3, history_length=50).for_batch(2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # "RNN module weights are not part of single contiguous chunk of memory"
+        out, _ = copy.estimator.lstm(torch.zeros(2, 50, 37, device=DEVICE))
+    assert out.shape == (2, 50, 16)
+
+
 def test_load_weights_skips_the_runtime_state_and_names_what_does_not_fit():
     a, b = _student(batch=3), _student(batch=5)
     with torch.no_grad():
