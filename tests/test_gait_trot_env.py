@@ -6,7 +6,7 @@ from conftest import DEVICE
 from torchrl.envs.utils import check_env_specs
 
 from wlocomotion.envs import GaitTrotEnv
-from wlocomotion.envs.gait_trot import DEFAULT_REWARD_WEIGHTS
+from wlocomotion.envs.gait_trot import DEFAULT_REWARD_WEIGHTS, GaitTrotEnvConfig
 from wlocomotion.envs.rewards import compose
 
 
@@ -54,6 +54,23 @@ def test_reward_is_task_times_exp_aux_of_its_terms(env):
     assert torch.allclose(total, terms["r_task"] * torch.exp(terms["r_aux"]))
     metrics = env.batch_metrics(td.unsqueeze(1).set("next", td.unsqueeze(1)))
     assert "reward/foot_placement" in metrics and metrics["reward/foot_placement"] <= 0
+
+
+def test_tracking_sigma_sets_the_width_of_the_velocity_kernels():
+    envs = [GaitTrotEnv(2, device=DEVICE, seed=3, config=GaitTrotEnvConfig(tracking_sigma=s)) for s in (0.25, 0.1)]
+    action = torch.full((2, 12), 0.2, device=DEVICE)
+    terms = []
+    for e in envs:
+        td = e.reset()
+        for _ in range(3):
+            td = e.step(td.set("action", action))["next"]
+        terms.append(e.reward_terms(action)[0])
+    for key in ("lin_vel", "ang_vel"):  # the same state: log of the term scales as 1 / sigma
+        wide, narrow = terms[0][key].double(), terms[1][key].double()
+        assert (wide < 1).all(), key
+        assert torch.allclose(torch.log(narrow), 2.5 * torch.log(wide), rtol=1e-4, atol=1e-7), key
+    with pytest.raises(ValueError, match="tracking_sigma must be > 0, got 0.0"):
+        GaitTrotEnv(1, device=DEVICE, config=GaitTrotEnvConfig(tracking_sigma=0.0))
 
 
 def test_foot_placement_penalty_only_at_touchdown(env):

@@ -23,7 +23,8 @@ Observation noise: uniform noise of ``obs_noise`` × the per-slice scale below i
 Reward: ``r_total = r_task · exp(r_aux)`` (:func:`wlocomotion.envs.rewards.compose`), terms and weights in
 ``GaitTrotEnvConfig.reward_weights``:
 
-* task (positive): ``lin_vel`` exp(−‖v_xy − v_cmd‖²/0.25), ``ang_vel`` exp(−(ω_z − ω_cmd)²/0.25),
+* task (positive): ``lin_vel`` exp(−‖v_xy − v_cmd‖²/σ_t), ``ang_vel`` exp(−(ω_z − ω_cmd)²/σ_t) with
+  σ_t = ``tracking_sigma`` (0.25 by default, legged_gym's value),
   ``gait`` mean over feet of C·exp(−‖v_foot‖²/0.25) + (1 − C)·exp(−‖F_foot‖²/(50 N)²) — feet still
   while the schedule says stance, unloaded while it says swing (C the smooth schedule),
   ``height`` exp(−(h − h_nominal − h_com)² / 0.01 m²) (h the base height above the ground; the
@@ -110,6 +111,9 @@ class GaitTrotEnvConfig(TrotEnvConfig):
     """Command sampling (Table 2 ranges; by default v_x, v_y, ω_z are sampled, f/h_com/h_foot fixed)."""
     reward_weights: dict = field(default_factory=lambda: dict(DEFAULT_REWARD_WEIGHTS))
     """Weight of each reward term."""
+    tracking_sigma: float = 0.25
+    """Width σ_t of the velocity-tracking kernels exp(−err² / σ_t) [m²/s² for ``lin_vel``, rad²/s² for
+    ``ang_vel``]. Smaller is steeper near the command: at 0.25 a 0.1 m/s shortfall costs 4 % of ``lin_vel``."""
     obs_noise: float = 0.0
     """Scale of the uniform observation noise on ``"policy"`` (1.0 = the documented per-slice scale)."""
     friction_range: tuple[float, float] | None = None
@@ -162,6 +166,8 @@ class GaitTrotEnv(TrotEnv):
         missing = set(DEFAULT_REWARD_WEIGHTS) - set(self._weights)
         if missing:
             raise ValueError(f"reward_weights lacks {sorted(missing)}")
+        if not cfg.tracking_sigma > 0:
+            raise ValueError(f"tracking_sigma must be > 0, got {cfg.tracking_sigma}")
         leg = 0.213 + 0.213  # thigh + calf of trot12 [m]
         h_com = robot_height_range(robot.nominal_base_height, leg, cfg.commands.ranges["h_com"])
         cmd = dataclasses.replace(cfg.commands, ranges={**cfg.commands.ranges, "h_com": h_com})
@@ -355,8 +361,8 @@ class GaitTrotEnv(TrotEnv):
         gait = (c * torch.exp(-foot_speed2 / 0.25) + (1 - c) * torch.exp(-force2 / 2500.0)).mean(-1)
         height_err = self._base_height() - self.robot.nominal_base_height - cmd[:, 4]
         task = {
-            "lin_vel": tracking_lin_vel(v[:, 0:2], cmd[:, 0:2]),
-            "ang_vel": tracking_ang_vel(ang[:, 2], cmd[:, 2]),
+            "lin_vel": tracking_lin_vel(v[:, 0:2], cmd[:, 0:2], self.cfg.tracking_sigma),
+            "ang_vel": tracking_ang_vel(ang[:, 2], cmd[:, 2], self.cfg.tracking_sigma),
             "gait": gait,
             "height": torch.exp(-(height_err**2) / 1e-2),
         }
