@@ -96,6 +96,7 @@ def slip(contact: ContactModel, sim_dt: float, substeps: int, *, num_envs: int, 
                 lambda td, s=student: (s(td["policy"]), s.height_command() if s.adaptive else None),
                 vx=1.5,
                 seconds=seconds,
+                reset=student.reset,
             )
     return out
 

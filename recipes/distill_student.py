@@ -152,7 +152,7 @@ def main(argv=None) -> Path:
     runner = student.for_batch(eval_env.num_envs).eval()
     runner.reset(torch.ones(eval_env.num_envs, dtype=torch.bool, device=run.device))
     with torch.no_grad():
-        result = evaluate_tracking(eval_env, runner, ["policy"], vx=vx, seconds=seconds)
+        result = evaluate_tracking(eval_env, runner, ["policy"], vx=vx, seconds=seconds, reset=runner.reset)
         by_teacher = evaluate_tracking(eval_env, teacher, keys, vx=vx, seconds=seconds)
     summary.update(distill=history[-1] if history else None, eval={"vx": vx, **result}, eval_teacher=by_teacher)
     (run.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -148,7 +148,15 @@ def main(argv=None) -> list[dict]:
 
                 slip = StanceSlip(args.num_envs, env.robot.num_feet, env.world.control_dt, device=args.device)
                 with torch.no_grad():
-                    r = evaluate_friction(env, controller, vx=vx, seconds=args.seconds, settle_s=SETTLE_S, slip=slip)
+                    r = evaluate_friction(
+                        env,
+                        controller,
+                        vx=vx,
+                        seconds=args.seconds,
+                        settle_s=SETTLE_S,
+                        slip=slip,
+                        reset=student.reset if args.student else None,
+                    )
                 profiles.append(slip.profile().cpu())
                 if args.student:  # the estimator on this (unseen) rollout, after the same settling time
                     est = torch.stack(mu_log[round(SETTLE_S / env.world.control_dt) :])

@@ -56,3 +56,33 @@ def test_gait_similarity_of_the_trotting_teacher(teacher):
     env = make_tracking_env(4, 1.5, device=DEVICE)
     sim = gait_similarity(env, policy, keys, seconds=2.0)
     assert 0.85 < sim <= 1.0
+
+
+def test_a_stateful_controller_restarts_the_robots_the_env_resets():
+    """The student's history, estimate and adapter restart with every episode the env starts mid-rollout, as in
+    training; without the hook the new episode's first decisions would read the end of the old one."""
+    from wlocomotion.modules.student import load_student
+
+    student = load_student(TEACHER.parent / "trot_student", 2, DEVICE)
+    env = make_tracking_env(2, 1.5, device=DEVICE, episode_length_s=0.5)  # time-outs at 50 and 100 steps
+    student.reset(torch.ones(2, dtype=torch.bool, device=DEVICE))
+    resets, counts = [], []
+
+    def reset(mask):
+        student.reset(mask)
+        if bool(mask.any()):
+            resets.append(mask.clone())
+            counts.append(student.count.clone())
+
+    with torch.no_grad():
+        evaluate_friction(
+            env,
+            lambda td: (student(td["policy"]), student.height_command()),
+            vx=1.5,
+            seconds=1.2,
+            settle_s=0.2,
+            reset=reset,
+        )
+    assert len(resets) == 2 and all(bool(m.all()) for m in resets), resets
+    assert all(int(c.max()) == 0 for c in counts)  # the history starts empty in the new episode
+    assert int(student.count.max()) == 20  # and fills again: 120 steps, the last reset after step 100

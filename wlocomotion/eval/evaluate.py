@@ -80,6 +80,7 @@ def evaluate_tracking(
     vx: float,
     seconds: float = 10.0,
     settle_s: float = 1.0,
+    reset: Callable[[torch.Tensor], None] | None = None,
 ) -> dict[str, float]:
     """Roll ``policy`` out in ``env`` for ``seconds`` and return the tracking metrics (module docstring).
 
@@ -90,6 +91,8 @@ def evaluate_tracking(
         vx: The env's forward command [m/s].
         seconds: Evaluation length [s].
         settle_s: Start-up time excluded from the speed metrics [s].
+        reset: Called after every step with the ``(N,)`` bool rows the env has just reset, for a stateful
+            ``policy`` (as in :func:`evaluate_friction`).
     """
     if seconds <= settle_s:
         raise ValueError(f"seconds={seconds} must exceed settle_s={settle_s}")
@@ -103,6 +106,8 @@ def evaluate_tracking(
         action = policy(torch.cat([td[k] for k in keys], dim=-1))
         stepped, td = env.step_and_maybe_reset(td.set("action", action))
         falls += stepped["next", "terminated"].sum()
+        if reset is not None:
+            reset(stepped["next", "done"].reshape(-1))
         if i >= settle:
             v = stepped["next", "privileged"][:, 13]
             speed_sum = speed_sum + v.mean()
@@ -197,6 +202,7 @@ def evaluate_friction(
     settle_s: float = 2.0,
     contact_force: float = CONTACT_FORCE_THRESHOLD,
     slip: StanceSlip | None = None,
+    reset: Callable[[torch.Tensor], None] | None = None,
 ) -> dict[str, float]:
     """The paper's Table 4 metrics of one (friction, speed, controller) cell.
 
@@ -209,6 +215,9 @@ def evaluate_friction(
         contact_force: A foot is in stance while its contact force exceeds this [N].
         slip: The per-stance slip recorder to fill (for its profile and per-stance values); a new one with
             the defaults of :class:`~wlocomotion.eval.foot_slip.StanceSlip` when ``None``.
+        reset: Called after every step with the ``(N,)`` bool rows the env has just reset (a fall or a
+            time-out), so that a stateful controller restarts them as the env did; a student's history,
+            estimate and adapter (``StudentPolicy.reset``) would otherwise carry the fall into the new episode.
 
     Returns:
         ``height_change`` — mean base height above the ground minus the nominal standing height [m];
@@ -246,7 +255,10 @@ def evaluate_friction(
             env.commands[:, 4] = h_cmd
         stepped, td = env.step_and_maybe_reset(td.set("action", action))
         falls += stepped["next", "terminated"].sum()
-        slip.reset(stepped["next", "done"].reshape(-1))  # a fall's last stance is not a stance
+        done = stepped["next", "done"].reshape(-1)
+        slip.reset(done)  # a fall's last stance is not a stance
+        if reset is not None:
+            reset(done)
         w = env.world
         contact = torch.linalg.vector_norm(w.foot_contact_force, dim=-1) > contact_force
         slip.update(contact, w.foot_slip_velocity, record=i >= settle)
