@@ -12,6 +12,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 TEACHER = ROOT / "docs/results/models/trot_teacher"
+STUDENT = ROOT / "docs/results/models/trot_student"
 sys.path.insert(0, str(ROOT / "recipes"))
 
 BAD_FLAGS = [  # (recipe, argv, what the message says)
@@ -52,15 +53,23 @@ BAD_FLAGS = [  # (recipe, argv, what the message says)
     ("sim2sim", ["--deploy", str(TEACHER), "--num-envs", "0"], "--num-envs 0: must be > 0"),
     ("sim2sim", ["--deploy", str(TEACHER), "--seconds", "1"], "--seconds 1: must exceed --settle 1"),
     ("rollout", ["--num-envs", "0"], "--num-envs 0: must be > 0"),
+    ("refit_estimator", ["--student", str(STUDENT), "--epochs", "0"], "--epochs 0: must be > 0"),
+    ("refit_estimator", ["--student", str(TEACHER)], f"--student {TEACHER}: no student.pt"),
+    (
+        "refit_estimator",
+        ["--student", str(STUDENT), "--friction-range", "0", "1"],
+        "--friction-range 0 1: need 0 < low",
+    ),
 ]
 RECIPES = ("ppo_teacher", "td3_slope", "distill_student", "eval_tracking", "play", "eval_friction", "eval_gait")
-RECIPES += ("sim2sim", "rollout")
+RECIPES += ("sim2sim", "rollout", "refit_estimator")
 NEEDS = {  # what each recipe needs besides its output folder
     "eval_tracking": ["--deploy", str(TEACHER)],
     "play": ["--deploy", str(TEACHER)],
     "sim2sim": ["--deploy", str(TEACHER)],
     "eval_friction": ["--policy", str(TEACHER)],
     "eval_gait": ["--runs", str(TEACHER)],
+    "refit_estimator": ["--student", str(STUDENT)],
 }
 TRAINING = ("ppo_teacher", "td3_slope", "distill_student")
 OUTPUT_FLAG = {
@@ -73,6 +82,7 @@ OUTPUT_FLAG = {
     "eval_friction": "--out",
     "eval_gait": "--out",
     "sim2sim": "--out",
+    "refit_estimator": "--out",
 }
 
 

@@ -565,3 +565,32 @@ def test_eval_gait_recipe_on_the_committed_teacher(tmp_path):
     )
     assert rows[0]["gait"] == "trot" and 0.85 < rows[0]["similarity"] <= 1.0
     assert "gait similarity" in (tmp_path / "gait_similarity.md").read_text()
+
+
+def test_refit_estimator_recipe_refits_only_the_estimator(tmp_path):
+    """The student drives the robots; a copy of its estimator is fitted on that data, the policy is kept."""
+    import refit_estimator
+    import torch
+
+    bundle = ROOT / "docs/results/models/trot_student"
+    out = refit_estimator.main(
+        ["--student", str(bundle), "--num-envs", "8", "--seconds", "3", "--heldout-envs", "4"]
+        + ["--heldout-seconds", "2", "--epochs", "4", "--out", str(tmp_path / "refit")]
+    )
+    old = torch.load(bundle / "student.pt", weights_only=True)
+    new = torch.load(out / "student.pt", weights_only=True)
+    assert new.keys() == old.keys()
+    est = [k for k in old if k.startswith("estimator.")]
+    assert est and all(torch.equal(new[k], old[k]) for k in old if k not in est)  # the policy and its normaliser
+    assert any(not torch.equal(new[k], old[k]) for k in est)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["train_samples"] == 8 * 300 // 5 - 8  # every 5th step; the last window has no label
+    curve = summary["curve"]
+    assert len(curve) == 4 and curve[-1]["loss"] < curve[0]["loss"], curve
+    for when in ("before", "after"):
+        assert set(summary["heldout"][when]) == {"0.05", "0.2", "1"}
+        assert all(0 < r["mu_rmse"] < 1.5 and r["samples"] > 0 for r in summary["heldout"][when].values())
+    assert summary["train_mu_rmse_constant_guess"] == pytest.approx(0.95 / 12**0.5)
+    from wlocomotion.modules.student import load_student
+
+    assert load_student(out, 2).adaptive

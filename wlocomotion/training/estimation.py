@@ -73,6 +73,8 @@ def collect_estimator_data(
     seed: int = 0,
     record_every: int = 1,
     progress: bool = True,
+    reset: Callable[[torch.Tensor], None] | None = None,
+    height_command: Callable[[], torch.Tensor] | None = None,
 ) -> dict[str, torch.Tensor]:
     """Roll ``policy`` out for ``steps`` control steps and return the labelled estimator samples.
 
@@ -86,6 +88,11 @@ def collect_estimator_data(
         seed: Seed of the friction draws.
         record_every: Keep the samples of every n-th step only (10 = the 10 Hz decision rate; a
             (50, 37) history is 7.4 kB, so thousands of worlds need this to fit in memory).
+        reset: For a stateful ``policy`` (a :class:`~wlocomotion.modules.student.StudentPolicy`): called after
+            every step with the ``(N,)`` bool rows the env has just reset.
+        height_command: For an adaptive student: ``() -> (N,)`` h_com command [m] written into the env's
+            command before every step (``StudentPolicy.height_command``), so the data is of the gait the
+            student runs with its adapter.
 
     Returns:
         ``{"history" (M, L, 37), "history_mask" (M, L), "command" (M, 3), "mu" (M, 1), "slide" (M, 1)}`` on the CPU.
@@ -109,7 +116,12 @@ def collect_estimator_data(
             rec["history_mask"].append(td["history_mask"].cpu())
             rec["command"].append(td["command"].cpu())
             rec["mu"].append(env.world.friction.cpu().clone())
-        stepped, td = env.step_and_maybe_reset(td.set("action", policy(torch.cat([td[k] for k in keys], dim=-1))))
+        action = policy(torch.cat([td[k] for k in keys], dim=-1))
+        if height_command is not None:
+            env.commands[:, 4] = height_command()
+        stepped, td = env.step_and_maybe_reset(td.set("action", action))
+        if reset is not None:
+            reset(stepped["next", "done"].reshape(-1))
         rec["slip"].append(env.world.foot_slip_speed.cpu())
         rec["done"].append(stepped["next", "done"][:, 0].cpu())
     slide, valid = future_slide(torch.stack(rec["slip"]), torch.stack(rec["done"]), env.world.control_dt, window)
@@ -176,14 +188,24 @@ def train_estimator(
 
 @torch.no_grad()
 def evaluate_estimator(
-    estimator: TerrainEstimator, data: dict[str, torch.Tensor], *, device: str = "cpu"
+    estimator: TerrainEstimator, data: dict[str, torch.Tensor], *, device: str = "cpu", batch_size: int = 4096
 ) -> dict[str, float]:
-    """Friction RMSE, slide RMSE [m] and slide correlation of ``estimator`` on held-out samples."""
+    """Friction RMSE, mean friction estimate, slide RMSE [m] and slide correlation of ``estimator`` on held-out
+    samples (in batches of ``batch_size``: 74 k histories at once took 12 GB of memory)."""
     estimator.to(device).eval()
-    mu, slide = estimator(data["history"].to(device), data["history_mask"].to(device), data["command"].to(device))
-    mu, slide = mu.cpu(), slide.cpu()
+    parts = [
+        estimator(*(data[k][i : i + batch_size].to(device) for k in ("history", "history_mask", "command")))
+        for i in range(0, data["mu"].shape[0], batch_size)
+    ]
+    mu, slide = torch.cat([p[0] for p in parts]).cpu(), torch.cat([p[1] for p in parts]).cpu()
     rmse_mu = float(((mu - data["mu"]) ** 2).mean().sqrt())
     rmse_slide = float(((slide - data["slide"]) ** 2).mean().sqrt())
     s, t = slide.flatten(), data["slide"].flatten()
     corr = float(torch.corrcoef(torch.stack([s, t]))[0, 1]) if s.numel() > 1 and float(t.std()) > 0 else float("nan")
-    return {"mu_rmse": rmse_mu, "slide_rmse_m": rmse_slide, "slide_corr": corr, "samples": int(mu.shape[0])}
+    return {
+        "mu_rmse": rmse_mu,
+        "mu_est_mean": float(mu.mean()),
+        "slide_rmse_m": rmse_slide,
+        "slide_corr": corr,
+        "samples": int(mu.shape[0]),
+    }
