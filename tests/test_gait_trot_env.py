@@ -1,5 +1,7 @@
 """GaitTrotEnv: the paper's 37-dim state, gait clock, r_task*exp(r_aux) reward and touchdown penalty."""
 
+import math
+
 import pytest
 import torch
 from conftest import DEVICE
@@ -109,6 +111,25 @@ def test_friction_range_is_drawn_per_env_at_reset():
     assert env.world.friction[0] != mu[0] and torch.equal(env.world.friction[1:], mu[1:])
     with pytest.raises(ValueError, match="friction_range"):
         GaitTrotEnv(1, device=DEVICE, friction_range=(0.5, 0.1))
+
+
+def test_log_uniform_friction_gives_each_factor_of_friction_an_equal_share():
+    """With the same seed both envs draw the same u ~ U(0, 1): uniform mu = lo + (hi - lo) u, log-uniform
+    mu = lo (hi / lo)^u, so ln(mu / lo) / ln(hi / lo) of the second is u of the first."""
+    lo, hi = 0.05, 1.0
+    uni = GaitTrotEnv(64, device=DEVICE, seed=4, friction_range=(lo, hi))
+    log = GaitTrotEnv(64, device=DEVICE, seed=4, friction_range=(lo, hi), friction_distribution="log_uniform")
+    uni.reset(), log.reset()
+    u = (uni.world.friction - lo) / (hi - lo)
+    mu = log.world.friction
+    assert bool(((mu >= lo) & (mu <= hi)).all())
+    assert torch.allclose(torch.log(mu / lo) / math.log(hi / lo), u, atol=1e-5)
+    # P(mu < 0.1) = ln 2 / ln 20 = 0.23 log-uniformly, (0.1 - 0.05) / 0.95 = 0.05 uniformly
+    assert 0.1 < float((mu < 0.1).float().mean()) < 0.4 and float((uni.world.friction < 0.1).float().mean()) < 0.15
+    with pytest.raises(ValueError, match=r"needs low > 0, got \(0.0, 1.0\)"):
+        GaitTrotEnv(1, device=DEVICE, friction_range=(0.0, 1.0), friction_distribution="log_uniform")
+    with pytest.raises(ValueError, match="'lognormal'"):
+        GaitTrotEnv(1, device=DEVICE, friction_distribution="lognormal")
 
 
 def test_the_foot_slip_penalty_is_off_by_default_and_charges_planted_feet_only():

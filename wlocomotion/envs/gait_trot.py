@@ -47,6 +47,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import torch
 
@@ -117,8 +118,11 @@ class GaitTrotEnvConfig(TrotEnvConfig):
     obs_noise: float = 0.0
     """Scale of the uniform observation noise on ``"policy"`` (1.0 = the documented per-slice scale)."""
     friction_range: tuple[float, float] | None = None
-    """If set, each env's friction is drawn uniformly from this range at each of its resets (the
-    ``friction`` field is then only the value before the first reset)."""
+    """If set, each env's friction is drawn from this range at each of its resets (the ``friction`` field
+    is then only the value before the first reset), as ``friction_distribution`` says."""
+    friction_distribution: Literal["uniform", "log_uniform"] = "uniform"
+    """How ``friction_range`` is sampled: ``"uniform"``, or ``"log_uniform"`` (needs low > 0; each factor of
+    friction gets an equal share: on (0.05, 1) 23 % of the resets land below 0.1, against 5 % uniformly)."""
     history_length: int = 0
     """If > 0, add ``"history"`` ``(N, L, 37)``: the last L paper states s_t (noisy, as in ``"policy"``,
     oldest first), ``"history_mask"`` ``(N, L)`` (True where recorded in the current episode) and
@@ -181,10 +185,17 @@ class GaitTrotEnv(TrotEnv):
         self._noise_uniform = torch.zeros(n, self.observation_sizes["policy"], device=dev)
         self._u_command = torch.zeros(n, 6, device=dev)  # a reset's numbers (see _draw_reset_random)
         self.reset_friction_range = cfg.friction_range
+        if cfg.friction_distribution not in ("uniform", "log_uniform"):
+            raise ValueError(
+                f"friction_distribution must be 'uniform' or 'log_uniform', got {cfg.friction_distribution!r}"
+            )
+        self.reset_friction_log = cfg.friction_distribution == "log_uniform"
         if cfg.friction_range is not None:
             lo, hi = cfg.friction_range
             if not 0.0 <= lo <= hi:
                 raise ValueError(f"friction_range must satisfy 0 <= low <= high, got {cfg.friction_range}")
+            if self.reset_friction_log and lo <= 0.0:
+                raise ValueError(f"a log_uniform friction_range needs low > 0, got {cfg.friction_range}")
         self._friction_generator = torch.Generator(device=dev).manual_seed(int(self._cmd_generator.initial_seed()) + 11)
         if cfg.history_length < 0:
             raise ValueError(f"history_length must be >= 0, got {cfg.history_length}")

@@ -89,6 +89,8 @@ class LocomotionEnv(EnvBase):
         self.reset_friction_range: tuple[float, float] | None = None
         """Friction drawn U(low, high) for each reset row (set by subclasses that randomise it), from
         ``_u_friction`` ``(N,)``, which their :meth:`_draw_reset_random` fills; None: friction stays."""
+        self.reset_friction_log = False
+        """Draw the reset friction log-uniformly in :attr:`reset_friction_range` (low > 0) instead."""
         self._u_friction = torch.zeros(n, device=self.device)
         self._reset_graphs = self._reset_out = None  # the recorded masked reset (see _capture_reset_graphs)
         self._make_specs(observation_sizes)
@@ -147,7 +149,9 @@ class LocomotionEnv(EnvBase):
         """With :attr:`reset_friction_range`: write the friction of the ``mask`` rows (the others keep theirs)."""
         if self.reset_friction_range is not None:
             lo, hi = self.reset_friction_range
-            self.world.write_friction(torch.where(mask, lo + (hi - lo) * self._u_friction, self.world.friction))
+            u = self._u_friction
+            mu = lo * (hi / lo) ** u if self.reset_friction_log else lo + (hi - lo) * u
+            self.world.write_friction(torch.where(mask, mu, self.world.friction))
 
     def _after_world_reset(self) -> None:
         """Solver work of a reset after the world's reset graph, outside the recorded graphs: the solver's
