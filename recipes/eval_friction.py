@@ -87,6 +87,10 @@ class Options:
     def check(self) -> None:
         if (self.student is None) == (self.policy is None):
             raise UsageError("give one of --student (a distill_student run) and --policy (a plain bundle)")
+        if self.seconds <= SETTLE_S:
+            raise UsageError(
+                f"--seconds {self.seconds:g}: must exceed the {SETTLE_S:g} s start-up every metric excludes"
+            )
         source = self.student or self.policy
         if not (source / "deploy.json").is_file():
             raise UsageError(f"{'--student' if self.student else '--policy'} {source}: no deploy.json")

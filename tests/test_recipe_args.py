@@ -49,6 +49,7 @@ BAD_FLAGS = [  # (recipe, argv, what the message says)
     ("play", ["--deploy", str(TEACHER), "--seconds", "0"], "--seconds 0: must be > 0"),
     ("eval_friction", ["--policy", str(TEACHER), "--num-envs", "0"], "--num-envs 0: must be > 0"),
     ("eval_friction", ["--policy", str(TEACHER), "--frictions", "0.5", "-1"], "--frictions 0.5 -1: must be >= 0"),
+    ("eval_friction", ["--policy", str(TEACHER), "--seconds", "1.5"], "--seconds 1.5: must exceed the 2 s start-up"),
     ("eval_gait", ["--runs", str(TEACHER), "--device", "cuda:99"], "--device cuda:99: "),
     ("sim2sim", ["--deploy", str(TEACHER), "--num-envs", "0"], "--num-envs 0: must be > 0"),
     ("sim2sim", ["--deploy", str(TEACHER), "--seconds", "1"], "--seconds 1: must exceed --settle 1"),
