@@ -206,10 +206,11 @@ def _write(rows: list[dict], args) -> None:
         "",
         "| adaptive | μ | v_cmd [m/s] | centroid height change [m] | foot sliding [cm] | path [cm] "
         "| stance [s] | friction used, p50 / p95 "  # short taps slide little per stance; μ above the use is unseen
+        "| slip path at the cone "
         "| actual speed [m/s] | falls "
         + ("| μ_est: mean ± std (RMSE) " if args.student else "")
         + "| paper (1.5 m/s): height, sliding, speed |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if args.student else "") + "---|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if args.student else "") + "---|",
     ]
     for r in rows:
         paper = PAPER.get((r["adaptive"], r["mu"])) if r["vx_cmd"] == 1.5 else None
@@ -219,7 +220,7 @@ def _write(rows: list[dict], args) -> None:
             f"| {'yes' if r['adaptive'] == 'adaptive' else 'no'} | {r['mu']:g} | {r['vx_cmd']:g} | "
             f"{r['height_change']:+.4f} | {r['slide_mean_cm']:.3f} ± {r['slide_std_cm']:.3f} | {r['slip_path_cm']:.3f} | "
             f"{r['slip_stance_s']:.3f} | {r['friction_use_p50']:.3f} / {r['friction_use_p95']:.3f} | "
-            f"{r['mean_speed']:.4f} | {r['falls']} | {est}{ref} |"
+            f"{100 * r['slip_at_cone']:.0f} % | {r['mean_speed']:.4f} | {r['falls']} | {est}{ref} |"
         )
     (args.out / "table4.md").write_text("\n".join(lines) + "\n")
     fig, ax = plt.subplots(1, 3, figsize=(12, 3.5))

@@ -26,6 +26,13 @@ def test_a_box_below_the_friction_limit_creeps_less_than_a_millimetre_in_two_sec
     assert float(soft[-1]) > 2e-3, float(soft[-1])  # the default's soft friction creeps: measured 3.6 mm
 
 
+def test_the_default_contact_creeps_in_proportion_to_the_friction_force():
+    """At 90 % of the friction cone (tan θ = 0.9 μ) the default (pyramidal) contact creeps 0.46 mm in 2 s on
+    μ = 0.05 and 24.8 mm on μ = 1 (measured): creep inside the cone cannot make centimetres per stance on ice."""
+    ice, good = (box_on_slope("pyramidal", mu=mu, slope_deg=math.degrees(math.atan(0.9 * mu))) for mu in (0.05, 1.0))
+    assert 0 < float(ice[-1]) < 1e-3 and float(good[-1]) > 20 * float(ice[-1]), (float(ice[-1]), float(good[-1]))
+
+
 @pytest.mark.parametrize("preset", ["elliptic", "pyramidal"])
 def test_a_box_above_the_friction_limit_slides_with_coulomb_acceleration(preset):
     dt = 0.005

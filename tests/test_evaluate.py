@@ -49,6 +49,9 @@ def test_low_friction_slides_more_per_stance(teacher):
     assert out[0.05]["friction_use_p95"] <= 0.05  # a foot never uses more than μ (rounded down to 0.005)
     assert out[0.05]["friction_use_p50"] < out[1.0]["friction_use_p50"] < out[1.0]["friction_use_p95"] < 1.0
     assert out[1.0]["falls"] == 0 and abs(out[1.0]["mean_speed"] - 1.0) < 0.15
+    # on ice the feet slide where the gait asks for all the friction there is (measured 97 % of the slip path at
+    # the cone), on mu = 1 mostly inside the cone (16 %: touchdown, lift-off and the soft contact's creep)
+    assert out[0.05]["slip_at_cone"] > 0.8 and out[1.0]["slip_at_cone"] < 0.4, out
 
 
 def test_gait_similarity_of_the_trotting_teacher(teacher):

@@ -180,6 +180,7 @@ def evaluate_slope_walk(
 
 
 _USE_BIN, _USE_BINS = 0.005, 400
+_AT_CONE = 0.9  # a foot using this share of its friction or more is at the friction cone
 """Histogram of the friction use in :func:`evaluate_friction`: bins of 0.005 up to 2 (higher values in the last)."""
 
 
@@ -230,7 +231,10 @@ def evaluate_friction(
         bounces at touchdown more); ``friction_use_p50`` / ``friction_use_p95`` — median and 95th percentile of
         the friction the stance feet use (``BatchedWorld.foot_friction_use``, |friction| / |normal force|, over the
         contact samples after the settling time; rounded down to 0.005): a friction above what the gait uses leaves no trace
-        in the proprioceptive history; ``mean_speed`` [m/s] (base frame, forward); ``falls``.
+        in the proprioceptive history; ``slip_at_cone`` — the share of the stance feet's slip path (Σ |v| dt over
+        the contact samples after the settling time) made while the foot uses ≥ 90 % of its friction: sliding the
+        gait asks for (Coulomb), against creep and transients inside the cone (a lower bound: a pyramidal cone
+        lets a foot slide diagonally at 1/√2 of μ); ``mean_speed`` [m/s] (base frame, forward); ``falls``.
     """
     if seconds <= settle_s:
         raise ValueError(f"seconds={seconds} must exceed settle_s={settle_s}")
@@ -249,6 +253,7 @@ def evaluate_friction(
     heights, speeds = [], []
     falls = torch.zeros((), dtype=torch.long, device=env.device)
     use_counts = torch.zeros(_USE_BINS, device=env.device)  # histogram: no host sync, bounded memory
+    cone_path = torch.zeros(2, device=env.device)  # slip path [m] inside the friction cone, at it
     for i in range(steps):
         action, h_cmd = controller(td)
         if h_cmd is not None:
@@ -265,6 +270,9 @@ def evaluate_friction(
         if i >= settle:
             use = (w.foot_friction_use / _USE_BIN).long().clamp_(0, _USE_BINS - 1)
             use_counts.index_add_(0, use.flatten(), contact.flatten().float())  # bincount would sync (its max)
+            path = torch.linalg.vector_norm(w.foot_slip_velocity, dim=-1) * (dt * contact)
+            at_cone = w.foot_friction_use >= _AT_CONE * w.friction[:, None]
+            cone_path += torch.stack([(path * ~at_cone).sum(), (path * at_cone).sum()])
             priv = stepped["next", "privileged"]
             heights.append(priv[:, 16] - env.robot.nominal_base_height)
             speeds.append(priv[:, 13])
@@ -277,6 +285,7 @@ def evaluate_friction(
         "stance_rate_hz": summary["stances"] / (n * feet * (steps - settle) * dt),
         "friction_use_p50": _quantile(use_counts, 0.5),
         "friction_use_p95": _quantile(use_counts, 0.95),
+        "slip_at_cone": float(cone_path[1] / cone_path.sum()) if float(cone_path.sum()) > 0 else float("nan"),
         "mean_speed": float(torch.stack(speeds).mean()),
         "falls": int(falls),
         **{f"slip_{k}": v for k, v in summary.items() if k != "stances"},
