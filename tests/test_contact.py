@@ -27,8 +27,9 @@ def test_a_box_below_the_friction_limit_creeps_less_than_a_millimetre_in_two_sec
 
 
 def test_the_default_contact_creeps_in_proportion_to_the_friction_force():
-    """At 90 % of the friction cone (tan θ = 0.9 μ) the default (pyramidal) contact creeps 0.46 mm in 2 s on
-    μ = 0.05 and 24.8 mm on μ = 1 (measured): creep inside the cone cannot make centimetres per stance on ice."""
+    """At 90 % of the friction cone (tan θ = 0.9 μ) the default (pyramidal) contact lets a box creep 0.46 mm in
+    2 s on μ = 0.05 and 24.8 mm on μ = 1 (measured): inside the cone the soft contact creeps the more, the larger
+    the friction force it holds."""
     ice, good = (box_on_slope("pyramidal", mu=mu, slope_deg=math.degrees(math.atan(0.9 * mu))) for mu in (0.05, 1.0))
     assert 0 < float(ice[-1]) < 1e-3 and float(good[-1]) > 20 * float(ice[-1]), (float(ice[-1]), float(good[-1]))
 
