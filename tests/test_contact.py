@@ -26,7 +26,7 @@ def test_a_box_below_the_friction_limit_creeps_less_than_a_millimetre_in_two_sec
     assert float(soft[-1]) > 2e-3, float(soft[-1])  # the default's soft friction creeps: measured 3.6 mm
 
 
-def test_the_default_contact_creeps_in_proportion_to_the_friction_force():
+def test_the_default_contact_creeps_more_under_a_larger_friction_force():
     """At 90 % of the friction cone (tan θ = 0.9 μ) the default (pyramidal) contact lets a box creep 0.46 mm in
     2 s on μ = 0.05 and 24.8 mm on μ = 1 (measured): inside the cone the soft contact creeps the more, the larger
     the friction force it holds."""
