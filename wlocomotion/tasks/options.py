@@ -276,7 +276,10 @@ class FinetuneOptions:
     """Refit the estimator on every fine-tuning batch at this learning rate, so that it follows the changing
     gait (0: keep it frozen)."""
     estimator_samples: int = 256
-    """Labelled samples of each fine-tuning batch the estimator refit uses."""
+    """Labelled samples of each fine-tuning batch the estimator refit uses (in steps of 512). With 4096 envs
+    the default's one Adam step per iteration leaves the estimator blind (training μ RMSE 0.25, about that of
+    guessing the mean of U(0.05, 1)); 8192 kept it reading the friction (held-out RMSE 0.09–0.19) at a quarter
+    fewer PPO iterations in the same time (docs/results/table4_experiments.md)."""
     fixed_fraction: float = 0.0
     """Fraction of the envs (a fixed random subset) that run with a fixed centroid during fine-tuning: the
     adapter is off there and h_com stays at 0, Table 4's baseline. Without it PPO only ever runs the policy
