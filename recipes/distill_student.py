@@ -209,7 +209,14 @@ def _finetune(cfg, env, student) -> dict:
     plot_history(
         history,
         run.run_dir / "finetune_curves.png",
-        keys=("reward", "lin_vel_error", "estimator_mu_rmse", "estimator_slide_rmse_cm"),
+        keys=(
+            "reward",
+            "lin_vel_error",
+            "ice/lin_vel_error",
+            "ice/fall_rate",
+            "estimator_mu_rmse",
+            "estimator_slide_rmse_cm",
+        ),
     )
     last = history[-1] if history else {}
     return {

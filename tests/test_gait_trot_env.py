@@ -132,6 +132,31 @@ def test_log_uniform_friction_gives_each_factor_of_friction_an_equal_share():
         GaitTrotEnv(1, device=DEVICE, friction_distribution="lognormal")
 
 
+def test_batch_metrics_report_the_ice_of_a_friction_randomised_batch():
+    """ice/share, ice/lin_vel_error and ice/fall_rate are those of the samples with μ < 0.1 (privileged μ)."""
+    from wlocomotion.envs.gait_trot import ICE_MU
+
+    env = GaitTrotEnv(8, device=DEVICE, seed=2, friction_range=(0.05, 0.15))
+    batch = env.rollout(3, break_when_any_done=False)  # (8, 3)
+    nxt = batch["next"]
+    ice = nxt["privileged"][..., 0] < ICE_MU
+    assert 0 < int(ice.sum()) < ice.numel()
+    fell = torch.zeros_like(ice)
+    fell[:, 2] = True  # half of the robots "fall" at the last step: the ice rows among them count
+    fell[4:] = False
+    nxt["terminated"] = fell.unsqueeze(-1)
+    metrics = env.batch_metrics(batch)
+    cmd = nxt["policy"][..., env.command_slice][..., 0:2]
+    err = torch.linalg.vector_norm(nxt["privileged"][..., 13:15] - cmd, dim=-1)
+    assert metrics["ice/share"] == pytest.approx(float(ice.float().mean()))
+    assert metrics["ice/lin_vel_error"] == pytest.approx(float(err[ice].mean()), rel=1e-5)
+    assert metrics["ice/fall_rate"] == pytest.approx(float((fell & ice).sum() / ice.sum()), rel=1e-6)
+    dry = GaitTrotEnv(2, device=DEVICE, seed=2, friction_range=(0.5, 1.0))
+    m = dry.batch_metrics(dry.rollout(2, break_when_any_done=False))
+    assert m["ice/share"] == 0 and math.isnan(m["ice/lin_vel_error"]) and math.isnan(m["ice/fall_rate"])
+    assert "ice/share" not in GaitTrotEnv(2, device=DEVICE).batch_metrics(batch[:2])  # friction not randomised
+
+
 def test_the_foot_slip_penalty_is_off_by_default_and_charges_planted_feet_only():
     """``foot_slip`` (not in the paper) is Σ v_slip² over the planted feet; weight 0 by default, and a
     config saved without the term runs as with weight 0."""

@@ -62,6 +62,9 @@ __all__ = ["GaitTrotEnv", "GaitTrotEnvConfig", "DEFAULT_REWARD_WEIGHTS", "PAPER_
 PAPER_STATE_DIM = 37
 """Size of the paper's state s_t (the first 37 entries of ``"policy"``)."""
 
+ICE_MU = 0.1
+"""Friction below which :meth:`GaitTrotEnv.batch_metrics` counts a sample as ice (Table 4's ice: μ = 0.05)."""
+
 DEFAULT_REWARD_WEIGHTS = {
     # task terms (r_task)
     "lin_vel": 1.0,
@@ -418,12 +421,24 @@ class GaitTrotEnv(TrotEnv):
         return total
 
     def batch_metrics(self, batch) -> dict[str, float]:
-        """Tracking errors of the batch plus the mean of every weighted reward term since the last call."""
+        """Tracking errors of the batch plus the mean of every weighted reward term since the last call.
+
+        With ``friction_range``, also the batch's ice (μ < :data:`ICE_MU`): ``ice/share`` of its samples,
+        their ``ice/lin_vel_error`` [m/s] and ``ice/fall_rate`` (falls per step; NaN without ice samples).
+        Ice is a small share of a U(0.05, 1) batch, so a policy can lose it while the batch means improve."""
         out = super().batch_metrics(batch)
         means = (self._term_sum / self._term_count.clamp(min=1)).tolist()
         out.update({f"reward/{k}": v for k, v in zip(self._terms, means)})
         self._term_sum.zero_()
         self._term_count.zero_()
+        if self.reset_friction_range is not None:
+            nxt = batch["next"]
+            ice = nxt["privileged"][..., 0] < ICE_MU  # the privileged observation's first entry is μ
+            n = ice.sum()
+            fell = nxt["terminated"].reshape(ice.shape)
+            stats = torch.stack([(self._lin_vel_error(nxt) * ice).sum(), (fell & ice).sum()]) / n.clamp(min=1)
+            err, falls = stats.tolist() if int(n) else (math.nan, math.nan)
+            out.update({"ice/share": float(ice.float().mean()), "ice/lin_vel_error": err, "ice/fall_rate": falls})
         return out
 
     # ------------------------------------------------------------------ helpers

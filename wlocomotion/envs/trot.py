@@ -296,12 +296,16 @@ class TrotEnv(LocomotionEnv):
         mean yaw-rate error [rad/s]."""
         nxt = batch["next"]
         cmd = nxt["policy"][..., self.command_slice]
-        v = nxt["privileged"][..., 13:15]
         wz = nxt["policy"][..., self.gyro_slice][..., 2]
         return {
-            "lin_vel_error": float(torch.linalg.vector_norm(v - cmd[..., 0:2], dim=-1).mean()),
+            "lin_vel_error": float(self._lin_vel_error(nxt).mean()),
             "yaw_rate_error": float((wz - cmd[..., 2]).abs().mean()),
         }
+
+    def _lin_vel_error(self, nxt) -> torch.Tensor:
+        """``(N, T)`` planar velocity-tracking error [m/s] of the ``"next"`` part of a batch."""
+        cmd = nxt["policy"][..., self.command_slice]
+        return torch.linalg.vector_norm(nxt["privileged"][..., 13:15] - cmd[..., 0:2], dim=-1)
 
     def _fallen(self) -> torch.Tensor:
         tilted = -self.world.projected_gravity[:, 2] < self._cos_tilt
