@@ -168,6 +168,24 @@ def main(argv=None) -> Path:
     return run.run_dir
 
 
+def _write_snapshot(trainer, student, env, out, metrics) -> None:
+    """A student bundle of the fine-tuning as it is now: the trainer's mean policy in a copy of ``student``
+    (whose refitted estimator it shares by value), ``checkpoint.pt`` (critic included, for ``--critic``) and
+    ``summary.json`` (``finetune.action_std``, for ``--ppo.init-std``)."""
+    import torch
+
+    from wlocomotion.export import export_student
+    from wlocomotion.training.student_ppo import copy_actor_into_student
+
+    snap = student.for_batch(1)
+    copy_actor_into_student(trainer, snap)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.save(snap.weights(), out / "student.pt")
+    export_student(snap, env, out, source_checkpoint=trainer.save(out / "checkpoint.pt"))
+    scalars = {k: v for k, v in metrics.items() if isinstance(v, (int, float))}
+    (out / "summary.json").write_text(json.dumps({"finetune": {"iteration": trainer.iteration, **scalars}}, indent=2))
+
+
 def _constant_rmse(heldout, friction) -> float:
     """The mu RMSE over the held-out values of always guessing the middle of the training range."""
     guess = sum(friction) / 2
@@ -201,7 +219,13 @@ def _finetune(cfg, env, student) -> dict:
         fixed_fraction=ft.fixed_fraction,
         logger=run.logger,
     )
-    history = trainer.train()
+    every = ft.snapshot_interval
+
+    def snapshot(trainer, metrics):
+        if trainer.iteration % every == 0:
+            _write_snapshot(trainer, student, env, run.run_dir / "snapshots" / f"{trainer.iteration:06d}", metrics)
+
+    history = trainer.train(on_iteration=snapshot if every else None)
     trainer.logger.close()
     copy_actor_into_student(trainer, student)
     if ft.estimator_lr > 0:  # the refitted estimator, for --estimator of a later run

@@ -35,9 +35,15 @@ BAD_FLAGS = [  # (recipe, argv, what the message says)
     ("td3_slope", ["--eval-only"], "--eval-only needs --resume"),
     ("distill_student", ["--distill.steps-per-iteration", "0"], "--distill.steps-per-iteration 0: must be > 0"),
     ("distill_student", ["--env.friction-range", "1", "0"], "--env.friction-range 1 0: need 0 <= LO <= HI"),
+    (
+        "distill_student",
+        ["--env.friction-range", "0", "1", "--env.friction-distribution", "log_uniform"],
+        "--env.friction-range 0 1: a log_uniform friction distribution needs LO > 0",
+    ),
     ("distill_student", ["--teacher", "no/such/bundle"], "--teacher no/such/bundle: no deploy.json"),
     ("distill_student", ["--ppo.learning-rate", "-1"], "--ppo.learning-rate -1: must be >= 0"),
     ("distill_student", ["--finetune.fixed-fraction", "1"], "--finetune.fixed-fraction 1: must be in [0, 1)"),
+    ("distill_student", ["--finetune.snapshot-interval", "-1"], "--finetune.snapshot-interval -1: must be >= 0"),
     (
         "distill_student",
         ["--finetune.fixed-fraction", "0.25", "--adapter.no-adaptive"],

@@ -400,6 +400,8 @@ def test_distill_student_recipe(tmp_path):
             str(run),
             "--ppo.iterations",
             "2",
+            "--finetune.snapshot-interval",
+            "1",
             "--masked-reset",
             "--run-dir",
             str(tmp_path / "tuned"),
@@ -427,6 +429,20 @@ def test_distill_student_recipe(tmp_path):
         if k.startswith("estimator.")
     )  # student.pt holds the refitted estimator
     assert any(not torch.equal(old[k], new[k]) for k in old if k.startswith("mlp."))
+    # a snapshot after each iteration: the last one is the final student, the first one the student before
+    snaps = sorted((tuned / "snapshots").iterdir())
+    assert [d.name for d in snaps] == ["000001", "000002"]
+    for d in snaps:
+        for name in ("student.pt", "deploy.json", "policy.pt", "checkpoint.pt", "summary.json"):
+            assert (d / name).is_file(), (d, name)
+    first, last = (torch.load(d / "student.pt", weights_only=True) for d in snaps)
+    assert all(torch.equal(last[k], new[k]) for k in new)
+    assert any(not torch.equal(first[k], new[k]) for k in new if k.startswith("mlp."))
+    snap_summary = json.loads((snaps[0] / "summary.json").read_text())["finetune"]
+    assert snap_summary["iteration"] == 1 and snap_summary["action_std"] > 0
+    from wlocomotion.modules.student import load_student
+
+    assert load_student(snaps[0], 3).mlp[0].weight.shape == load_student(tuned, 3).mlp[0].weight.shape
     # --estimator replaces the warm-started student's estimator; the friction rule goes into deploy.json
     est = {k: v + 0.01 for k, v in torch.load(run / "estimator.pt", weights_only=True).items()}
     torch.save(est, tmp_path / "other_estimator.pt")

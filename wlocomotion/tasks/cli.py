@@ -129,7 +129,8 @@ def check_values(obj, *, positive=(), non_negative=(), omit=("run",)) -> None:
     """Refuse out-of-range values of a parsed dataclass tree.
 
     Always checked: every float (and tuple of floats) is finite, every ``num_envs`` is >= 1, every
-    ``friction_range`` is ``LO HI`` with 0 <= LO <= HI, every ``device`` exists (:func:`check_device`).
+    ``friction_range`` is ``LO HI`` with 0 <= LO <= HI (LO > 0 beside a ``log_uniform``
+    ``friction_distribution``), every ``device`` exists (:func:`check_device`).
 
     Args:
         obj: The parsed options or config tree.
@@ -149,6 +150,10 @@ def check_values(obj, *, positive=(), non_negative=(), omit=("run",)) -> None:
             raise UsageError(f"{flag} {_show(value)}: must be > 0")
         if name == "friction_range" and value is not None and not 0.0 <= value[0] <= value[1]:
             raise UsageError(f"{flag} {_show(value)}: need 0 <= LO <= HI (LO is the lower bound)")
+        if name == "friction_range" and value is not None and value[0] <= 0.0:
+            parent = path.rpartition(".")[0]
+            if getattr(_get(obj, parent) if parent else obj, "friction_distribution", None) == "log_uniform":
+                raise UsageError(f"{flag} {_show(value)}: a log_uniform friction distribution needs LO > 0")
         if name == "device":
             check_device(value, flag)
     for paths, ok, what in ((positive, lambda v: v > 0, "> 0"), (non_negative, lambda v: v >= 0, ">= 0")):

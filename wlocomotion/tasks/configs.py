@@ -165,6 +165,7 @@ class StudentConfig:
         "ppo.critic_warmup",
         "ppo.time_limit_min",
         "finetune.estimator_lr",
+        "finetune.snapshot_interval",
     )
     network_fields: ClassVar = ()
 

@@ -280,6 +280,11 @@ class FinetuneOptions:
     the default's one Adam step per iteration leaves the estimator blind (training μ RMSE 0.25, about that of
     guessing the mean of U(0.05, 1)); 8192 kept it reading the friction (held-out RMSE 0.09–0.19) at a quarter
     fewer PPO iterations in the same time (docs/results/table4_experiments.md)."""
+    snapshot_interval: int = 0
+    """Every this many PPO iterations also write the student as it is then to ``snapshots/<iteration>/``
+    (a student bundle with the trainer's ``checkpoint.pt`` and ``summary.json``; 0: none). A fine-tuning can
+    lose a rare case such as ice while its batch means still improve (``ice/*`` metrics), so a later
+    evaluation may pick an earlier student; ``--critic`` and ``--ppo.init-std`` continue from one."""
     fixed_fraction: float = 0.0
     """Fraction of the envs (a fixed random subset) that run with a fixed centroid during fine-tuning: the
     adapter is off there and h_com stays at 0, Table 4's baseline. Without it PPO only ever runs the policy
