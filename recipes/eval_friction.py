@@ -72,6 +72,9 @@ class Options:
     the same episode (copies, not samples)."""
     seconds: float = 10.0
     """Length of each rollout [s]."""
+    seed: int = 0
+    """Seed of the observation noise (another seed than a reported table's: a screen that picks a student
+    then does not pick on that table's noise)."""
     slip_profile: bool = False
     """Also write slip_breakdown.md and slip_profile.png: where in the stance the feet slip."""
     device: str = "cpu"
@@ -129,7 +132,9 @@ def main(argv=None) -> list[dict]:
     for mu in args.frictions:
         for vx in args.speeds:
             for mode in modes:
-                env = make_tracking_env(args.num_envs, vx, device=args.device, friction=mu, obs_noise=args.obs_noise)
+                env = make_tracking_env(
+                    args.num_envs, vx, device=args.device, friction=mu, obs_noise=args.obs_noise, seed=args.seed
+                )
                 if args.student:
                     student = load_student(args.student, args.num_envs, args.device)
                     student.adaptive = mode == "adaptive"
@@ -201,7 +206,7 @@ def _write(rows: list[dict], args) -> None:
         src += f" --adapter-{name.replace('_', '-')} {value:g}" if name != "rule" else f" --adapter-rule {value}"
     lines = [
         f"Command: `python recipes/eval_friction.py {src} --num-envs {args.num_envs} --seconds {args.seconds:g} "
-        f"--obs-noise {args.obs_noise:g} --frictions {' '.join(f'{m:g}' for m in args.frictions)} "
+        f"--obs-noise {args.obs_noise:g}{f' --seed {args.seed}' if args.seed else ''} --frictions {' '.join(f'{m:g}' for m in args.frictions)} "
         f"--speeds {' '.join(f'{v:g}' for v in args.speeds)}`",
         "",
         "| adaptive | μ | v_cmd [m/s] | centroid height change [m] | foot sliding [cm] | path [cm] "

@@ -560,6 +560,12 @@ def test_eval_friction_recipe_on_a_plain_bundle(tmp_path):
     )
     assert "--h-com -0.05" in (tmp_path / "low" / "table4.md").read_text()
     assert lowered[0]["height_change"] != rows[0]["height_change"]  # the command reached the env
+    reseeded = eval_friction.main(
+        ["--policy", str(ROOT / "docs/results/models/trot_teacher"), "--frictions", "1.0", "--speeds", "1.5"]
+        + ["--num-envs", "2", "--seconds", "2.5", "--seed", "1", "--out", str(tmp_path / "seed1")]
+    )
+    assert "--seed 1" in (tmp_path / "seed1" / "table4.md").read_text()
+    assert reseeded[0]["slide_mean_cm"] != rows[0]["slide_mean_cm"]  # other observation noise, another rollout
 
 
 def test_eval_gait_recipe_on_the_committed_teacher(tmp_path):
