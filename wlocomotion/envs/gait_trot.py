@@ -436,9 +436,11 @@ class GaitTrotEnv(TrotEnv):
             ice = nxt["privileged"][..., 0] < ICE_MU  # the privileged observation's first entry is μ
             n = ice.sum()
             fell = nxt["terminated"].reshape(ice.shape)
-            stats = torch.stack([(self._lin_vel_error(nxt) * ice).sum(), (fell & ice).sum()]) / n.clamp(min=1)
-            err, falls = stats.tolist() if int(n) else (math.nan, math.nan)
-            out.update({"ice/share": float(ice.float().mean()), "ice/lin_vel_error": err, "ice/fall_rate": falls})
+            per = torch.stack([(self._lin_vel_error(nxt) * ice).sum(), (fell & ice).sum()]) / n.clamp(min=1)
+            share, count, err, falls = torch.cat([ice.float().mean()[None], n[None].float(), per]).tolist()  # 1 sync
+            if not count:
+                err = falls = math.nan
+            out.update({"ice/share": share, "ice/lin_vel_error": err, "ice/fall_rate": falls})
         return out
 
     # ------------------------------------------------------------------ helpers

@@ -152,7 +152,7 @@ class EstimatorRefit:
         est = self.estimator
         est.train()
         est.requires_grad_(True)
-        sums, steps = {"loss": 0.0, "mu_mse": 0.0, "slide_mse": 0.0}, 0
+        sums, steps = torch.zeros(3, device=hist.device), 0  # loss, mu_mse, slide_mse: on the device, one sync
         for _ in range(self.epochs):
             perm = torch.randperm(m, generator=self.generator, device=hist.device)
             for start in range(0, m, self.batch_size):
@@ -164,16 +164,15 @@ class EstimatorRefit:
                 self.optim.zero_grad(set_to_none=True)
                 loss.backward()
                 self.optim.step()
-                sums["loss"] += float(loss.detach())
-                sums["mu_mse"] += float(parts["mu_mse"])
-                sums["slide_mse"] += float(parts["slide_mse"])
+                sums += torch.stack([loss.detach(), parts["mu_mse"], parts["slide_mse"]])
                 steps += 1
         est.requires_grad_(False)
         est.eval()
+        loss, mu_mse, slide_mse = (sums / steps).tolist()
         return {
-            "estimator_loss": sums["loss"] / steps,
-            "estimator_mu_rmse": (sums["mu_mse"] / steps) ** 0.5,
-            "estimator_slide_rmse_cm": (sums["slide_mse"] / steps) ** 0.5,
+            "estimator_loss": loss,
+            "estimator_mu_rmse": mu_mse**0.5,
+            "estimator_slide_rmse_cm": slide_mse**0.5,
         }
 
 
