@@ -204,9 +204,11 @@ def _write(rows: list[dict], args) -> None:
         src += f" --h-com {args.h_com:g}"
     for name, value in args.overrides().items():
         src += f" --adapter-{name.replace('_', '-')} {value:g}" if name != "rule" else f" --adapter-rule {value}"
+    if args.seed:
+        src += f" --seed {args.seed}"
     lines = [
         f"Command: `python recipes/eval_friction.py {src} --num-envs {args.num_envs} --seconds {args.seconds:g} "
-        f"--obs-noise {args.obs_noise:g}{f' --seed {args.seed}' if args.seed else ''} --frictions {' '.join(f'{m:g}' for m in args.frictions)} "
+        f"--obs-noise {args.obs_noise:g} --frictions {' '.join(f'{m:g}' for m in args.frictions)} "
         f"--speeds {' '.join(f'{v:g}' for v in args.speeds)}`",
         "",
         "| adaptive | μ | v_cmd [m/s] | centroid height change [m] | foot sliding [cm] | path [cm] "

@@ -180,8 +180,8 @@ def evaluate_slope_walk(
 
 
 _USE_BIN, _USE_BINS = 0.005, 400
-_AT_CONE = 0.9  # a foot using this share of its friction or more is at the friction cone
 """Histogram of the friction use in :func:`evaluate_friction`: bins of 0.005 up to 2 (higher values in the last)."""
+_AT_CONE = 0.9  # a foot using this share of its friction or more is at the friction cone
 
 
 def _quantile(counts: torch.Tensor, q: float) -> float:
@@ -266,17 +266,20 @@ def evaluate_friction(
             reset(done)
         w = env.world
         contact = torch.linalg.vector_norm(w.foot_contact_force, dim=-1) > contact_force
-        slip.update(contact, w.foot_slip_velocity, record=i >= settle)
+        slip_velocity = w.foot_slip_velocity
+        slip.update(contact, slip_velocity, record=i >= settle)
         if i >= settle:
-            use = (w.foot_friction_use / _USE_BIN).long().clamp_(0, _USE_BINS - 1)
+            friction_use = w.foot_friction_use
+            use = (friction_use / _USE_BIN).long().clamp_(0, _USE_BINS - 1)
             use_counts.index_add_(0, use.flatten(), contact.flatten().float())  # bincount would sync (its max)
-            path = torch.linalg.vector_norm(w.foot_slip_velocity, dim=-1) * (dt * contact)
-            at_cone = w.foot_friction_use >= _AT_CONE * w.friction[:, None]
+            path = torch.linalg.vector_norm(slip_velocity, dim=-1) * (dt * contact)
+            at_cone = friction_use >= _AT_CONE * w.friction[:, None]
             cone_path += torch.stack([(path * ~at_cone).sum(), (path * at_cone).sum()])
             priv = stepped["next", "privileged"]
             heights.append(priv[:, 16] - env.robot.nominal_base_height)
             speeds.append(priv[:, 13])
     summary = slip.summary()
+    inside, at = cone_path.tolist()
     return {
         "height_change": float(torch.stack(heights).mean()),
         "slide_mean_cm": summary["net_cm"],
@@ -285,7 +288,7 @@ def evaluate_friction(
         "stance_rate_hz": summary["stances"] / (n * feet * (steps - settle) * dt),
         "friction_use_p50": _quantile(use_counts, 0.5),
         "friction_use_p95": _quantile(use_counts, 0.95),
-        "slip_at_cone": float(cone_path[1] / cone_path.sum()) if float(cone_path.sum()) > 0 else float("nan"),
+        "slip_at_cone": at / (inside + at) if inside + at > 0 else float("nan"),
         "mean_speed": float(torch.stack(speeds).mean()),
         "falls": int(falls),
         **{f"slip_{k}": v for k, v in summary.items() if k != "stances"},
